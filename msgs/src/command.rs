@@ -1,0 +1,126 @@
+//! `JointCommand`: targets for the 29 motors with Unitree `MotorCmd` semantics.
+//!
+//! The motor driver applies τ = kp·(q − q_meas) + kd·(dq − dq_meas) + tau at its own rate.
+
+use crate::ros::{JointState, StdHeader, Time};
+use crate::{impl_message, Header, ZeroCopySend, JOINT_NAMES, NUM_JOINTS};
+
+/// What the motors do with a command.
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandMode {
+    /// Track the targets with the given gains.
+    Normal = 0,
+    /// Hold the position measured when hold began (the command's targets are ignored).
+    Hold = 1,
+    /// Zero stiffness, damping only: kp = 0, dq* = 0, tau = 0, kd from the command (or a default).
+    Damping = 2,
+    /// Emergency stop: damping, latched until the graph is restarted.
+    EStop = 3,
+}
+
+impl CommandMode {
+    pub fn from_u32(v: u32) -> Option<Self> {
+        match v {
+            0 => Some(Self::Normal),
+            1 => Some(Self::Hold),
+            2 => Some(Self::Damping),
+            3 => Some(Self::EStop),
+            _ => None,
+        }
+    }
+}
+
+/// One motor's command.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("daji/MotorCommand/v1")]
+pub struct MotorCommand {
+    /// Target position, rad.
+    pub q: f32,
+    /// Target velocity, rad/s.
+    pub dq: f32,
+    /// Position gain, N·m/rad.
+    pub kp: f32,
+    /// Velocity gain, N·m·s/rad.
+    pub kd: f32,
+    /// Feed-forward torque, N·m.
+    pub tau: f32,
+}
+
+/// A command for all motors.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("daji/JointCommand/v1")]
+pub struct JointCommand {
+    pub header: Header,
+    /// Tick of the [`crate::RobotState`] this command was computed from (lockstep pairs them).
+    pub state_tick: u64,
+    /// A [`CommandMode`] value.
+    pub mode: u32,
+    pub motors: [MotorCommand; NUM_JOINTS],
+}
+impl_message!(JointCommand, "daji/JointCommand/v1", kind = 2, version = 1, queue = 4, history = 0);
+
+impl JointCommand {
+    /// The mode, or `None` for a value no build defines (treated as e-stop by receivers).
+    pub fn mode(&self) -> Option<CommandMode> {
+        CommandMode::from_u32(self.mode)
+    }
+
+    /// True when every field is finite and every gain non-negative; anything else must not reach a
+    /// motor.
+    pub fn is_valid(&self) -> bool {
+        self.mode().is_some()
+            && self.motors.iter().all(|m| {
+                [m.q, m.dq, m.kp, m.kd, m.tau].iter().all(|v| v.is_finite()) && m.kp >= 0.0 && m.kd >= 0.0
+            })
+    }
+
+    /// ROS 2 mapping: `sensor_msgs/JointState` of the targets for `/daji/joint_command`
+    /// (position = q*, velocity = dq*, effort = feed-forward τ). Gains and mode go to `/lowcmd`.
+    pub fn to_joint_state(&self) -> JointState {
+        JointState {
+            header: StdHeader {
+                stamp: Time::from_ns(self.header.stamp_ns),
+                frame_id: String::new(),
+            },
+            name: JOINT_NAMES.iter().map(|s| s.to_string()).collect(),
+            position: self.motors.iter().map(|m| m.q as f64).collect(),
+            velocity: self.motors.iter().map(|m| m.dq as f64).collect(),
+            effort: self.motors.iter().map(|m| m.tau as f64).collect(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Message;
+
+    #[test]
+    fn validity_rejects_nan_negative_gain_and_unknown_mode() {
+        let mut c = JointCommand::zeroed();
+        assert!(c.is_valid());
+        c.motors[3].q = f32::INFINITY;
+        assert!(!c.is_valid());
+        c.motors[3].q = 0.0;
+        c.motors[0].kd = -1.0;
+        assert!(!c.is_valid());
+        c.motors[0].kd = 1.0;
+        c.mode = 7;
+        assert!(!c.is_valid());
+        assert_eq!(c.mode(), None);
+        c.mode = CommandMode::Damping as u32;
+        assert_eq!(c.mode(), Some(CommandMode::Damping));
+    }
+
+    #[test]
+    fn joint_state_mapping_carries_targets() {
+        let mut c = JointCommand::zeroed();
+        c.motors[12] = MotorCommand { q: 0.25, dq: 0.5, kp: 100.0, kd: 2.0, tau: 1.5 };
+        let js = c.to_joint_state();
+        assert_eq!(js.name[12], "waist_yaw_joint");
+        assert_eq!((js.position[12], js.velocity[12], js.effort[12]), (0.25, 0.5, 1.5));
+    }
+}
