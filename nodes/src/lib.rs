@@ -1,1 +1,56 @@
+//! # daji-nodes: every node kind, one module each
+//!
+//! A node kind is a name, a parameter check (run by `daji launch` before anything starts, so a
+//! bad `params` table never half-starts a graph) and a `run` function that gets a
+//! [`NodeContext`] and loops until shutdown. `daji node KIND --graph FILE --name NAME` runs one.
+//!
+//! | kind | reads | writes | rate |
+//! |---|---|---|---|
+//! | `demo-talker` | – | `IntentChunk` on `params.topic` | `params.rate_hz` |
+//! | `demo-listener` | `IntentChunk` on `params.topic` | (log, telemetry) | event driven |
 
+use std::path::Path;
+
+use daji_runtime::config::{ConfigError, NodeConfig};
+use daji_runtime::node::NodeContext;
+
+pub mod demo;
+
+/// One kind of node.
+pub struct NodeKind {
+    pub name: &'static str,
+    pub about: &'static str,
+    /// Validates the node's `params` (key paths `node[i].params.…`).
+    pub check: fn(&Path, usize, &toml::Table) -> Result<(), ConfigError>,
+    /// Runs the node until shutdown is requested.
+    pub run: fn(NodeContext) -> anyhow::Result<()>,
+}
+
+/// Every node kind this build knows.
+pub const KINDS: &[NodeKind] = &[demo::TALKER, demo::LISTENER];
+
+pub fn find(kind: &str) -> Option<&'static NodeKind> {
+    KINDS.iter().find(|k| k.name == kind)
+}
+
+/// The graph loader's node check: the kind exists and its params parse.
+pub fn check_node(file: &Path, index: usize, node: &NodeConfig) -> Result<(), ConfigError> {
+    match find(&node.kind) {
+        Some(k) => (k.check)(file, index, &node.params),
+        None => Err(ConfigError {
+            file: file.to_path_buf(),
+            key: format!("node[{index}].kind"),
+            position: None,
+            message: format!(
+                "unknown node kind {:?}; expected one of: {}",
+                node.kind,
+                KINDS.iter().map(|k| k.name).collect::<Vec<_>>().join(", ")
+            ),
+        }),
+    }
+}
+
+/// Checks `params` against a parameter struct.
+pub fn check_params<T: serde::de::DeserializeOwned>(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigError> {
+    daji_runtime::config::parse_params::<T>(file, index, params).map(|_| ())
+}

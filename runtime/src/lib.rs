@@ -1,1 +1,22 @@
+//! # daji-runtime: what every daji process is built on
+//!
+//! - [`transport`]: typed iceoryx2 publish/subscribe with event wake-up, per-graph namespaces,
+//!   stale-resource cleanup.
+//! - [`executor`]: periodic tasks at absolute deadlines, overrun accounting, real-time settings.
+//! - [`telemetry`]: timing histograms published as `NodeStatus` on the diagnostics topic.
+//! - [`config`]: graph files (TOML) with errors that name file, key and expectation.
+//! - [`node`]: a node process's context and readiness report.
+//! - [`supervisor`]: `daji launch` — start in dependency order, respawn, orderly shutdown.
+//! - [`signal`]: SIGINT/SIGTERM as a shutdown flag.
+//!
+//! A node is a loop: periodic ([`executor::run_periodic`]) or event driven
+//! ([`transport::event_loop`]); its critical path neither allocates nor logs.
 
+pub mod config;
+pub mod executor;
+pub mod logging;
+pub mod node;
+pub mod signal;
+pub mod supervisor;
+pub mod telemetry;
+pub mod transport;

@@ -1,0 +1,239 @@
+//! The periodic executor: releases a task at absolute deadlines on CLOCK_MONOTONIC.
+//!
+//! Sleeping with `clock_nanosleep(TIMER_ABSTIME)` to precomputed release times means the period
+//! never drifts with the time spent computing. A cycle that finishes after the next release
+//! counts as a deadline miss; releases that already passed are skipped (counted), never run in a
+//! burst: a late control command is a wrong command.
+
+use std::ops::ControlFlow;
+
+use crate::config::RtConfig;
+use crate::signal;
+use crate::telemetry::Telemetry;
+
+/// CLOCK_MONOTONIC now, ns.
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: valid pointer to a timespec.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns`. Returns false when a signal interrupted it.
+pub fn sleep_until(deadline_ns: u64) -> bool {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: valid timespec; remaining time is not needed with TIMER_ABSTIME.
+        let r = unsafe {
+            libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut())
+        };
+        match r {
+            0 => return true,
+            libc::EINTR => {
+                if signal::requested().is_some() {
+                    return false;
+                }
+            }
+            _ => return true,
+        }
+    }
+}
+
+/// Asks for 1 ns timer slack: Linux lets a normal thread's timed sleeps end up to 50 µs late by
+/// default, which would be half of the executor's whole period-error budget.
+pub fn set_min_timer_slack() {
+    // SAFETY: PR_SET_TIMERSLACK takes a plain integer.
+    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) };
+}
+
+/// What [`apply_rt`] managed to set.
+#[derive(Debug, Default, Clone, PartialEq, Eq)]
+pub struct RtApplied {
+    pub fifo_priority: Option<u32>,
+    pub memory_locked: bool,
+    pub affinity: Option<Vec<usize>>,
+    /// One line per setting that was asked for and could not be applied.
+    pub warnings: Vec<String>,
+}
+
+impl RtApplied {
+    /// `NodeStatus::rt_flags` bits.
+    pub fn flags(&self) -> u32 {
+        (self.fifo_priority.is_some() as u32) | (self.memory_locked as u32) << 1 | (self.affinity.is_some() as u32) << 2
+    }
+}
+
+/// Applies the real-time settings to the calling thread/process. Each one that the system refuses
+/// (no CAP_SYS_NICE, RLIMIT_MEMLOCK, a CPU that does not exist) is logged as a warning and skipped.
+pub fn apply_rt(cfg: &RtConfig) -> RtApplied {
+    let mut out = RtApplied::default();
+    let os_err = || std::io::Error::last_os_error();
+    if let Some(cpus) = &cfg.cpus {
+        // SAFETY: cpu_set_t is plain data; sched_setaffinity reads it.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            for &c in cpus {
+                libc::CPU_SET(c, &mut set);
+            }
+            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0 {
+                out.affinity = Some(cpus.clone());
+            } else {
+                out.warnings.push(format!("CPU affinity {cpus:?} not applied: {}", os_err()));
+            }
+        }
+    }
+    if cfg.lock_memory {
+        // SAFETY: mlockall has no memory-safety preconditions.
+        if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {
+            out.memory_locked = true;
+        } else {
+            out.warnings.push(format!("mlockall not applied: {}", os_err()));
+        }
+    }
+    if let Some(prio) = cfg.fifo_priority {
+        let param = libc::sched_param { sched_priority: prio as i32 };
+        // SAFETY: valid sched_param pointer.
+        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
+            out.fifo_priority = Some(prio);
+        } else {
+            out.warnings.push(format!("SCHED_FIFO priority {prio} not applied: {}", os_err()));
+        }
+    }
+    for w in &out.warnings {
+        log::warn!("{w}; running without it");
+    }
+    out
+}
+
+/// One release of a periodic task.
+#[derive(Debug, Clone, Copy)]
+pub struct Tick {
+    /// Cycle number, counting skipped releases.
+    pub index: u64,
+    /// Scheduled release, CLOCK_MONOTONIC ns.
+    pub release_ns: u64,
+    /// When the task actually woke, CLOCK_MONOTONIC ns.
+    pub wake_ns: u64,
+}
+
+/// Period bookkeeping without the sleeping: testable with synthetic times.
+#[derive(Debug, Clone)]
+pub struct Schedule {
+    pub period_ns: u64,
+    pub next_release_ns: u64,
+    pub index: u64,
+    pub deadline_misses: u64,
+    pub skipped_periods: u64,
+}
+
+impl Schedule {
+    pub fn new(period_ns: u64, first_release_ns: u64) -> Self {
+        assert!(period_ns > 0, "period must be positive");
+        Self {
+            period_ns,
+            next_release_ns: first_release_ns,
+            index: 0,
+            deadline_misses: 0,
+            skipped_periods: 0,
+        }
+    }
+
+    /// Accounts for a cycle released at `release_ns` whose work ended at `end_ns`, and sets the
+    /// next release: the following grid point, or the first one after `end_ns` if it overran.
+    pub fn finish(&mut self, release_ns: u64, end_ns: u64) {
+        let mut next = release_ns + self.period_ns;
+        self.index += 1;
+        if end_ns > next {
+            self.deadline_misses += 1;
+            let skip = (end_ns - next).div_ceil(self.period_ns);
+            self.skipped_periods += skip;
+            self.index += skip;
+            next += skip * self.period_ns;
+        }
+        self.next_release_ns = next;
+    }
+}
+
+/// Runs `task` every `period_ns` until it breaks or shutdown is requested, recording period
+/// error, compute time and misses in `telemetry` (published at 1 Hz after a cycle's work).
+pub fn run_periodic(
+    period_ns: u64,
+    telemetry: &mut Telemetry,
+    mut task: impl FnMut(&Tick, &mut Telemetry) -> ControlFlow<()>,
+) {
+    telemetry.status.period_ns = period_ns;
+    set_min_timer_slack();
+    let mut sched = Schedule::new(period_ns, monotonic_ns() + period_ns);
+    while signal::requested().is_none() {
+        let release_ns = sched.next_release_ns;
+        if !sleep_until(release_ns) {
+            break;
+        }
+        let wake_ns = monotonic_ns();
+        let tick = Tick {
+            index: sched.index,
+            release_ns,
+            wake_ns,
+        };
+        let flow = task(&tick, telemetry);
+        let end_ns = monotonic_ns();
+        sched.finish(release_ns, end_ns);
+        telemetry.period_error.record(wake_ns.saturating_sub(release_ns));
+        telemetry.record_compute(end_ns - wake_ns);
+        telemetry.status.deadline_misses = sched.deadline_misses;
+        telemetry.status.skipped_periods = sched.skipped_periods;
+        telemetry.maybe_publish(false);
+        if flow.is_break() {
+            break;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn on_time_cycles_keep_the_grid() {
+        let mut s = Schedule::new(20, 100);
+        s.finish(100, 105);
+        assert_eq!(s.next_release_ns, 120);
+        s.finish(120, 139);
+        assert_eq!(s.next_release_ns, 140);
+        assert_eq!((s.deadline_misses, s.skipped_periods, s.index), (0, 0, 2));
+    }
+
+    #[test]
+    fn an_overrun_is_a_miss_and_skips_passed_releases() {
+        let mut s = Schedule::new(20, 100);
+        // ends at 165: releases 120, 140 and 160 have passed; next is 180.
+        s.finish(100, 165);
+        assert_eq!(s.next_release_ns, 180);
+        assert_eq!(s.deadline_misses, 1);
+        assert_eq!(s.skipped_periods, 3);
+        assert_eq!(s.index, 4);
+    }
+
+    #[test]
+    fn sleep_until_reaches_the_deadline() {
+        let t0 = monotonic_ns();
+        assert!(sleep_until(t0 + 2_000_000));
+        assert!(monotonic_ns() >= t0 + 2_000_000);
+    }
+
+    #[test]
+    fn refused_rt_settings_fall_back_with_warnings() {
+        // A CPU index far beyond any machine cannot be applied: a warning, no panic.
+        let applied = apply_rt(&RtConfig {
+            fifo_priority: None,
+            lock_memory: false,
+            cpus: Some(vec![1000]),
+        });
+        assert!(applied.affinity.is_none());
+        assert_eq!(applied.warnings.len(), 1);
+        assert!(applied.warnings[0].contains("CPU affinity"));
+    }
+}

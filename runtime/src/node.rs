@@ -1,0 +1,102 @@
+//! What a node process gets from the runtime: its config, its transport, its telemetry, and
+//! the readiness report to the supervisor.
+//!
+//! Readiness protocol: the supervisor passes a pipe's write end as file descriptor
+//! `$DAJI_READY_FD`; the node writes `ready\n` once it has loaded everything and opened its
+//! topics, then closes it. A node started by hand (no variable) simply skips this.
+
+use std::io::Write;
+use std::os::fd::FromRawFd;
+use std::path::Path;
+
+use daji_msgs::NodeHealth;
+use serde::de::DeserializeOwned;
+
+use crate::config::{parse_params, ConfigError, Graph, NodeConfig};
+use crate::executor::{apply_rt, RtApplied};
+use crate::telemetry::Telemetry;
+use crate::transport::{Transport, TransportError};
+
+/// Environment variable holding the readiness pipe's file descriptor.
+pub const READY_FD_ENV: &str = "DAJI_READY_FD";
+
+#[derive(Debug, thiserror::Error)]
+pub enum NodeError {
+    #[error("{0}")]
+    Config(#[from] ConfigError),
+    #[error("{0}")]
+    Transport(#[from] TransportError),
+    #[error("graph {file}: has no node named {name:?}")]
+    NoSuchNode { file: String, name: String },
+}
+
+pub struct NodeContext {
+    pub graph: Graph,
+    /// Index of this node in the graph file.
+    pub index: usize,
+    pub config: NodeConfig,
+    pub transport: Transport,
+    pub telemetry: Telemetry,
+    pub rt: RtApplied,
+}
+
+impl NodeContext {
+    /// Loads the graph, finds node `name`, applies its real-time settings and joins the graph.
+    pub fn start(
+        graph_file: &Path,
+        name: &str,
+        check_node: &dyn Fn(&Path, usize, &NodeConfig) -> Result<(), ConfigError>,
+    ) -> Result<Self, NodeError> {
+        crate::signal::install();
+        let graph = Graph::load(graph_file, check_node)?;
+        let (index, config) = graph.node(name).map(|(i, c)| (i, c.clone())).ok_or_else(|| NodeError::NoSuchNode {
+            file: graph_file.display().to_string(),
+            name: name.to_string(),
+        })?;
+        let rt = apply_rt(&config.rt);
+        let transport = Transport::new(graph.name(), name)?;
+        let mut telemetry = Telemetry::new(&transport, name, &config.kind)?;
+        telemetry.status.rt_flags = rt.flags();
+        telemetry.status.sched_priority = rt.fifo_priority.unwrap_or(0);
+        if let Some(w) = rt.warnings.first() {
+            telemetry.status.set_message(w);
+        }
+        Ok(Self {
+            graph,
+            index,
+            config,
+            transport,
+            telemetry,
+            rt,
+        })
+    }
+
+    /// This node's `params`, as the node kind's parameter struct.
+    pub fn params<T: DeserializeOwned>(&self) -> Result<T, ConfigError> {
+        parse_params(&self.graph.file, self.index, &self.config.params)
+    }
+
+    pub fn name(&self) -> &str {
+        &self.config.name
+    }
+
+    /// Tells the supervisor this node is up, and publishes a first status.
+    pub fn ready(&mut self) {
+        let health = if self.rt.warnings.is_empty() { NodeHealth::Ok } else { NodeHealth::Warn };
+        self.telemetry.status.health = health as u32;
+        self.telemetry.maybe_publish(true);
+        notify_ready();
+        log::info!("ready");
+    }
+}
+
+/// Writes the readiness line to `$DAJI_READY_FD`, once.
+pub fn notify_ready() {
+    let Some(fd) = std::env::var(READY_FD_ENV).ok().and_then(|v| v.parse::<i32>().ok()) else {
+        return;
+    };
+    std::env::remove_var(READY_FD_ENV);
+    // SAFETY: the supervisor opened this descriptor for us and nothing else in the process uses it.
+    let mut f = unsafe { std::fs::File::from_raw_fd(fd) };
+    let _ = f.write_all(b"ready\n");
+}

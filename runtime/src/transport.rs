@@ -1,0 +1,470 @@
+//! Typed publish/subscribe between daji processes over iceoryx2 shared memory.
+//!
+//! Every topic is two iceoryx2 services of the same name: a publish-subscribe service that
+//! carries the message and an event service whose notification wakes subscribers. A subscriber
+//! never spins: it sleeps in a [`WaitSet`](iceoryx2::prelude::WaitSet) on its listener (see
+//! [`wait_any`]) or is polled by a periodic task.
+//!
+//! All services of a graph share the iceoryx2 file prefix `daji_<graph>_`, so one graph's shared
+//! memory can be found, and cleaned after a crash, without touching another's.
+//!
+//! ```no_run
+//! use daji_msgs::{IntentChunk, Message};
+//! use daji_runtime::transport::{Transport, topics};
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let t = Transport::new("demo", "talker")?;
+//! let publisher = t.publisher::<IntentChunk>(topics::INTENT_CHUNK)?;
+//! publisher.publish_with(|chunk| chunk.chunk_index = 1)?;
+//! let sub = t.subscriber::<IntentChunk>(topics::INTENT_CHUNK)?;
+//! if let Some(chunk) = sub.receive()? {
+//!     println!("chunk {}", chunk.chunk_index);
+//! }
+//! # Ok(()) }
+//! ```
+
+use std::cell::Cell;
+use std::ops::Deref;
+use std::time::Duration;
+
+use daji_msgs::{FormatMismatch, Message};
+use iceoryx2::config::Config;
+use iceoryx2::node::NodeState;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher as IoxPublisher;
+use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
+
+type Svc = ipc::Service;
+
+/// Topic names shared by all nodes.
+pub mod topics {
+    pub const ROBOT_STATE: &str = "robot_state";
+    pub const JOINT_COMMAND: &str = "joint_command";
+    pub const INTENT_CHUNK: &str = "intent_chunk";
+    pub const EXECUTED_INTENT: &str = "executed_intent";
+    pub const INSTRUCTION: &str = "instruction";
+    pub const DIAGNOSTICS: &str = "diagnostics";
+}
+
+/// Ports per service: enough for every node of a graph plus tools (`daji status`, recorder).
+const MAX_PUBLISHERS: usize = 16;
+const MAX_SUBSCRIBERS: usize = 16;
+const MAX_NODES: usize = 48;
+
+#[derive(Debug, thiserror::Error)]
+pub enum TransportError {
+    #[error("graph name '{0}' is invalid: use 1-32 characters of a-z, A-Z, 0-9, '_' or '-'")]
+    InvalidGraphName(String),
+    #[error("node name '{0}' is invalid: use 1-48 characters of a-z, A-Z, 0-9, '_', '-' or '.'")]
+    InvalidNodeName(String),
+    #[error("topic '{0}' is not a valid service name")]
+    InvalidTopic(String),
+    #[error(
+        "topic '{topic}': message layouts differ, refusing to connect. This build sends/receives \
+         '{ours}' ({our_size} bytes, align {our_align}); the graph already has '{theirs}'. \
+         Rebuild every node of the graph from the same daji version."
+    )]
+    IncompatibleLayout {
+        topic: String,
+        ours: &'static str,
+        our_size: usize,
+        our_align: usize,
+        theirs: String,
+    },
+    #[error("topic '{topic}': received a message of another layout: {source}")]
+    Format {
+        topic: String,
+        #[source]
+        source: FormatMismatch,
+    },
+    #[error("iceoryx2 {what} for topic '{topic}' failed: {detail}")]
+    Iceoryx {
+        what: &'static str,
+        topic: String,
+        detail: String,
+    },
+}
+
+fn iox_err(what: &'static str, topic: &str, e: impl std::fmt::Debug) -> TransportError {
+    TransportError::Iceoryx {
+        what,
+        topic: topic.to_string(),
+        detail: format!("{e:?}"),
+    }
+}
+
+fn valid_name(s: &str, max: usize, extra: &[char]) -> bool {
+    !s.is_empty()
+        && s.len() <= max
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-' || extra.contains(&c))
+}
+
+/// The iceoryx2 configuration of graph `graph`: its own file prefix, no iceoryx2 signal
+/// handling (daji's [`crate::signal`] owns SIGINT/SIGTERM).
+pub fn graph_config(graph: &str) -> Result<Config, TransportError> {
+    if !valid_name(graph, 32, &[]) {
+        return Err(TransportError::InvalidGraphName(graph.to_string()));
+    }
+    let mut config = Config::default();
+    config.global.prefix = FileName::new(graph_prefix(graph).as_bytes())
+        .map_err(|_| TransportError::InvalidGraphName(graph.to_string()))?;
+    Ok(config)
+}
+
+/// The prefix of every shared-memory and service file the graph creates.
+pub fn graph_prefix(graph: &str) -> String {
+    format!("daji_{graph}_")
+}
+
+/// Removes the iceoryx2 resources (shared memory, service and node files) left by dead processes
+/// of `graph`. Returns how many dead nodes were cleaned.
+pub fn cleanup_stale(graph: &str) -> Result<usize, TransportError> {
+    let config = graph_config(graph)?;
+    let mut cleaned = 0;
+    let mut failures = Vec::new();
+    Node::<Svc>::list(&config, |state| {
+        if let NodeState::Dead(view) = state {
+            match view.try_remove_stale_resources() {
+                Ok(()) => cleaned += 1,
+                Err(e) => failures.push(format!("{e:?}")),
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| iox_err("listing nodes", "*", e))?;
+    if !failures.is_empty() {
+        log::warn!("graph '{graph}': could not clean all dead nodes: {}", failures.join(", "));
+    }
+    Ok(cleaned)
+}
+
+/// Removes what a graph leaves in shared memory when all its processes have stopped: stale
+/// resources of dead nodes and iceoryx2's per-prefix node-counter segment. Does nothing to the
+/// counter segment while any node of the graph is alive. Returns the dead nodes cleaned.
+pub fn remove_graph_files(graph: &str) -> Result<usize, TransportError> {
+    let cleaned = cleanup_stale(graph)?;
+    let config = graph_config(graph)?;
+    let mut alive = 0;
+    Node::<Svc>::list(&config, |state| {
+        if !matches!(state, NodeState::Dead(_)) {
+            alive += 1;
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| iox_err("listing nodes", "*", e))?;
+    if alive == 0 {
+        // SAFETY: no process of this graph's iceoryx2 domain (prefix) is alive.
+        unsafe { iceoryx2::testing::remove_global_mgmt_segment::<Svc>(&config) }
+            .map_err(|e| iox_err("removing the node-counter segment", "*", e))?;
+    }
+    Ok(cleaned)
+}
+
+/// One process's connection to the graph's iceoryx2 topics.
+pub struct Transport {
+    node: Node<Svc>,
+    graph: String,
+    config: Config,
+}
+
+impl Transport {
+    /// Joins graph `graph` as node `name`.
+    pub fn new(graph: &str, name: &str) -> Result<Self, TransportError> {
+        let config = graph_config(graph)?;
+        if !valid_name(name, 48, &['.']) {
+            return Err(TransportError::InvalidNodeName(name.to_string()));
+        }
+        let node_name =
+            NodeName::new(name).map_err(|_| TransportError::InvalidNodeName(name.to_string()))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Svc>()
+            .map_err(|e| iox_err("node creation", "*", e))?;
+        Ok(Self {
+            node,
+            graph: graph.to_string(),
+            config,
+        })
+    }
+
+    pub fn graph(&self) -> &str {
+        &self.graph
+    }
+
+    fn service_name(topic: &str) -> Result<ServiceName, TransportError> {
+        ServiceName::new(&format!("daji/{topic}"))
+            .map_err(|_| TransportError::InvalidTopic(topic.to_string()))
+    }
+
+    fn pubsub<T: Message>(
+        &self,
+        topic: &str,
+    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, T, ()>, TransportError>
+    {
+        let name = Self::service_name(topic)?;
+        let result = self
+            .node
+            .service_builder(&name)
+            .publish_subscribe::<T>()
+            .max_publishers(MAX_PUBLISHERS)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .subscriber_max_buffer_size(T::QUEUE_DEPTH.max(T::HISTORY).max(1))
+            .history_size(T::HISTORY)
+            .enable_safe_overflow(true)
+            .open_or_create();
+        match result {
+            Ok(f) => Ok(f),
+            Err(PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                PublishSubscribeOpenError::IncompatibleTypes,
+            )) => Err(self.layout_error::<T>(topic, &name)),
+            Err(e) => Err(iox_err("opening the publish-subscribe service", topic, e)),
+        }
+    }
+
+    /// Describes the existing service's payload type for an `IncompatibleTypes` refusal.
+    fn layout_error<T: Message>(&self, topic: &str, name: &ServiceName) -> TransportError {
+        let theirs = match Svc::details(name, &self.config, MessagingPattern::PublishSubscribe) {
+            Ok(Some(d)) => {
+                let p = &d.static_details.publish_subscribe().message_type_details().payload;
+                format!(
+                    "{} ({} bytes, align {})",
+                    {
+                        use iceoryx2_bb_container::string::String as _;
+                        String::from_utf8_lossy(p.type_name().as_bytes()).into_owned()
+                    },
+                    p.size(),
+                    p.alignment()
+                )
+            }
+            _ => "a different message type".to_string(),
+        };
+        TransportError::IncompatibleLayout {
+            topic: topic.to_string(),
+            ours: T::TYPE_NAME,
+            our_size: std::mem::size_of::<T>(),
+            our_align: std::mem::align_of::<T>(),
+            theirs,
+        }
+    }
+
+    fn event(
+        &self,
+        topic: &str,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, TransportError> {
+        self.node
+            .service_builder(&Self::service_name(topic)?)
+            .event()
+            .max_notifiers(MAX_PUBLISHERS)
+            .max_listeners(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| iox_err("opening the event service", topic, e))
+    }
+
+    /// A publisher of `T` on `topic`.
+    pub fn publisher<T: Message>(&self, topic: &str) -> Result<Publisher<T>, TransportError> {
+        let port = self
+            .pubsub::<T>(topic)?
+            .publisher_builder()
+            .max_loaned_samples(2)
+            .create()
+            .map_err(|e| iox_err("creating a publisher", topic, e))?;
+        let notifier = self
+            .event(topic)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| iox_err("creating a notifier", topic, e))?;
+        Ok(Publisher {
+            port,
+            notifier,
+            topic: topic.to_string(),
+            seq: Cell::new(0),
+        })
+    }
+
+    /// A subscriber of `T` on `topic`.
+    pub fn subscriber<T: Message>(&self, topic: &str) -> Result<Subscriber<T>, TransportError> {
+        let port = self
+            .pubsub::<T>(topic)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| iox_err("creating a subscriber", topic, e))?;
+        let listener = self
+            .event(topic)?
+            .listener_builder()
+            .create()
+            .map_err(|e| iox_err("creating a listener", topic, e))?;
+        Ok(Subscriber {
+            port,
+            listener,
+            topic: topic.to_string(),
+        })
+    }
+}
+
+/// Sends `T` on one topic and wakes its subscribers.
+pub struct Publisher<T: Message> {
+    port: IoxPublisher<Svc, T, ()>,
+    notifier: Notifier<Svc>,
+    topic: String,
+    seq: Cell<u64>,
+}
+
+impl<T: Message> Publisher<T> {
+    /// Builds the message in place in shared memory (no copy): `fill` gets a zeroed message
+    /// with its header set (format, seq, stamp = now), then it is sent and subscribers woken.
+    pub fn publish_with(&self, fill: impl FnOnce(&mut T)) -> Result<u64, TransportError> {
+        let mut sample = self
+            .port
+            .loan_uninit()
+            .map_err(|e| iox_err("loaning a sample", &self.topic, e))?;
+        let seq = self.seq.get();
+        // SAFETY: `Message` types are plain old data for which all-zero bytes are valid.
+        let mut sample = unsafe {
+            std::ptr::write_bytes(sample.payload_mut().as_mut_ptr(), 0, 1);
+            sample.assume_init()
+        };
+        let msg = sample.payload_mut();
+        *msg.header_mut() = daji_msgs::Header::new::<T>(seq, daji_msgs::now_ns());
+        fill(msg);
+        sample
+            .send()
+            .map_err(|e| iox_err("sending", &self.topic, e))?;
+        self.notifier
+            .notify()
+            .map_err(|e| iox_err("notifying", &self.topic, e))?;
+        self.seq.set(seq + 1);
+        Ok(seq)
+    }
+
+    /// Sends a copy of `msg` with this publisher's format and seq; the stamp is kept when set
+    /// (replayed or sim-timed messages keep their times), else it is now.
+    pub fn publish(&self, msg: &T) -> Result<u64, TransportError> {
+        self.publish_with(|m| {
+            let fresh = *m.header();
+            *m = *msg;
+            let stamp_ns = match msg.header().stamp_ns {
+                0 => fresh.stamp_ns,
+                s => s,
+            };
+            *m.header_mut() = daji_msgs::Header { stamp_ns, ..fresh };
+        })
+    }
+
+    pub fn topic(&self) -> &str {
+        &self.topic
+    }
+}
+
+/// A received message, read in place from shared memory.
+pub struct Received<T: Message>(Sample<Svc, T, ()>);
+
+impl<T: Message> Deref for Received<T> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        self.0.payload()
+    }
+}
+
+/// Receives `T` from one topic.
+pub struct Subscriber<T: Message> {
+    port: IoxSubscriber<Svc, T, ()>,
+    listener: Listener<Svc>,
+    topic: String,
+}
+
+impl<T: Message> Subscriber<T> {
+    /// The next queued message, or `None`. A message of another layout is an error (and is
+    /// consumed, so the next call gets the following one).
+    pub fn receive(&self) -> Result<Option<Received<T>>, TransportError> {
+        match self.port.receive() {
+            Ok(Some(s)) => {
+                s.payload()
+                    .header()
+                    .check::<T>()
+                    .map_err(|source| TransportError::Format {
+                        topic: self.topic.clone(),
+                        source,
+                    })?;
+                Ok(Some(Received(s)))
+            }
+            Ok(None) => Ok(None),
+            Err(e) => Err(iox_err("receiving", &self.topic, e)),
+        }
+    }
+
+    /// Drains the queue and returns a copy of the newest message (what a control loop wants).
+    pub fn latest(&self) -> Result<Option<T>, TransportError> {
+        let mut last = None;
+        while let Some(m) = self.receive()? {
+            last = Some(*m);
+        }
+        Ok(last)
+    }
+
+    /// Consumes pending wake-up notifications (call after waking, before receiving).
+    pub fn clear_wakeups(&self) {
+        let _ = self.listener.try_wait(|_| {});
+    }
+
+    /// Sleeps until a publisher notifies or `timeout` passes; true when notified.
+    pub fn wait(&self, timeout: Duration) -> bool {
+        matches!(self.listener.timed_wait(|_| {}, timeout), Ok(n) if n > 0)
+    }
+
+    pub fn listener(&self) -> &Listener<Svc> {
+        &self.listener
+    }
+
+    pub fn topic(&self) -> &str {
+        &self.topic
+    }
+}
+
+/// Runs an event loop: sleeps in one WaitSet on `listeners` and calls `on_wake` with a bit mask
+/// of the listeners that fired (bit i = `listeners[i]`; their notifications are consumed), or
+/// with 0 when `timeout` passed without an event. Returns when `on_wake` says `Break`.
+pub fn event_loop(
+    listeners: &[&Listener<Svc>],
+    timeout: Duration,
+    mut on_wake: impl FnMut(u64) -> std::ops::ControlFlow<()>,
+) -> Result<(), TransportError> {
+    assert!(listeners.len() <= 64, "event_loop takes at most 64 listeners");
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(|e| iox_err("creating a WaitSet", "*", e))?;
+    let guards = listeners
+        .iter()
+        .map(|l| waitset.attach_notification(*l))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| iox_err("attaching to a WaitSet", "*", e))?;
+    loop {
+        let mut mask = 0u64;
+        // An interrupted wait (a signal) is not an error: the callback then checks shutdown.
+        let _ = waitset.wait_and_process_once_with_timeout(
+            |id| {
+                for (i, g) in guards.iter().enumerate() {
+                    if id.has_event_from(g) {
+                        let _ = listeners[i].try_wait(|_| {});
+                        mask |= 1 << i;
+                    }
+                }
+                CallbackProgression::Continue
+            },
+            timeout,
+        );
+        if on_wake(mask).is_break() {
+            return Ok(());
+        }
+    }
+}

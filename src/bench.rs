@@ -1,0 +1,383 @@
+//! `daji bench …`: measured speed of the runtime's building blocks, each against a baseline
+//! measured in the same run on the same machine.
+
+use std::io::Read;
+use std::ops::ControlFlow;
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use std::os::unix::process::CommandExt;
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+use clap::Subcommand;
+use daji_msgs::{IntentChunk, Message};
+use daji_runtime::executor::{monotonic_ns, run_periodic, sleep_until, Schedule};
+use daji_runtime::telemetry::{percentile, Telemetry};
+use daji_runtime::transport::{self, event_loop, Transport};
+
+#[derive(Subcommand)]
+pub enum BenchCmd {
+    /// Latency of a 3.8 KB IntentChunk between two processes: iceoryx2 with event wake-up vs a
+    /// Unix socket.
+    Transport {
+        #[arg(long, default_value_t = 10_000)]
+        samples: usize,
+        /// Publication rate, Hz.
+        #[arg(long, default_value_t = 1000.0)]
+        rate_hz: f64,
+    },
+    /// Period error of a periodic task while another process burns a core: daji's absolute-
+    /// deadline executor vs a relative-sleep loop.
+    Executor {
+        /// Seconds for each of the two loops.
+        #[arg(long, default_value_t = 60.0)]
+        duration: f64,
+        #[arg(long, default_value_t = 50.0)]
+        rate_hz: f64,
+        /// Do not start the core-burning process.
+        #[arg(long)]
+        no_load: bool,
+        /// Also request SCHED_FIFO at this priority for the measured loops.
+        #[arg(long)]
+        fifo: Option<u32>,
+    },
+    /// (internal) subscriber side of the transport benchmark.
+    #[command(hide = true)]
+    TransportSub {
+        #[arg(long)]
+        mode: String,
+        #[arg(long)]
+        graph: String,
+        #[arg(long)]
+        samples: usize,
+    },
+    /// (internal) burns one core until killed.
+    #[command(hide = true)]
+    Burn,
+}
+
+const WARMUP: usize = 200;
+
+pub fn run(cmd: BenchCmd) -> ExitCode {
+    daji_runtime::signal::install();
+    let r = match cmd {
+        BenchCmd::Transport { samples, rate_hz } => bench_transport(samples, rate_hz),
+        BenchCmd::Executor {
+            duration,
+            rate_hz,
+            no_load,
+            fifo,
+        } => bench_executor(duration, rate_hz, no_load, fifo),
+        BenchCmd::TransportSub { mode, graph, samples } => transport_sub(&mode, &graph, samples),
+        BenchCmd::Burn => burn(),
+    };
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("daji bench: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+struct Stats {
+    n: usize,
+    p50: u64,
+    p99: u64,
+    max: u64,
+}
+
+fn stats(mut v: Vec<u64>) -> Stats {
+    v.sort_unstable();
+    Stats {
+        n: v.len(),
+        p50: percentile(&v, 0.5),
+        p99: percentile(&v, 0.99),
+        max: v.last().copied().unwrap_or(0),
+    }
+}
+
+fn us(ns: u64) -> f64 {
+    ns as f64 / 1e3
+}
+
+fn spawn_self(args: &[&str], fd3: Option<i32>) -> anyhow::Result<Child> {
+    let mut cmd = Command::new(std::env::current_exe()?);
+    cmd.arg("bench").args(args).stdout(Stdio::piped()).stdin(Stdio::null());
+    // SAFETY: async-signal-safe calls only.
+    unsafe {
+        cmd.pre_exec(move || {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
+            if let Some(fd) = fd3 {
+                if libc::dup2(fd, 3) < 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+            }
+            Ok(())
+        });
+    }
+    Ok(cmd.spawn()?)
+}
+
+/// Reads the child's first stdout line (its "ready" or result line).
+fn read_line(child: &mut Child) -> anyhow::Result<String> {
+    let out = child.stdout.as_mut().ok_or_else(|| anyhow::anyhow!("no stdout"))?;
+    let mut line = Vec::new();
+    let mut byte = [0u8; 1];
+    while out.read(&mut byte)? == 1 && byte[0] != b'\n' {
+        line.push(byte[0]);
+    }
+    Ok(String::from_utf8_lossy(&line).into_owned())
+}
+
+fn bench_transport(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
+    anyhow::ensure!(samples > 0 && rate_hz > 0.0 && rate_hz <= 100_000.0, "samples > 0 and 0 < rate_hz ≤ 100000");
+    let graph = format!("bench{}", std::process::id());
+    let total = samples + WARMUP;
+    let period = (1e9 / rate_hz) as u64;
+    let size = std::mem::size_of::<IntentChunk>();
+    println!(
+        "transport: IntentChunk ({size} bytes), {samples} samples after {WARMUP} warm-up, {rate_hz} Hz, process → process"
+    );
+
+    // iceoryx2: publisher here, subscriber (WaitSet on its listener) in a child process.
+    let t = Transport::new(&graph, "bench-pub")?;
+    let publisher = t.publisher::<IntentChunk>("bench_chunk")?;
+    let mut child = spawn_self(&["transport-sub", "--mode", "iceoryx2", "--graph", &graph, "--samples", &total.to_string()], None)?;
+    anyhow::ensure!(read_line(&mut child)? == "ready", "subscriber did not start");
+    daji_runtime::executor::set_min_timer_slack();
+    let mut next = monotonic_ns() + 10_000_000;
+    for i in 0..total {
+        sleep_until(next);
+        next += period;
+        publisher.publish_with(|c| {
+            c.chunk_index = i as u64;
+            c.latents[0][0] = i as f32;
+        })?;
+    }
+    let iox = read_line(&mut child)?;
+    child.wait()?;
+    drop(publisher);
+    drop(t);
+    let _ = transport::remove_graph_files(&graph);
+
+    // Baseline: the same bytes over a Unix SOCK_SEQPACKET socket, blocking read in the child.
+    let mut fds = [0; 2];
+    // SAFETY: valid array for two descriptors.
+    anyhow::ensure!(
+        unsafe { libc::socketpair(libc::AF_UNIX, libc::SOCK_SEQPACKET | libc::SOCK_CLOEXEC, 0, fds.as_mut_ptr()) } == 0,
+        "socketpair: {}",
+        std::io::Error::last_os_error()
+    );
+    // SAFETY: fresh descriptors from socketpair.
+    let (ours, theirs) = unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) };
+    let mut child = spawn_self(
+        &["transport-sub", "--mode", "uds", "--graph", &graph, "--samples", &total.to_string()],
+        Some(theirs.as_raw_fd()),
+    )?;
+    drop(theirs);
+    anyhow::ensure!(read_line(&mut child)? == "ready", "socket subscriber did not start");
+    let mut msg = IntentChunk::zeroed();
+    let mut next = monotonic_ns() + 10_000_000;
+    for i in 0..total {
+        sleep_until(next);
+        next += period;
+        msg.header.seq = i as u64;
+        msg.header.stamp_ns = daji_msgs::now_ns();
+        msg.chunk_index = i as u64;
+        msg.latents[0][0] = i as f32;
+        // SAFETY: IntentChunk is plain old data; we send its bytes.
+        let bytes = unsafe { std::slice::from_raw_parts(&msg as *const _ as *const u8, size) };
+        // SAFETY: valid buffer and descriptor.
+        let n = unsafe { libc::send(ours.as_raw_fd(), bytes.as_ptr().cast(), size, 0) };
+        anyhow::ensure!(n == size as isize, "send: {}", std::io::Error::last_os_error());
+    }
+    let uds = read_line(&mut child)?;
+    child.wait()?;
+
+    println!("{:<28} {:>9} {:>9} {:>9} {:>8} {:>6}", "path", "p50 µs", "p99 µs", "max µs", "samples", "lost");
+    for (label, line) in [("iceoryx2 + WaitSet (daji)", &iox), ("unix socket (baseline)", &uds)] {
+        let f: Vec<u64> = line.split_whitespace().filter_map(|x| x.parse().ok()).collect();
+        anyhow::ensure!(f.len() == 5, "{label}: unexpected result line {line:?}");
+        println!(
+            "{label:<28} {:>9.1} {:>9.1} {:>9.1} {:>8} {:>6}",
+            us(f[1]),
+            us(f[2]),
+            us(f[3]),
+            f[0],
+            f[4]
+        );
+    }
+    let p50: f64 = iox.split_whitespace().nth(1).and_then(|x| x.parse::<u64>().ok()).map_or(f64::NAN, us);
+    println!("goal: iceoryx2 p50 ≤ 20 µs: {}", if p50 <= 20.0 { "met" } else { "NOT met" });
+    Ok(())
+}
+
+/// Child side: receives `samples` messages, prints `count p50 p99 max lost` (ns) of the
+/// post-warm-up latencies (receive time − publication stamp).
+fn transport_sub(mode: &str, graph: &str, samples: usize) -> anyhow::Result<()> {
+    let mut lat = Vec::with_capacity(samples);
+    let mut received = 0usize;
+    let idle_limit = Duration::from_secs(3);
+    match mode {
+        "iceoryx2" => {
+            let t = Transport::new(graph, "bench-sub")?;
+            let sub = t.subscriber::<IntentChunk>("bench_chunk")?;
+            println!("ready");
+            let mut last = Instant::now();
+            event_loop(&[sub.listener()], Duration::from_millis(200), |_| {
+                while let Ok(Some(c)) = sub.receive() {
+                    let now = daji_msgs::now_ns();
+                    if received >= WARMUP {
+                        lat.push(now.saturating_sub(c.header.stamp_ns));
+                    }
+                    received += 1;
+                    last = Instant::now();
+                }
+                if received >= samples || last.elapsed() > idle_limit {
+                    ControlFlow::Break(())
+                } else {
+                    ControlFlow::Continue(())
+                }
+            })?;
+        }
+        "uds" => {
+            println!("ready");
+            let size = std::mem::size_of::<IntentChunk>();
+            let mut msg = IntentChunk::zeroed();
+            // SAFETY: fd 3 was set up by the parent for us.
+            let fd = unsafe { OwnedFd::from_raw_fd(3) };
+            let tv = libc::timeval { tv_sec: 3, tv_usec: 0 };
+            // SAFETY: valid option buffer.
+            unsafe {
+                libc::setsockopt(fd.as_raw_fd(), libc::SOL_SOCKET, libc::SO_RCVTIMEO, (&tv as *const libc::timeval).cast(), std::mem::size_of::<libc::timeval>() as u32)
+            };
+            while received < samples {
+                // SAFETY: msg is plain old data of `size` bytes.
+                let n = unsafe { libc::recv(fd.as_raw_fd(), (&mut msg as *mut IntentChunk).cast(), size, 0) };
+                if n != size as isize {
+                    break;
+                }
+                let now = daji_msgs::now_ns();
+                if received >= WARMUP {
+                    lat.push(now.saturating_sub(msg.header.stamp_ns));
+                }
+                received += 1;
+            }
+        }
+        m => anyhow::bail!("unknown mode {m}"),
+    }
+    let lost = samples.saturating_sub(received);
+    let s = stats(lat);
+    println!("{} {} {} {} {lost}", s.n, s.p50, s.p99, s.max);
+    Ok(())
+}
+
+fn burn() -> anyhow::Result<()> {
+    let mut x = 0u64;
+    while daji_runtime::signal::requested().is_none() {
+        for _ in 0..1_000_000 {
+            x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+        }
+    }
+    Ok(())
+}
+
+fn bench_executor(duration: f64, rate_hz: f64, no_load: bool, fifo: Option<u32>) -> anyhow::Result<()> {
+    anyhow::ensure!(duration > 0.0 && rate_hz > 0.0 && rate_hz <= 10_000.0, "duration > 0, 0 < rate_hz ≤ 10000");
+    let period = (1e9 / rate_hz) as u64;
+    let cycles = (duration * rate_hz) as usize;
+    let mut burner = if no_load { None } else { Some(spawn_self(&["burn"], None)?) };
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    println!(
+        "executor: {rate_hz} Hz task, {duration} s per loop, {} on a {cpus}-CPU machine{}",
+        if no_load { "no load" } else { "one core burned by another process" },
+        fifo.map_or(String::new(), |p| format!(", SCHED_FIFO {p} requested"))
+    );
+    if let Some(p) = fifo {
+        let a = daji_runtime::executor::apply_rt(&daji_runtime::config::RtConfig {
+            fifo_priority: Some(p),
+            lock_memory: true,
+            cpus: None,
+        });
+        if !a.warnings.is_empty() {
+            println!("  (real-time settings refused: {})", a.warnings.join("; "));
+        }
+    }
+
+    // daji's executor, with its real telemetry.
+    let graph = format!("bench{}", std::process::id());
+    let t = Transport::new(&graph, "bench-exec")?;
+    let mut tel = Telemetry::new(&t, "bench-exec", "bench")?;
+    let mut err = Vec::with_capacity(cycles);
+    let mut jitter = Vec::with_capacity(cycles);
+    let mut prev_wake = None::<u64>;
+    run_periodic(period, &mut tel, |tick, _| {
+        err.push(tick.wake_ns - tick.release_ns.min(tick.wake_ns));
+        if let Some(p) = prev_wake {
+            jitter.push((tick.wake_ns - p).abs_diff(period));
+        }
+        prev_wake = Some(tick.wake_ns);
+        if err.len() >= cycles {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    });
+    let daji_misses = tel.status.deadline_misses;
+    drop(tel);
+    drop(t);
+    let _ = transport::remove_graph_files(&graph);
+    anyhow::ensure!(daji_runtime::signal::requested().is_none(), "interrupted");
+
+    // Baseline: work, then sleep one period (relative), as a naive loop does.
+    let mut b_err = Vec::with_capacity(cycles);
+    let mut b_jitter = Vec::with_capacity(cycles);
+    let mut sched = Schedule::new(period, monotonic_ns() + period);
+    std::thread::sleep(Duration::from_nanos(period));
+    let start = monotonic_ns();
+    let mut prev = start;
+    for k in 0..cycles {
+        let wake = monotonic_ns();
+        let ideal = start + k as u64 * period;
+        b_err.push(wake.saturating_sub(ideal));
+        if k > 0 {
+            b_jitter.push((wake - prev).abs_diff(period));
+        }
+        prev = wake;
+        sched.finish(ideal, monotonic_ns());
+        std::thread::sleep(Duration::from_nanos(period));
+        if daji_runtime::signal::requested().is_some() {
+            break;
+        }
+    }
+    if let Some(b) = burner.as_mut() {
+        // SAFETY: signalling our own child.
+        unsafe { libc::kill(b.id() as i32, libc::SIGTERM) };
+        let _ = b.wait();
+    }
+
+    println!(
+        "{:<34} {:>11} {:>11} {:>11} {:>14} {:>7}",
+        "loop", "err p50 µs", "err p99 µs", "err max µs", "jitter p99 µs", "misses"
+    );
+    let row = |label: &str, e: Vec<u64>, j: Vec<u64>, misses: u64| {
+        let (e, j) = (stats(e), stats(j));
+        println!(
+            "{label:<34} {:>11.1} {:>11.1} {:>11.1} {:>14.1} {:>7}",
+            us(e.p50),
+            us(e.p99),
+            us(e.max),
+            us(j.p99),
+            misses
+        );
+        e
+    };
+    let d = row("daji executor (TIMER_ABSTIME)", err, jitter, daji_misses);
+    row("relative sleep loop (baseline)", b_err, b_jitter, sched.deadline_misses);
+    println!("(err = wake-up − scheduled release on the absolute grid; the baseline drifts by its compute and wake-up latency every cycle)");
+    println!(
+        "goal: daji p99 ≤ 200 µs and 0 misses: {}",
+        if us(d.p99) <= 200.0 && daji_misses == 0 { "met" } else { "NOT met" }
+    );
+    Ok(())
+}
