@@ -10,6 +10,7 @@ use daji_runtime::node::NodeContext;
 use daji_runtime::supervisor::{exit, LaunchOptions, Supervisor};
 
 mod bench;
+mod echo;
 mod status;
 
 #[derive(Parser)]
@@ -38,6 +39,20 @@ enum Cmd {
         /// Refresh every second until Ctrl-C.
         #[arg(long)]
         watch: bool,
+    },
+    /// Print the messages of one of a running graph's topics (robot_state, joint_command,
+    /// intent_chunk, executed_intent, instruction, diagnostics).
+    Echo {
+        topic: String,
+        /// Graph name.
+        #[arg(long, default_value = "demo")]
+        graph: String,
+        /// Stop after this many messages (exit 1 if fewer arrive before --timeout).
+        #[arg(long)]
+        count: Option<u64>,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        timeout: Option<f64>,
     },
     /// List the node kinds this build knows.
     Nodes,
@@ -111,6 +126,7 @@ fn main() -> ExitCode {
             };
             status::run(&name, watch)
         }
+        Cmd::Echo { topic, graph, count, timeout } => echo::run(&graph, &topic, count, timeout),
         Cmd::Nodes => {
             for k in daji_nodes::KINDS {
                 println!("{:<16} {}", k.name, k.about);

@@ -37,3 +37,8 @@ pub fn requested() -> Option<i32> {
 pub fn request() {
     SIGNAL.store(libc::SIGTERM, Ordering::SeqCst);
 }
+
+/// Forgets a shutdown request (a node that deliberately finishes work before stopping).
+pub fn clear() {
+    SIGNAL.store(0, Ordering::SeqCst);
+}

@@ -33,6 +33,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher as IoxPublisher;
 use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::service::builder::publish_subscribe::{
@@ -199,6 +200,12 @@ impl Transport {
         &self.graph
     }
 
+    /// Whether some process of the graph has opened `topic` (its publish-subscribe service).
+    pub fn topic_exists(&self, topic: &str) -> Result<bool, TransportError> {
+        Svc::does_exist(&Self::service_name(topic)?, &self.config, MessagingPattern::PublishSubscribe)
+            .map_err(|e| iox_err("looking up", topic, e))
+    }
+
     fn service_name(topic: &str) -> Result<ServiceName, TransportError> {
         ServiceName::new(&format!("daji/{topic}"))
             .map_err(|_| TransportError::InvalidTopic(topic.to_string()))
@@ -358,6 +365,14 @@ impl<T: Message> Publisher<T> {
             };
             *m.header_mut() = daji_msgs::Header { stamp_ns, ..fresh };
         })
+    }
+
+    /// Connects subscribers that joined since the last send and hands them the history. Sending
+    /// does this too; a publisher that sends rarely (instructions) calls it periodically.
+    pub fn update_connections(&self) -> Result<(), TransportError> {
+        self.port
+            .update_connections()
+            .map_err(|e| iox_err("updating connections", &self.topic, e))
     }
 
     pub fn topic(&self) -> &str {

@@ -20,6 +20,14 @@ pub struct TalkerParams {
     /// Publication rate, Hz.
     pub rate_hz: f64,
     pub topic: String,
+    /// Fault injection, for testing supervision: seconds before reporting ready (a slow model
+    /// load), 0 = none.
+    pub fault_start_delay_s: f64,
+    /// Exit with code 1 this many seconds after start (before ready when it is shorter than
+    /// the start delay; 0 = at once). Negative = never.
+    pub fault_crash_after_s: f64,
+    /// Keep running this long after a stop request (a node that is slow to stop).
+    pub fault_stop_delay_s: f64,
 }
 
 impl Default for TalkerParams {
@@ -27,6 +35,9 @@ impl Default for TalkerParams {
         Self {
             rate_hz: 50.0,
             topic: topics::INTENT_CHUNK.into(),
+            fault_start_delay_s: 0.0,
+            fault_crash_after_s: -1.0,
+            fault_stop_delay_s: 0.0,
         }
     }
 }
@@ -81,11 +92,38 @@ pub fn pattern(index: u64, frame: usize, dim: usize) -> f32 {
 
 fn run_talker(mut ctx: NodeContext) -> anyhow::Result<()> {
     let p: TalkerParams = ctx.params()?;
+    let t0 = executor::monotonic_ns();
+    let crash_at = (p.fault_crash_after_s >= 0.0).then(|| t0 + (p.fault_crash_after_s * 1e9) as u64);
+    let crash = || -> anyhow::Result<()> {
+        anyhow::bail!("fault injection: crashing after {} s as configured", p.fault_crash_after_s)
+    };
     let publisher = ctx.transport.publisher::<IntentChunk>(&p.topic)?;
+    let ready_at = t0 + (p.fault_start_delay_s * 1e9) as u64;
+    while executor::monotonic_ns() < ready_at && signal::requested().is_none() {
+        if crash_at.is_some_and(|c| executor::monotonic_ns() >= c) {
+            return crash();
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    if crash_at.is_some_and(|c| executor::monotonic_ns() >= c) {
+        return crash();
+    }
     ctx.ready();
     let period_ns = (1e9 / p.rate_hz) as u64;
     let mut result = Ok(());
+    let mut crashed = false;
+    let mut stop_requested_at = None;
+    loop {
     run_periodic(period_ns, &mut ctx.telemetry, |tick, _| {
+        if crash_at.is_some_and(|c| tick.wake_ns >= c) {
+            crashed = true;
+            return ControlFlow::Break(());
+        }
+        if let Some(at) = stop_requested_at {
+            if tick.wake_ns >= at + (p.fault_stop_delay_s * 1e9) as u64 {
+                return ControlFlow::Break(());
+            }
+        }
         let sent = publisher.publish_with(|c| {
             c.chunk_index = tick.index;
             c.first_frame_ns = c.header.stamp_ns + period_ns;
@@ -103,6 +141,25 @@ fn run_talker(mut ctx: NodeContext) -> anyhow::Result<()> {
             }
         }
     });
+    if crashed {
+        return crash();
+    }
+    // A stop request ended run_periodic; a slow-stopping node keeps going (ignoring further
+    // signals) for fault_stop_delay_s.
+    let delay_ns = (p.fault_stop_delay_s * 1e9) as u64;
+    if signal::requested().is_some() && delay_ns > 0 && result.is_ok() {
+        let now = executor::monotonic_ns();
+        let at = *stop_requested_at.get_or_insert_with(|| {
+            log::info!("stop requested; stopping in {} s (fault_stop_delay_s)", p.fault_stop_delay_s);
+            now
+        });
+        if now < at + delay_ns {
+            signal::clear();
+            continue;
+        }
+    }
+    break;
+    }
     ctx.telemetry.set_health(NodeHealth::Stopping, "shutting down");
     ctx.telemetry.maybe_publish(true);
     Ok(result?)

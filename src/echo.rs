@@ -1,0 +1,141 @@
+//! `daji echo TOPIC`: prints the messages of one of the graph's iceoryx2 topics.
+
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use daji_msgs::{ExecutedIntent, Instruction, IntentChunk, JointCommand, Message, NodeStatus, RobotState};
+use daji_runtime::transport::{topics, Transport, TransportError};
+
+/// One line describing a message.
+trait Describe: Message {
+    fn describe(&self) -> String;
+}
+
+impl Describe for RobotState {
+    fn describe(&self) -> String {
+        format!(
+            "seq {} tick {} t {:.3} s q[0..3] {:?} imu quat {:?}",
+            self.header.seq,
+            self.tick,
+            self.robot_time_ns as f64 / 1e9,
+            &self.joints.q[..3],
+            self.imu.quat_wxyz
+        )
+    }
+}
+impl Describe for JointCommand {
+    fn describe(&self) -> String {
+        let m = &self.motors[0];
+        format!(
+            "seq {} mode {:?} state_tick {} motor0 q {} dq {} kp {} kd {} tau {}",
+            self.header.seq,
+            self.mode(),
+            self.state_tick,
+            m.q,
+            m.dq,
+            m.kp,
+            m.kd,
+            m.tau
+        )
+    }
+}
+impl Describe for IntentChunk {
+    fn describe(&self) -> String {
+        format!(
+            "seq {} chunk {} instruction {} first frame {} latents[0][0..4] {:?}",
+            self.header.seq,
+            self.chunk_index,
+            self.instruction_id,
+            self.first_frame_ns,
+            &self.latents[0][..4]
+        )
+    }
+}
+impl Describe for ExecutedIntent {
+    fn describe(&self) -> String {
+        format!(
+            "seq {} tick {} chunk {} frame {} source {} z[0..4] {:?}",
+            self.header.seq,
+            self.tick,
+            self.chunk_index,
+            self.frame,
+            self.source,
+            &self.latent[..4]
+        )
+    }
+}
+impl Describe for Instruction {
+    fn describe(&self) -> String {
+        format!("seq {} id {} {:?}", self.header.seq, self.id, self.text().unwrap_or("<invalid>"))
+    }
+}
+impl Describe for NodeStatus {
+    fn describe(&self) -> String {
+        format!(
+            "{} ({}) pid {} {} cycles {} misses {}",
+            self.name(),
+            self.kind(),
+            self.pid,
+            self.health().map_or("invalid", |h| h.as_str()),
+            self.cycles,
+            self.deadline_misses
+        )
+    }
+}
+
+fn echo<T: Describe>(t: &Transport, topic: &str, count: Option<u64>, timeout: Option<f64>) -> Result<u64, TransportError> {
+    let sub = t.subscriber::<T>(topic)?;
+    let start = Instant::now();
+    let mut n = 0;
+    while daji_runtime::signal::requested().is_none() {
+        if timeout.is_some_and(|s| start.elapsed() >= Duration::from_secs_f64(s)) || count.is_some_and(|c| n >= c) {
+            break;
+        }
+        sub.wait(Duration::from_millis(100));
+        while let Some(m) = sub.receive()? {
+            println!("{}", m.describe());
+            n += 1;
+            if count.is_some_and(|c| n >= c) {
+                break;
+            }
+        }
+    }
+    Ok(n)
+}
+
+pub fn run(graph: &str, topic: &str, count: Option<u64>, timeout: Option<f64>) -> ExitCode {
+    daji_runtime::signal::install();
+    let t = match Transport::new(graph, &format!("daji-echo-{}", std::process::id())) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("daji: error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let r = match topic {
+        topics::ROBOT_STATE => echo::<RobotState>(&t, topic, count, timeout),
+        topics::JOINT_COMMAND => echo::<JointCommand>(&t, topic, count, timeout),
+        topics::INTENT_CHUNK => echo::<IntentChunk>(&t, topic, count, timeout),
+        topics::EXECUTED_INTENT => echo::<ExecutedIntent>(&t, topic, count, timeout),
+        topics::INSTRUCTION => echo::<Instruction>(&t, topic, count, timeout),
+        topics::DIAGNOSTICS => echo::<NodeStatus>(&t, topic, count, timeout),
+        other => {
+            eprintln!(
+                "daji: error: unknown topic {other:?}; expected one of: {}",
+                [topics::ROBOT_STATE, topics::JOINT_COMMAND, topics::INTENT_CHUNK, topics::EXECUTED_INTENT, topics::INSTRUCTION, topics::DIAGNOSTICS].join(", ")
+            );
+            return ExitCode::from(2);
+        }
+    };
+    match r {
+        Ok(n) if count.is_some_and(|c| n < c) => {
+            eprintln!("daji: received {n} of {} messages", count.unwrap());
+            ExitCode::FAILURE
+        }
+        Ok(_) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("daji: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
