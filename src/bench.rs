@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use clap::Subcommand;
 use daji_msgs::{IntentChunk, Message};
-use daji_runtime::executor::{monotonic_ns, run_periodic, sleep_until, Schedule};
+use daji_runtime::executor::{monotonic_ns, run_periodic, sleep_until, PeriodicOptions, Schedule};
 use daji_runtime::telemetry::{percentile, Telemetry};
 use daji_runtime::transport::{self, event_loop, Transport};
 
@@ -67,7 +67,11 @@ pub fn run(cmd: BenchCmd) -> ExitCode {
             no_load,
             fifo,
         } => bench_executor(duration, rate_hz, no_load, fifo),
-        BenchCmd::TransportSub { mode, graph, samples } => transport_sub(&mode, &graph, samples),
+        BenchCmd::TransportSub {
+            mode,
+            graph,
+            samples,
+        } => transport_sub(&mode, &graph, samples),
         BenchCmd::Burn => burn(),
     };
     match r {
@@ -102,7 +106,10 @@ fn us(ns: u64) -> f64 {
 
 fn spawn_self(args: &[&str], fd3: Option<i32>) -> anyhow::Result<Child> {
     let mut cmd = Command::new(std::env::current_exe()?);
-    cmd.arg("bench").args(args).stdout(Stdio::piped()).stdin(Stdio::null());
+    cmd.arg("bench")
+        .args(args)
+        .stdout(Stdio::piped())
+        .stdin(Stdio::null());
     // SAFETY: async-signal-safe calls only.
     unsafe {
         cmd.pre_exec(move || {
@@ -120,7 +127,10 @@ fn spawn_self(args: &[&str], fd3: Option<i32>) -> anyhow::Result<Child> {
 
 /// Reads the child's first stdout line (its "ready" or result line).
 fn read_line(child: &mut Child) -> anyhow::Result<String> {
-    let out = child.stdout.as_mut().ok_or_else(|| anyhow::anyhow!("no stdout"))?;
+    let out = child
+        .stdout
+        .as_mut()
+        .ok_or_else(|| anyhow::anyhow!("no stdout"))?;
     let mut line = Vec::new();
     let mut byte = [0u8; 1];
     while out.read(&mut byte)? == 1 && byte[0] != b'\n' {
@@ -130,7 +140,10 @@ fn read_line(child: &mut Child) -> anyhow::Result<String> {
 }
 
 fn bench_transport(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
-    anyhow::ensure!(samples > 0 && rate_hz > 0.0 && rate_hz <= 100_000.0, "samples > 0 and 0 < rate_hz ≤ 100000");
+    anyhow::ensure!(
+        samples > 0 && rate_hz > 0.0 && rate_hz <= 100_000.0,
+        "samples > 0 and 0 < rate_hz ≤ 100000"
+    );
     let graph = format!("bench{}", std::process::id());
     let total = samples + WARMUP;
     let period = (1e9 / rate_hz) as u64;
@@ -142,8 +155,22 @@ fn bench_transport(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
     // iceoryx2: publisher here, subscriber (WaitSet on its listener) in a child process.
     let t = Transport::new(&graph, "bench-pub")?;
     let publisher = t.publisher::<IntentChunk>("bench_chunk")?;
-    let mut child = spawn_self(&["transport-sub", "--mode", "iceoryx2", "--graph", &graph, "--samples", &total.to_string()], None)?;
-    anyhow::ensure!(read_line(&mut child)? == "ready", "subscriber did not start");
+    let mut child = spawn_self(
+        &[
+            "transport-sub",
+            "--mode",
+            "iceoryx2",
+            "--graph",
+            &graph,
+            "--samples",
+            &total.to_string(),
+        ],
+        None,
+    )?;
+    anyhow::ensure!(
+        read_line(&mut child)? == "ready",
+        "subscriber did not start"
+    );
     daji_runtime::executor::set_min_timer_slack();
     let mut next = monotonic_ns() + 10_000_000;
     for i in 0..total {
@@ -164,18 +191,36 @@ fn bench_transport(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
     let mut fds = [0; 2];
     // SAFETY: valid array for two descriptors.
     anyhow::ensure!(
-        unsafe { libc::socketpair(libc::AF_UNIX, libc::SOCK_SEQPACKET | libc::SOCK_CLOEXEC, 0, fds.as_mut_ptr()) } == 0,
+        unsafe {
+            libc::socketpair(
+                libc::AF_UNIX,
+                libc::SOCK_SEQPACKET | libc::SOCK_CLOEXEC,
+                0,
+                fds.as_mut_ptr(),
+            )
+        } == 0,
         "socketpair: {}",
         std::io::Error::last_os_error()
     );
     // SAFETY: fresh descriptors from socketpair.
     let (ours, theirs) = unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) };
     let mut child = spawn_self(
-        &["transport-sub", "--mode", "uds", "--graph", &graph, "--samples", &total.to_string()],
+        &[
+            "transport-sub",
+            "--mode",
+            "uds",
+            "--graph",
+            &graph,
+            "--samples",
+            &total.to_string(),
+        ],
         Some(theirs.as_raw_fd()),
     )?;
     drop(theirs);
-    anyhow::ensure!(read_line(&mut child)? == "ready", "socket subscriber did not start");
+    anyhow::ensure!(
+        read_line(&mut child)? == "ready",
+        "socket subscriber did not start"
+    );
     let mut msg = IntentChunk::zeroed();
     let mut next = monotonic_ns() + 10_000_000;
     for i in 0..total {
@@ -189,14 +234,27 @@ fn bench_transport(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
         let bytes = unsafe { std::slice::from_raw_parts(&msg as *const _ as *const u8, size) };
         // SAFETY: valid buffer and descriptor.
         let n = unsafe { libc::send(ours.as_raw_fd(), bytes.as_ptr().cast(), size, 0) };
-        anyhow::ensure!(n == size as isize, "send: {}", std::io::Error::last_os_error());
+        anyhow::ensure!(
+            n == size as isize,
+            "send: {}",
+            std::io::Error::last_os_error()
+        );
     }
     let uds = read_line(&mut child)?;
     child.wait()?;
 
-    println!("{:<28} {:>9} {:>9} {:>9} {:>8} {:>6}", "path", "p50 µs", "p99 µs", "max µs", "samples", "lost");
-    for (label, line) in [("iceoryx2 + WaitSet (daji)", &iox), ("unix socket (baseline)", &uds)] {
-        let f: Vec<u64> = line.split_whitespace().filter_map(|x| x.parse().ok()).collect();
+    println!(
+        "{:<28} {:>9} {:>9} {:>9} {:>8} {:>6}",
+        "path", "p50 µs", "p99 µs", "max µs", "samples", "lost"
+    );
+    for (label, line) in [
+        ("iceoryx2 + WaitSet (daji)", &iox),
+        ("unix socket (baseline)", &uds),
+    ] {
+        let f: Vec<u64> = line
+            .split_whitespace()
+            .filter_map(|x| x.parse().ok())
+            .collect();
         anyhow::ensure!(f.len() == 5, "{label}: unexpected result line {line:?}");
         println!(
             "{label:<28} {:>9.1} {:>9.1} {:>9.1} {:>8} {:>6}",
@@ -207,8 +265,15 @@ fn bench_transport(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
             f[4]
         );
     }
-    let p50: f64 = iox.split_whitespace().nth(1).and_then(|x| x.parse::<u64>().ok()).map_or(f64::NAN, us);
-    println!("goal: iceoryx2 p50 ≤ 20 µs: {}", if p50 <= 20.0 { "met" } else { "NOT met" });
+    let p50: f64 = iox
+        .split_whitespace()
+        .nth(1)
+        .and_then(|x| x.parse::<u64>().ok())
+        .map_or(f64::NAN, us);
+    println!(
+        "goal: iceoryx2 p50 ≤ 20 µs: {}",
+        if p50 <= 20.0 { "met" } else { "NOT met" }
+    );
     Ok(())
 }
 
@@ -246,14 +311,30 @@ fn transport_sub(mode: &str, graph: &str, samples: usize) -> anyhow::Result<()> 
             let mut msg = IntentChunk::zeroed();
             // SAFETY: fd 3 was set up by the parent for us.
             let fd = unsafe { OwnedFd::from_raw_fd(3) };
-            let tv = libc::timeval { tv_sec: 3, tv_usec: 0 };
+            let tv = libc::timeval {
+                tv_sec: 3,
+                tv_usec: 0,
+            };
             // SAFETY: valid option buffer.
             unsafe {
-                libc::setsockopt(fd.as_raw_fd(), libc::SOL_SOCKET, libc::SO_RCVTIMEO, (&tv as *const libc::timeval).cast(), std::mem::size_of::<libc::timeval>() as u32)
+                libc::setsockopt(
+                    fd.as_raw_fd(),
+                    libc::SOL_SOCKET,
+                    libc::SO_RCVTIMEO,
+                    (&tv as *const libc::timeval).cast(),
+                    std::mem::size_of::<libc::timeval>() as u32,
+                )
             };
             while received < samples {
                 // SAFETY: msg is plain old data of `size` bytes.
-                let n = unsafe { libc::recv(fd.as_raw_fd(), (&mut msg as *mut IntentChunk).cast(), size, 0) };
+                let n = unsafe {
+                    libc::recv(
+                        fd.as_raw_fd(),
+                        (&mut msg as *mut IntentChunk).cast(),
+                        size,
+                        0,
+                    )
+                };
                 if n != size as isize {
                     break;
                 }
@@ -282,37 +363,24 @@ fn burn() -> anyhow::Result<()> {
     Ok(())
 }
 
-fn bench_executor(duration: f64, rate_hz: f64, no_load: bool, fifo: Option<u32>) -> anyhow::Result<()> {
-    anyhow::ensure!(duration > 0.0 && rate_hz > 0.0 && rate_hz <= 10_000.0, "duration > 0, 0 < rate_hz ≤ 10000");
-    let period = (1e9 / rate_hz) as u64;
-    let cycles = (duration * rate_hz) as usize;
-    let mut burner = if no_load { None } else { Some(spawn_self(&["burn"], None)?) };
-    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
-    println!(
-        "executor: {rate_hz} Hz task, {duration} s per loop, {} on a {cpus}-CPU machine{}",
-        if no_load { "no load" } else { "one core burned by another process" },
-        fifo.map_or(String::new(), |p| format!(", SCHED_FIFO {p} requested"))
-    );
-    if let Some(p) = fifo {
-        let a = daji_runtime::executor::apply_rt(&daji_runtime::config::RtConfig {
-            fifo_priority: Some(p),
-            lock_memory: true,
-            cpus: None,
-        });
-        if !a.warnings.is_empty() {
-            println!("  (real-time settings refused: {})", a.warnings.join("; "));
-        }
-    }
-
-    // daji's executor, with its real telemetry.
-    let graph = format!("bench{}", std::process::id());
-    let t = Transport::new(&graph, "bench-exec")?;
+/// Runs daji's executor for `cycles` periods; (wake error, interval jitter, misses, spin share).
+fn measure_executor(
+    graph: &str,
+    period: u64,
+    cycles: usize,
+    spin_max_ns: u64,
+) -> anyhow::Result<(Vec<u64>, Vec<u64>, u64, f64)> {
+    let t = Transport::new(graph, "bench-exec")?;
     let mut tel = Telemetry::new(&t, "bench-exec", "bench")?;
     let mut err = Vec::with_capacity(cycles);
     let mut jitter = Vec::with_capacity(cycles);
     let mut prev_wake = None::<u64>;
-    run_periodic(period, &mut tel, |tick, _| {
-        err.push(tick.wake_ns - tick.release_ns.min(tick.wake_ns));
+    let opts = PeriodicOptions {
+        period_ns: period,
+        spin_max_ns,
+    };
+    let report = run_periodic(opts, &mut tel, |tick, _| {
+        err.push(tick.wake_ns.saturating_sub(tick.release_ns));
         if let Some(p) = prev_wake {
             jitter.push((tick.wake_ns - p).abs_diff(period));
         }
@@ -323,18 +391,61 @@ fn bench_executor(duration: f64, rate_hz: f64, no_load: bool, fifo: Option<u32>)
             ControlFlow::Continue(())
         }
     });
-    let daji_misses = tel.status.deadline_misses;
-    drop(tel);
-    drop(t);
-    let _ = transport::remove_graph_files(&graph);
     anyhow::ensure!(daji_runtime::signal::requested().is_none(), "interrupted");
+    let spin_share = report.spin_ns as f64 / (report.cycles.max(1) * period) as f64;
+    Ok((err, jitter, tel.status.deadline_misses, spin_share))
+}
+
+fn bench_executor(
+    duration: f64,
+    rate_hz: f64,
+    no_load: bool,
+    fifo: Option<u32>,
+) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        duration > 0.0 && rate_hz > 0.0 && rate_hz <= 10_000.0,
+        "duration > 0, 0 < rate_hz ≤ 10000"
+    );
+    let period = (1e9 / rate_hz) as u64;
+    let cycles = (duration * rate_hz) as usize;
+    let mut burner = if no_load {
+        None
+    } else {
+        Some(spawn_self(&["burn"], None)?)
+    };
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let spin_default = daji_runtime::config::RtConfig::default().spin_max_us as u64 * 1000;
+    println!(
+        "executor: {rate_hz} Hz task, {duration} s per loop, {} on a {cpus}-CPU machine{}",
+        if no_load {
+            "no load"
+        } else {
+            "one core burned by another process"
+        },
+        fifo.map_or(String::new(), |p| format!(", SCHED_FIFO {p} requested"))
+    );
+    if let Some(p) = fifo {
+        let a = daji_runtime::executor::apply_rt(&daji_runtime::config::RtConfig {
+            fifo_priority: Some(p),
+            lock_memory: true,
+            ..Default::default()
+        });
+        if !a.warnings.is_empty() {
+            println!("  (real-time settings refused: {})", a.warnings.join("; "));
+        }
+    }
+    let graph = format!("bench{}", std::process::id());
+    let spun = measure_executor(&graph, period, cycles, spin_default);
+    let slept = spun.and_then(|s| measure_executor(&graph, period, cycles, 0).map(|p| (s, p)));
+    let _ = transport::remove_graph_files(&graph);
+    let (spun, slept) = slept?;
 
     // Baseline: work, then sleep one period (relative), as a naive loop does.
     let mut b_err = Vec::with_capacity(cycles);
     let mut b_jitter = Vec::with_capacity(cycles);
-    let mut sched = Schedule::new(period, monotonic_ns() + period);
-    std::thread::sleep(Duration::from_nanos(period));
-    let start = monotonic_ns();
+    let mut sched = Schedule::new(period, 0);
+    let start = monotonic_ns() + period;
+    sleep_until(start);
     let mut prev = start;
     for k in 0..cycles {
         let wake = monotonic_ns();
@@ -357,27 +468,55 @@ fn bench_executor(duration: f64, rate_hz: f64, no_load: bool, fifo: Option<u32>)
     }
 
     println!(
-        "{:<34} {:>11} {:>11} {:>11} {:>14} {:>7}",
-        "loop", "err p50 µs", "err p99 µs", "err max µs", "jitter p99 µs", "misses"
+        "{:<40} {:>10} {:>10} {:>10} {:>13} {:>7} {:>9}",
+        "loop", "err p50 µs", "err p99 µs", "err max µs", "jitter p99 µs", "misses", "spin CPU"
     );
-    let row = |label: &str, e: Vec<u64>, j: Vec<u64>, misses: u64| {
+    let row = |label: &str, e: Vec<u64>, j: Vec<u64>, misses: u64, spin: f64| {
         let (e, j) = (stats(e), stats(j));
         println!(
-            "{label:<34} {:>11.1} {:>11.1} {:>11.1} {:>14.1} {:>7}",
+            "{label:<40} {:>10.1} {:>10.1} {:>10.1} {:>13.1} {:>7} {:>8.1}%",
             us(e.p50),
             us(e.p99),
             us(e.max),
             us(j.p99),
-            misses
+            misses,
+            spin * 100.0
         );
         e
     };
-    let d = row("daji executor (TIMER_ABSTIME)", err, jitter, daji_misses);
-    row("relative sleep loop (baseline)", b_err, b_jitter, sched.deadline_misses);
-    println!("(err = wake-up − scheduled release on the absolute grid; the baseline drifts by its compute and wake-up latency every cycle)");
+    let d = row(
+        &format!(
+            "daji executor (abs. sleep + ≤{} µs spin)",
+            spin_default / 1000
+        ),
+        spun.0,
+        spun.1,
+        spun.2,
+        spun.3,
+    );
+    row(
+        "daji executor, sleep only (spin_max_us=0)",
+        slept.0,
+        slept.1,
+        slept.2,
+        slept.3,
+    );
+    row(
+        "relative sleep loop (baseline)",
+        b_err,
+        b_jitter,
+        sched.deadline_misses,
+        0.0,
+    );
+    println!("(err = wake-up − scheduled release on the absolute grid; misses = releases passed before the cycle ended;");
+    println!(" the baseline drifts by its compute and wake-up latency every cycle)");
     println!(
         "goal: daji p99 ≤ 200 µs and 0 misses: {}",
-        if us(d.p99) <= 200.0 && daji_misses == 0 { "met" } else { "NOT met" }
+        if us(d.p99) <= 200.0 && spun.2 == 0 {
+            "met"
+        } else {
+            "NOT met"
+        }
     );
     Ok(())
 }

@@ -3,7 +3,9 @@
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use daji_msgs::{ExecutedIntent, Instruction, IntentChunk, JointCommand, Message, NodeStatus, RobotState};
+use daji_msgs::{
+    ExecutedIntent, Instruction, IntentChunk, JointCommand, Message, NodeStatus, RobotState,
+};
 use daji_runtime::transport::{topics, Transport, TransportError};
 
 /// One line describing a message.
@@ -66,7 +68,12 @@ impl Describe for ExecutedIntent {
 }
 impl Describe for Instruction {
     fn describe(&self) -> String {
-        format!("seq {} id {} {:?}", self.header.seq, self.id, self.text().unwrap_or("<invalid>"))
+        format!(
+            "seq {} id {} {:?}",
+            self.header.seq,
+            self.id,
+            self.text().unwrap_or("<invalid>")
+        )
     }
 }
 impl Describe for NodeStatus {
@@ -83,12 +90,19 @@ impl Describe for NodeStatus {
     }
 }
 
-fn echo<T: Describe>(t: &Transport, topic: &str, count: Option<u64>, timeout: Option<f64>) -> Result<u64, TransportError> {
+fn echo<T: Describe>(
+    t: &Transport,
+    topic: &str,
+    count: Option<u64>,
+    timeout: Option<f64>,
+) -> Result<u64, TransportError> {
     let sub = t.subscriber::<T>(topic)?;
     let start = Instant::now();
     let mut n = 0;
     while daji_runtime::signal::requested().is_none() {
-        if timeout.is_some_and(|s| start.elapsed() >= Duration::from_secs_f64(s)) || count.is_some_and(|c| n >= c) {
+        if timeout.is_some_and(|s| start.elapsed() >= Duration::from_secs_f64(s))
+            || count.is_some_and(|c| n >= c)
+        {
             break;
         }
         sub.wait(Duration::from_millis(100));
@@ -122,7 +136,15 @@ pub fn run(graph: &str, topic: &str, count: Option<u64>, timeout: Option<f64>) -
         other => {
             eprintln!(
                 "daji: error: unknown topic {other:?}; expected one of: {}",
-                [topics::ROBOT_STATE, topics::JOINT_COMMAND, topics::INTENT_CHUNK, topics::EXECUTED_INTENT, topics::INSTRUCTION, topics::DIAGNOSTICS].join(", ")
+                [
+                    topics::ROBOT_STATE,
+                    topics::JOINT_COMMAND,
+                    topics::INTENT_CHUNK,
+                    topics::EXECUTED_INTENT,
+                    topics::INSTRUCTION,
+                    topics::DIAGNOSTICS
+                ]
+                .join(", ")
             );
             return ExitCode::from(2);
         }

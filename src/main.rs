@@ -14,7 +14,11 @@ mod echo;
 mod status;
 
 #[derive(Parser)]
-#[command(name = "daji", version, about = "Language-conditioned humanoid control runtime")]
+#[command(
+    name = "daji",
+    version,
+    about = "Language-conditioned humanoid control runtime"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Cmd,
@@ -83,7 +87,9 @@ fn main() -> ExitCode {
         Cmd::Launch { graph, duration } => {
             let duration = match duration {
                 Some(d) if !(d.is_finite() && d > 0.0) => {
-                    eprintln!("daji: error: --duration: expected a positive number of seconds, found {d}");
+                    eprintln!(
+                        "daji: error: --duration: expected a positive number of seconds, found {d}"
+                    );
                     return ExitCode::from(exit::CONFIG as u8);
                 }
                 d => d.map(Duration::from_secs_f64),
@@ -109,8 +115,17 @@ fn main() -> ExitCode {
         }
         Cmd::Check { graph } => match load_graph(&graph) {
             Ok(g) => {
-                let order: Vec<&str> = g.start_order.iter().map(|&i| g.config.nodes[i].name.as_str()).collect();
-                println!("{}: graph '{}' is valid; start order: {}", graph.display(), g.name(), order.join(" → "));
+                let order: Vec<&str> = g
+                    .start_order
+                    .iter()
+                    .map(|&i| g.config.nodes[i].name.as_str())
+                    .collect();
+                println!(
+                    "{}: graph '{}' is valid; start order: {}",
+                    graph.display(),
+                    g.name(),
+                    order.join(" → ")
+                );
                 ExitCode::SUCCESS
             }
             Err(c) => c,
@@ -126,7 +141,12 @@ fn main() -> ExitCode {
             };
             status::run(&name, watch)
         }
-        Cmd::Echo { topic, graph, count, timeout } => echo::run(&graph, &topic, count, timeout),
+        Cmd::Echo {
+            topic,
+            graph,
+            count,
+            timeout,
+        } => echo::run(&graph, &topic, count, timeout),
         Cmd::Nodes => {
             for k in daji_nodes::KINDS {
                 println!("{:<16} {}", k.name, k.about);

@@ -15,20 +15,42 @@ fn print_table(graph: &str, nodes: &BTreeMap<String, (NodeStatus, Instant)>) {
     println!("graph {graph}: {} node(s) reporting", nodes.len());
     println!(
         "{:<16} {:<14} {:>7} {:<8} {:>9} {:>9} {:>13} {:>13} {:>13} {:>6} {:>4}",
-        "NODE", "KIND", "PID", "HEALTH", "RATE Hz", "CYCLES", "PERIOD-ERR µs", "COMPUTE µs", "(p99 / max)", "MISSES", "RT"
+        "NODE",
+        "KIND",
+        "PID",
+        "HEALTH",
+        "RATE Hz",
+        "CYCLES",
+        "PERIOD-ERR µs",
+        "COMPUTE µs",
+        "(p99 / max)",
+        "MISSES",
+        "RT"
     );
     for (name, (s, seen)) in nodes {
         let stale = seen.elapsed() > Duration::from_secs(3);
-        let rate = if s.period_ns > 0 { format!("{:.1}", 1e9 / s.period_ns as f64) } else { "event".into() };
+        let rate = if s.period_ns > 0 {
+            format!("{:.1}", 1e9 / s.period_ns as f64)
+        } else {
+            "event".into()
+        };
         println!(
             "{:<16} {:<14} {:>7} {:<8} {:>9} {:>9} {:>13} {:>13} {:>13} {:>6} {:>4}",
             name,
             s.kind(),
             s.pid,
-            if stale { "stale" } else { s.health().map_or("invalid", |h| h.as_str()) },
+            if stale {
+                "stale"
+            } else {
+                s.health().map_or("invalid", |h| h.as_str())
+            },
             rate,
             s.cycles,
-            format!("{} / {}", us(s.period_error.p50_ns), us(s.period_error.p99_ns)),
+            format!(
+                "{} / {}",
+                us(s.period_error.p50_ns),
+                us(s.period_error.p99_ns)
+            ),
             format!("{} / {}", us(s.compute.p50_ns), us(s.compute.p99_ns)),
             format!("{} / {}", us(s.compute.p99_ns), us(s.compute.max_ns)),
             s.deadline_misses,

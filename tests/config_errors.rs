@@ -24,17 +24,32 @@ fn launch_fails(tag: &str, text: Option<&str>) -> String {
     let graph = unique_graph(tag);
     let path = match text {
         Some(t) => write_graph(&graph, &t.replace("GRAPH", &graph)),
-        None => std::env::temp_dir().join("daji-tests").join(format!("{graph}-missing.toml")),
+        None => std::env::temp_dir()
+            .join("daji-tests")
+            .join(format!("{graph}-missing.toml")),
     };
     let out = daji().arg("launch").arg(&path).output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
     assert_eq!(out.status.code(), Some(2), "stderr: {stderr}");
-    assert_eq!(stderr.lines().count(), 1, "exactly one error line, got:\n{stderr}");
-    assert!(stdout.is_empty() && !stderr.contains("starting"), "nothing may start: {stdout}{stderr}");
-    assert!(shm_files(&graph).is_empty(), "no shared memory may be created");
+    assert_eq!(
+        stderr.lines().count(),
+        1,
+        "exactly one error line, got:\n{stderr}"
+    );
+    assert!(
+        stdout.is_empty() && !stderr.contains("starting"),
+        "nothing may start: {stdout}{stderr}"
+    );
+    assert!(
+        shm_files(&graph).is_empty(),
+        "no shared memory may be created"
+    );
     let line = stderr.trim_end().to_string();
-    assert!(line.starts_with(&format!("daji: error: {}", path.display())), "names the file: {line}");
+    assert!(
+        line.starts_with(&format!("daji: error: {}", path.display())),
+        "names the file: {line}"
+    );
     line
 }
 
@@ -43,7 +58,11 @@ fn good_graph_passes_check() {
     let graph = unique_graph("ok");
     let path = write_graph(&graph, &GOOD.replace("GRAPH", &graph));
     let out = daji().arg("check").arg(&path).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(String::from_utf8_lossy(&out.stdout).contains("start order: talker → listener"));
 }
 
@@ -56,50 +75,103 @@ fn missing_file() {
 
 #[test]
 fn unknown_key() {
-    let e = launch_fails("unk", Some(&GOOD.replace("depends_on = [\"talker\"]", "depends_on = [\"talker\"]\nrespwan = \"always\"")));
-    assert!(e.contains(":12:1: key `node[1].respwan`"), "line and key: {e}");
-    assert!(e.contains("unknown field `respwan`, expected one of"), "{e}");
+    let e = launch_fails(
+        "unk",
+        Some(&GOOD.replace(
+            "depends_on = [\"talker\"]",
+            "depends_on = [\"talker\"]\nrespwan = \"always\"",
+        )),
+    );
+    assert!(
+        e.contains(":12:1: key `node[1].respwan`"),
+        "line and key: {e}"
+    );
+    assert!(
+        e.contains("unknown field `respwan`, expected one of"),
+        "{e}"
+    );
 }
 
 #[test]
 fn unknown_param_of_a_node_kind() {
     let e = launch_fails("unkp", Some(&GOOD.replace("rate_hz = 50.0", "rate = 50.0")));
     assert!(e.contains("key `node[0].params.rate`"), "{e}");
-    assert!(e.contains("unknown field `rate`, expected one of `rate_hz`"), "{e}");
+    assert!(
+        e.contains("unknown field `rate`, expected one of `rate_hz`"),
+        "{e}"
+    );
 }
 
 #[test]
 fn wrong_type() {
-    let e = launch_fails("type", Some(&GOOD.replace("rate_hz = 50.0", "rate_hz = \"fast\"")));
+    let e = launch_fails(
+        "type",
+        Some(&GOOD.replace("rate_hz = 50.0", "rate_hz = \"fast\"")),
+    );
     assert!(e.contains("key `node[0].params.rate_hz`"), "{e}");
-    assert!(e.contains("invalid type: string \"fast\", expected f64"), "{e}");
-    let e = launch_fails("type2", Some(&GOOD.replace("kind = \"demo-listener\"", "kind = \"demo-listener\"\nrespawn = 3")));
+    assert!(
+        e.contains("invalid type: string \"fast\", expected f64"),
+        "{e}"
+    );
+    let e = launch_fails(
+        "type2",
+        Some(&GOOD.replace(
+            "kind = \"demo-listener\"",
+            "kind = \"demo-listener\"\nrespawn = 3",
+        )),
+    );
     assert!(e.contains("key `node[1].respawn`"), "{e}");
 }
 
 #[test]
 fn out_of_range_value() {
-    let e = launch_fails("range", Some(&GOOD.replace("rate_hz = 50.0", "rate_hz = -5.0")));
-    assert!(e.contains("key `node[0].params.rate_hz`: expected a rate in (0, 10000] Hz, found -5"), "{e}");
+    let e = launch_fails(
+        "range",
+        Some(&GOOD.replace("rate_hz = 50.0", "rate_hz = -5.0")),
+    );
+    assert!(
+        e.contains("key `node[0].params.rate_hz`: expected a rate in (0, 10000] Hz, found -5"),
+        "{e}"
+    );
 }
 
 #[test]
 fn dependency_cycle() {
-    let e = launch_fails("cyc", Some(&GOOD.replace("kind = \"demo-talker\"", "kind = \"demo-talker\"\ndepends_on = [\"listener\"]")));
-    assert!(e.contains("dependency cycle: talker → listener → talker"), "{e}");
+    let e = launch_fails(
+        "cyc",
+        Some(&GOOD.replace(
+            "kind = \"demo-talker\"",
+            "kind = \"demo-talker\"\ndepends_on = [\"listener\"]",
+        )),
+    );
+    assert!(
+        e.contains("dependency cycle: talker → listener → talker"),
+        "{e}"
+    );
 }
 
 #[test]
 fn missing_dependency_and_unknown_kind() {
-    let e = launch_fails("dep", Some(&GOOD.replace("depends_on = [\"talker\"]", "depends_on = [\"talkr\"]")));
+    let e = launch_fails(
+        "dep",
+        Some(&GOOD.replace("depends_on = [\"talker\"]", "depends_on = [\"talkr\"]")),
+    );
     assert!(e.contains("key `node[1].depends_on[0]`: node \"listener\" depends on \"talkr\", which is not a node"), "{e}");
     let e = launch_fails("kind", Some(&GOOD.replace("demo-listener", "demo-lisener")));
-    assert!(e.contains("key `node[1].kind`: unknown node kind \"demo-lisener\"; expected one of: demo-talker"), "{e}");
+    assert!(
+        e.contains(
+            "key `node[1].kind`: unknown node kind \"demo-lisener\"; expected one of: demo-talker"
+        ),
+        "{e}"
+    );
 }
 
 #[test]
 fn invalid_toml_syntax() {
-    let e = launch_fails("syn", Some(&GOOD.replace("name = \"talker\"", "name = \"talker")));
+    let e = launch_fails(
+        "syn",
+        Some(&GOOD.replace("name = \"talker\"", "name = \"talker")),
+    );
     assert!(e.contains(":5:"), "has a line number: {e}");
 }
 
@@ -107,6 +179,11 @@ fn invalid_toml_syntax() {
 fn bad_duration_flag() {
     let graph = unique_graph("durf");
     let path = write_graph(&graph, &GOOD.replace("GRAPH", &graph));
-    let out = daji().arg("launch").arg(&path).args(["--duration", "-1"]).output().unwrap();
+    let out = daji()
+        .arg("launch")
+        .arg(&path)
+        .args(["--duration", "-1"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2));
 }

@@ -63,11 +63,21 @@ unsafe impl Message for NextVersionChunk {
 
 fn echo_stderr(graph: &str) -> (Option<i32>, String) {
     let out = daji()
-        .args(["echo", topics::INTENT_CHUNK, "--graph", graph, "--timeout", "1"])
+        .args([
+            "echo",
+            topics::INTENT_CHUNK,
+            "--graph",
+            graph,
+            "--timeout",
+            "1",
+        ])
         .stdout(Stdio::null())
         .output()
         .unwrap();
-    (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
 }
 
 #[test]
@@ -77,21 +87,44 @@ fn subscriber_refuses_a_publisher_of_a_changed_layout() {
     let _p = t.publisher::<ChangedChunk>(topics::INTENT_CHUNK).unwrap();
     let (code, err) = echo_stderr(&graph);
     assert_eq!(code, Some(1), "{err}");
-    assert!(err.contains("topic 'intent_chunk': message layouts differ, refusing to connect"), "{err}");
-    assert!(err.contains(&format!("'daji/IntentChunk/v1' ({} bytes", std::mem::size_of::<IntentChunk>())), "{err}");
-    assert!(err.contains(&format!("daji/IntentChunk/v1 ({} bytes", std::mem::size_of::<ChangedChunk>())), "names the peer's layout: {err}");
+    assert!(
+        err.contains("topic 'intent_chunk': message layouts differ, refusing to connect"),
+        "{err}"
+    );
+    assert!(
+        err.contains(&format!(
+            "'daji/IntentChunk/v1' ({} bytes",
+            std::mem::size_of::<IntentChunk>()
+        )),
+        "{err}"
+    );
+    assert!(
+        err.contains(&format!(
+            "daji/IntentChunk/v1 ({} bytes",
+            std::mem::size_of::<ChangedChunk>()
+        )),
+        "names the peer's layout: {err}"
+    );
 }
 
 #[test]
 fn subscriber_refuses_a_publisher_of_another_version() {
     let graph = unique_graph("ver");
     let t = Transport::new(&graph, "other-build").unwrap();
-    let _p = t.publisher::<NextVersionChunk>(topics::INTENT_CHUNK).unwrap();
-    assert_eq!(std::mem::size_of::<NextVersionChunk>(), std::mem::size_of::<IntentChunk>());
+    let _p = t
+        .publisher::<NextVersionChunk>(topics::INTENT_CHUNK)
+        .unwrap();
+    assert_eq!(
+        std::mem::size_of::<NextVersionChunk>(),
+        std::mem::size_of::<IntentChunk>()
+    );
     let (code, err) = echo_stderr(&graph);
     assert_eq!(code, Some(1), "{err}");
     assert!(err.contains("message layouts differ"), "{err}");
-    assert!(err.contains("the graph already has 'daji/IntentChunk/v2"), "{err}");
+    assert!(
+        err.contains("the graph already has 'daji/IntentChunk/v2"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -99,7 +132,16 @@ fn publisher_refuses_a_subscriber_of_another_layout() {
     let graph = unique_graph("rev");
     // The real daji process creates the topic with this build's layout...
     let echo = daji()
-        .args(["echo", topics::INTENT_CHUNK, "--graph", &graph, "--count", "1", "--timeout", "20"])
+        .args([
+            "echo",
+            topics::INTENT_CHUNK,
+            "--graph",
+            &graph,
+            "--count",
+            "1",
+            "--timeout",
+            "20",
+        ])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -107,7 +149,10 @@ fn publisher_refuses_a_subscriber_of_another_layout() {
     let t = Transport::new(&graph, "other-build").unwrap();
     let deadline = Instant::now() + Duration::from_secs(10);
     while !t.topic_exists(topics::INTENT_CHUNK).unwrap() {
-        assert!(Instant::now() < deadline, "daji echo never opened the topic");
+        assert!(
+            Instant::now() < deadline,
+            "daji echo never opened the topic"
+        );
         std::thread::sleep(Duration::from_millis(10));
     }
     // ...then the other build cannot publish on it.
@@ -117,12 +162,19 @@ fn publisher_refuses_a_subscriber_of_another_layout() {
         Ok(_) => panic!("a publisher of another layout connected"),
     };
     let msg = err.to_string();
-    assert!(msg.contains("'daji/IntentChunk/v2'") && msg.contains("daji/IntentChunk/v1 ("), "{msg}");
+    assert!(
+        msg.contains("'daji/IntentChunk/v2'") && msg.contains("daji/IntentChunk/v1 ("),
+        "{msg}"
+    );
     // A compatible publisher connects and is received.
     let p = t.publisher::<IntentChunk>(topics::INTENT_CHUNK).unwrap();
     p.publish_with(|c| c.chunk_index = 5).unwrap();
     let out = echo.wait_with_output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(String::from_utf8_lossy(&out.stdout).contains("chunk 5"));
 }
 
@@ -155,9 +207,20 @@ unsafe impl Message for MislabelledChunk {
 fn a_message_with_a_foreign_format_tag_is_refused_on_receive() {
     let graph = unique_graph("fmt");
     let t = Transport::new(&graph, "foreign-writer").unwrap();
-    let p = t.publisher::<MislabelledChunk>(topics::INTENT_CHUNK).unwrap();
+    let p = t
+        .publisher::<MislabelledChunk>(topics::INTENT_CHUNK)
+        .unwrap();
     let mut echo = daji()
-        .args(["echo", topics::INTENT_CHUNK, "--graph", &graph, "--count", "1", "--timeout", "5"])
+        .args([
+            "echo",
+            topics::INTENT_CHUNK,
+            "--graph",
+            &graph,
+            "--count",
+            "1",
+            "--timeout",
+            "5",
+        ])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -169,6 +232,9 @@ fn a_message_with_a_foreign_format_tag_is_refused_on_receive() {
     let out = echo.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
-    assert!(err.contains("topic 'intent_chunk': received a message of another layout"), "{err}");
+    assert!(
+        err.contains("topic 'intent_chunk': received a message of another layout"),
+        "{err}"
+    );
     assert!(err.contains("got message kind 4 version 1"), "{err}");
 }

@@ -60,7 +60,14 @@ pub struct JointCommand {
     pub mode: u32,
     pub motors: [MotorCommand; NUM_JOINTS],
 }
-impl_message!(JointCommand, "daji/JointCommand/v1", kind = 2, version = 1, queue = 4, history = 0);
+impl_message!(
+    JointCommand,
+    "daji/JointCommand/v1",
+    kind = 2,
+    version = 1,
+    queue = 4,
+    history = 0
+);
 
 impl JointCommand {
     /// The mode, or `None` for a value no build defines (treated as e-stop by receivers).
@@ -73,7 +80,9 @@ impl JointCommand {
     pub fn is_valid(&self) -> bool {
         self.mode().is_some()
             && self.motors.iter().all(|m| {
-                [m.q, m.dq, m.kp, m.kd, m.tau].iter().all(|v| v.is_finite()) && m.kp >= 0.0 && m.kd >= 0.0
+                [m.q, m.dq, m.kp, m.kd, m.tau].iter().all(|v| v.is_finite())
+                    && m.kp >= 0.0
+                    && m.kd >= 0.0
             })
     }
 
@@ -118,9 +127,18 @@ mod tests {
     #[test]
     fn joint_state_mapping_carries_targets() {
         let mut c = JointCommand::zeroed();
-        c.motors[12] = MotorCommand { q: 0.25, dq: 0.5, kp: 100.0, kd: 2.0, tau: 1.5 };
+        c.motors[12] = MotorCommand {
+            q: 0.25,
+            dq: 0.5,
+            kp: 100.0,
+            kd: 2.0,
+            tau: 1.5,
+        };
         let js = c.to_joint_state();
         assert_eq!(js.name[12], "waist_yaw_joint");
-        assert_eq!((js.position[12], js.velocity[12], js.effort[12]), (0.25, 0.5, 1.5));
+        assert_eq!(
+            (js.position[12], js.velocity[12], js.effort[12]),
+            (0.25, 0.5, 1.5)
+        );
     }
 }

@@ -18,7 +18,14 @@ pub struct Instruction {
     pub reserved: u32,
     pub text: [u8; MAX_INSTRUCTION_BYTES],
 }
-impl_message!(Instruction, "daji/Instruction/v1", kind = 5, version = 1, queue = 16, history = 1);
+impl_message!(
+    Instruction,
+    "daji/Instruction/v1",
+    kind = 5,
+    version = 1,
+    queue = 16,
+    history = 1
+);
 
 /// Why a text cannot be an instruction.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -83,12 +90,20 @@ impl Instruction {
     /// ROS 2 mapping: `std_msgs/String` on `/daji/instruction`.
     pub fn to_ros(&self) -> StringMsg {
         StringMsg {
-            data: self.text().map(str::to_owned).unwrap_or_else(|_| read_fixed_str(&self.text)),
+            data: self
+                .text()
+                .map(str::to_owned)
+                .unwrap_or_else(|_| read_fixed_str(&self.text)),
         }
     }
 
     /// Inverse of [`Self::to_ros`]; the id and stamp are assigned by the receiver.
-    pub fn from_ros(m: &StringMsg, id: u64, seq: u64, stamp_ns: u64) -> Result<Self, InstructionError> {
+    pub fn from_ros(
+        m: &StringMsg,
+        id: u64,
+        seq: u64,
+        stamp_ns: u64,
+    ) -> Result<Self, InstructionError> {
         Self::new(id, &m.data, seq, stamp_ns)
     }
 }
@@ -108,7 +123,10 @@ mod tests {
 
     #[test]
     fn bad_text_is_refused_with_reason() {
-        assert_eq!(Instruction::new(0, "   ", 0, 0).unwrap_err(), InstructionError::Empty);
+        assert_eq!(
+            Instruction::new(0, "   ", 0, 0).unwrap_err(),
+            InstructionError::Empty
+        );
         let long = "a".repeat(MAX_INSTRUCTION_BYTES + 1);
         assert_eq!(
             Instruction::new(0, &long, 0, 0).unwrap_err(),

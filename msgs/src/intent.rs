@@ -23,7 +23,14 @@ pub struct IntentChunk {
     pub instruction_id: u64,
     pub latents: [[f32; LATENT_DIM]; CHUNK_LEN],
 }
-impl_message!(IntentChunk, "daji/IntentChunk/v1", kind = 3, version = 1, queue = 8, history = 1);
+impl_message!(
+    IntentChunk,
+    "daji/IntentChunk/v1",
+    kind = 3,
+    version = 1,
+    queue = 8,
+    history = 1
+);
 
 impl IntentChunk {
     pub fn is_finite(&self) -> bool {
@@ -100,7 +107,14 @@ pub struct ExecutedIntent {
     pub source: u32,
     pub latent: [f32; LATENT_DIM],
 }
-impl_message!(ExecutedIntent, "daji/ExecutedIntent/v1", kind = 4, version = 1, queue = 64, history = 0);
+impl_message!(
+    ExecutedIntent,
+    "daji/ExecutedIntent/v1",
+    kind = 4,
+    version = 1,
+    queue = 64,
+    history = 0
+);
 
 impl ExecutedIntent {
     /// ROS 2 mapping: `daji_msgs/ExecutedIntent` (see [`ExecutedIntentMsg`]).
@@ -178,7 +192,10 @@ mod tests {
         assert!(e.0.contains("version 2"), "{e}");
         let mut m = IntentChunk::zeroed().to_ros();
         m.latents.pop();
-        assert!(IntentChunk::from_ros(&m).unwrap_err().0.contains("959 values"));
+        assert!(IntentChunk::from_ros(&m)
+            .unwrap_err()
+            .0
+            .contains("959 values"));
     }
 
     #[test]

@@ -18,15 +18,15 @@
 //! ```
 
 pub mod command;
-pub mod intent;
 pub mod instruction;
+pub mod intent;
 pub mod ros;
 pub mod state;
 pub mod status;
 
 pub use command::{CommandMode, JointCommand, MotorCommand};
-pub use intent::{ExecutedIntent, IntentChunk, CHUNK_LEN, LATENT_DIM};
 pub use instruction::{Instruction, InstructionError, MAX_INSTRUCTION_BYTES};
+pub use intent::{ExecutedIntent, IntentChunk, CHUNK_LEN, LATENT_DIM};
 pub use state::{ImuState, JointStateArrays, Privileged, RobotState, StateSource};
 pub use status::{Histogram, NodeHealth, NodeStatus, HIST_BUCKETS};
 
@@ -243,12 +243,30 @@ mod tests {
     #[test]
     fn type_names_match_zero_copy_send() {
         unsafe {
-            assert_eq!(<RobotState as ZeroCopySend>::type_name(), RobotState::TYPE_NAME);
-            assert_eq!(<JointCommand as ZeroCopySend>::type_name(), JointCommand::TYPE_NAME);
-            assert_eq!(<IntentChunk as ZeroCopySend>::type_name(), IntentChunk::TYPE_NAME);
-            assert_eq!(<ExecutedIntent as ZeroCopySend>::type_name(), ExecutedIntent::TYPE_NAME);
-            assert_eq!(<Instruction as ZeroCopySend>::type_name(), Instruction::TYPE_NAME);
-            assert_eq!(<NodeStatus as ZeroCopySend>::type_name(), NodeStatus::TYPE_NAME);
+            assert_eq!(
+                <RobotState as ZeroCopySend>::type_name(),
+                RobotState::TYPE_NAME
+            );
+            assert_eq!(
+                <JointCommand as ZeroCopySend>::type_name(),
+                JointCommand::TYPE_NAME
+            );
+            assert_eq!(
+                <IntentChunk as ZeroCopySend>::type_name(),
+                IntentChunk::TYPE_NAME
+            );
+            assert_eq!(
+                <ExecutedIntent as ZeroCopySend>::type_name(),
+                ExecutedIntent::TYPE_NAME
+            );
+            assert_eq!(
+                <Instruction as ZeroCopySend>::type_name(),
+                Instruction::TYPE_NAME
+            );
+            assert_eq!(
+                <NodeStatus as ZeroCopySend>::type_name(),
+                NodeStatus::TYPE_NAME
+            );
         }
     }
 
@@ -262,7 +280,11 @@ mod tests {
         h2.format = format(1, 99);
         assert!(h2.check::<RobotState>().is_err());
         h2.format = 0;
-        assert!(h2.check::<RobotState>().unwrap_err().to_string().contains("no daji header"));
+        assert!(h2
+            .check::<RobotState>()
+            .unwrap_err()
+            .to_string()
+            .contains("no daji header"));
     }
 
     #[test]

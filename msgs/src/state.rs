@@ -72,7 +72,14 @@ pub struct RobotState {
     pub imu: ImuState,
     pub privileged: Privileged,
 }
-impl_message!(RobotState, "daji/RobotState/v1", kind = 1, version = 1, queue = 4, history = 1);
+impl_message!(
+    RobotState,
+    "daji/RobotState/v1",
+    kind = 1,
+    version = 1,
+    queue = 4,
+    history = 1
+);
 
 impl RobotState {
     pub fn source(&self) -> Option<StateSource> {
@@ -155,7 +162,13 @@ mod tests {
         assert!((js.position[7] - 0.7).abs() < 1e-6);
         assert_eq!(js.velocity[5], -5.0);
         assert_eq!(js.effort[10], 20.0);
-        assert_eq!(js.header.stamp, Time { sec: 1, nanosec: 500_000_001 });
+        assert_eq!(
+            js.header.stamp,
+            Time {
+                sec: 1,
+                nanosec: 500_000_001
+            }
+        );
     }
 
     #[test]

@@ -110,7 +110,14 @@ pub struct NodeStatus {
     /// Free text: the last warning or error.
     pub message: [u8; 128],
 }
-impl_message!(NodeStatus, "daji/NodeStatus/v1", kind = 6, version = 1, queue = 64, history = 0);
+impl_message!(
+    NodeStatus,
+    "daji/NodeStatus/v1",
+    kind = 6,
+    version = 1,
+    queue = 64,
+    history = 0
+);
 
 impl NodeStatus {
     pub fn new(name: &str, kind: &str, pid: u32) -> Self {
@@ -144,7 +151,10 @@ impl NodeStatus {
             Some(NodeHealth::Warn) | Some(NodeHealth::Starting) | Some(NodeHealth::Stopping) => 1,
             Some(NodeHealth::Error) | None => 2,
         };
-        let kv = |k: &str, v: String| KeyValue { key: k.into(), value: v };
+        let kv = |k: &str, v: String| KeyValue {
+            key: k.into(),
+            value: v,
+        };
         let us = |ns: u64| format!("{:.1}", ns as f64 / 1000.0);
         DiagnosticStatus {
             level,
@@ -153,7 +163,10 @@ impl NodeStatus {
             hardware_id: self.kind(),
             values: vec![
                 kv("pid", self.pid.to_string()),
-                kv("health", self.health().map_or("invalid", |h| h.as_str()).into()),
+                kv(
+                    "health",
+                    self.health().map_or("invalid", |h| h.as_str()).into(),
+                ),
                 kv("period_us", us(self.period_ns)),
                 kv("cycles", self.cycles.to_string()),
                 kv("deadline_misses", self.deadline_misses.to_string()),
@@ -195,6 +208,9 @@ mod tests {
         assert_eq!(d.level, 1);
         assert_eq!(d.name, "daji/act");
         assert_eq!(d.message, "late state");
-        assert!(d.values.iter().any(|kv| kv.key == "deadline_misses" && kv.value == "3"));
+        assert!(d
+            .values
+            .iter()
+            .any(|kv| kv.key == "deadline_misses" && kv.value == "3"));
     }
 }

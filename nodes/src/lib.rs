@@ -51,6 +51,10 @@ pub fn check_node(file: &Path, index: usize, node: &NodeConfig) -> Result<(), Co
 }
 
 /// Checks `params` against a parameter struct.
-pub fn check_params<T: serde::de::DeserializeOwned>(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigError> {
+pub fn check_params<T: serde::de::DeserializeOwned>(
+    file: &Path,
+    index: usize,
+    params: &toml::Table,
+) -> Result<(), ConfigError> {
     daji_runtime::config::parse_params::<T>(file, index, params).map(|_| ())
 }

@@ -17,7 +17,7 @@
 //! respawn_delay_s = 0.2         # first delay, doubled per consecutive restart up to respawn_delay_max_s
 //! respawn_max_retries = 5
 //! startup_timeout_s = 30.0
-//! rt = { fifo_priority = 80, lock_memory = true, cpus = [1] }
+//! rt = { fifo_priority = 80, lock_memory = true, cpus = [1], spin_max_us = 1000 }
 //! params = { rate_hz = 50.0 }   # checked against the node kind's own parameters
 //! ```
 //!
@@ -80,16 +80,28 @@ pub enum RespawnPolicy {
 
 /// Optional real-time settings of a node's process; each falls back with a warning when the
 /// system does not permit it.
-#[derive(Debug, Clone, Default, PartialEq, Eq, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct RtConfig {
     /// SCHED_FIFO priority 1..=99.
     pub fifo_priority: Option<u32>,
     /// mlockall(MCL_CURRENT | MCL_FUTURE).
-    #[serde(default)]
     pub lock_memory: bool,
     /// CPUs the process may run on.
     pub cpus: Option<Vec<usize>>,
+    /// Longest spin before a periodic release, µs (see the executor); 0 = sleep only.
+    pub spin_max_us: u32,
+}
+
+impl Default for RtConfig {
+    fn default() -> Self {
+        Self {
+            fifo_priority: None,
+            lock_memory: false,
+            cpus: None,
+            spin_max_us: 1000,
+        }
+    }
 }
 
 fn default_true() -> bool {
@@ -171,7 +183,11 @@ fn line_col(text: &str, offset: usize) -> (usize, usize) {
 
 /// Deserializes `text` into `T`, turning errors into a one-line [`ConfigError`] that carries
 /// the key path (`prefix` + serde path) and, when toml knows it, the line.
-pub fn parse_toml<T: DeserializeOwned>(file: &Path, text: &str, prefix: &str) -> Result<T, ConfigError> {
+pub fn parse_toml<T: DeserializeOwned>(
+    file: &Path,
+    text: &str,
+    prefix: &str,
+) -> Result<T, ConfigError> {
     let de = toml::Deserializer::new(text);
     serde_path_to_error::deserialize(de).map_err(|e| {
         let path = e.path().to_string();
@@ -191,7 +207,11 @@ pub fn parse_toml<T: DeserializeOwned>(file: &Path, text: &str, prefix: &str) ->
 }
 
 /// Deserializes a node's `params` table into the node kind's parameter struct.
-pub fn parse_params<T: DeserializeOwned>(file: &Path, index: usize, params: &toml::Table) -> Result<T, ConfigError> {
+pub fn parse_params<T: DeserializeOwned>(
+    file: &Path,
+    index: usize,
+    params: &toml::Table,
+) -> Result<T, ConfigError> {
     let text = toml::to_string(params).map_err(|e| ConfigError {
         file: file.to_path_buf(),
         key: format!("node[{index}].params"),
@@ -238,34 +258,57 @@ impl Graph {
         if crate::transport::graph_config(&config.graph.name).is_err() {
             return Err(err(
                 "graph.name".into(),
-                format!("expected 1-32 characters of A-Z, a-z, 0-9, '_' or '-', found {:?}", config.graph.name),
+                format!(
+                    "expected 1-32 characters of A-Z, a-z, 0-9, '_' or '-', found {:?}",
+                    config.graph.name
+                ),
             ));
         }
         for (k, v) in [
-            ("supervisor.sigint_timeout_s", config.supervisor.sigint_timeout_s),
-            ("supervisor.sigterm_timeout_s", config.supervisor.sigterm_timeout_s),
+            (
+                "supervisor.sigint_timeout_s",
+                config.supervisor.sigint_timeout_s,
+            ),
+            (
+                "supervisor.sigterm_timeout_s",
+                config.supervisor.sigterm_timeout_s,
+            ),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(err(k.into(), format!("expected a non-negative number of seconds, found {v}")));
+                return Err(err(
+                    k.into(),
+                    format!("expected a non-negative number of seconds, found {v}"),
+                ));
             }
         }
         if config.nodes.is_empty() {
-            return Err(err("node".into(), "expected at least one [[node]] table".into()));
+            return Err(err(
+                "node".into(),
+                "expected at least one [[node]] table".into(),
+            ));
         }
         let mut index: HashMap<&str, usize> = HashMap::new();
         for (i, n) in config.nodes.iter().enumerate() {
             let key = |k: &str| format!("node[{i}].{k}");
             let ok_name = !n.name.is_empty()
                 && n.name.len() <= 48
-                && n.name.chars().all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c));
+                && n.name
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c));
             if !ok_name {
                 return Err(err(
                     key("name"),
-                    format!("expected 1-48 characters of A-Z, a-z, 0-9, '_', '-' or '.', found {:?}", n.name),
+                    format!(
+                        "expected 1-48 characters of A-Z, a-z, 0-9, '_', '-' or '.', found {:?}",
+                        n.name
+                    ),
                 ));
             }
             if let Some(j) = index.insert(&n.name, i) {
-                return Err(err(key("name"), format!("node name {:?} is already used by node[{j}]", n.name)));
+                return Err(err(
+                    key("name"),
+                    format!("node name {:?} is already used by node[{j}]", n.name),
+                ));
             }
             for (k, v, min) in [
                 ("respawn_delay_s", n.respawn_delay_s, 0.0),
@@ -273,17 +316,32 @@ impl Graph {
                 ("startup_timeout_s", n.startup_timeout_s, 0.001),
             ] {
                 if !(v.is_finite() && v >= min) {
-                    return Err(err(key(k), format!("expected a number of seconds ≥ {min}, found {v}")));
+                    return Err(err(
+                        key(k),
+                        format!("expected a number of seconds ≥ {min}, found {v}"),
+                    ));
                 }
             }
             if let Some(p) = n.rt.fifo_priority {
                 if !(1..=99).contains(&p) {
-                    return Err(err(key("rt.fifo_priority"), format!("expected 1..=99, found {p}")));
+                    return Err(err(
+                        key("rt.fifo_priority"),
+                        format!("expected 1..=99, found {p}"),
+                    ));
                 }
+            }
+            if n.rt.spin_max_us > 100_000 {
+                return Err(err(
+                    key("rt.spin_max_us"),
+                    format!("expected at most 100000 µs, found {}", n.rt.spin_max_us),
+                ));
             }
             if let Some(cpus) = &n.rt.cpus {
                 if cpus.is_empty() || cpus.iter().any(|&c| c >= 1024) {
-                    return Err(err(key("rt.cpus"), format!("expected a non-empty list of CPU indices < 1024, found {cpus:?}")));
+                    return Err(err(
+                        key("rt.cpus"),
+                        format!("expected a non-empty list of CPU indices < 1024, found {cpus:?}"),
+                    ));
                 }
             }
             check_node(file, i, n)?;
@@ -293,11 +351,17 @@ impl Graph {
                 if !index.contains_key(dep.as_str()) {
                     return Err(err(
                         format!("node[{i}].depends_on[{d}]"),
-                        format!("node {:?} depends on {dep:?}, which is not a node of this graph", n.name),
+                        format!(
+                            "node {:?} depends on {dep:?}, which is not a node of this graph",
+                            n.name
+                        ),
                     ));
                 }
                 if dep == &n.name {
-                    return Err(err(format!("node[{i}].depends_on[{d}]"), format!("node {:?} depends on itself", n.name)));
+                    return Err(err(
+                        format!("node[{i}].depends_on[{d}]"),
+                        format!("node {:?} depends on itself", n.name),
+                    ));
                 }
             }
         }
@@ -320,12 +384,19 @@ impl Graph {
     }
 
     pub fn node(&self, name: &str) -> Option<(usize, &NodeConfig)> {
-        self.config.nodes.iter().enumerate().find(|(_, n)| n.name == name)
+        self.config
+            .nodes
+            .iter()
+            .enumerate()
+            .find(|(_, n)| n.name == name)
     }
 }
 
 /// Kahn's algorithm, stable in declaration order; on a cycle returns its node names (closed).
-fn topo_order(nodes: &[NodeConfig], index: &HashMap<&str, usize>) -> Result<Vec<usize>, Vec<String>> {
+fn topo_order(
+    nodes: &[NodeConfig],
+    index: &HashMap<&str, usize>,
+) -> Result<Vec<usize>, Vec<String>> {
     let n = nodes.len();
     let mut indegree: Vec<usize> = nodes.iter().map(|x| x.depends_on.len()).collect();
     let mut done = vec![false; n];
@@ -343,7 +414,8 @@ fn topo_order(nodes: &[NodeConfig], index: &HashMap<&str, usize>) -> Result<Vec<
                     .find(|&j| !done[j])
                     .unwrap();
                 if let Some(pos) = path.iter().position(|&p| p == dep) {
-                    let mut cycle: Vec<String> = path[pos..].iter().map(|&i| nodes[i].name.clone()).collect();
+                    let mut cycle: Vec<String> =
+                        path[pos..].iter().map(|&i| nodes[i].name.clone()).collect();
                     cycle.push(nodes[dep].name.clone());
                     return Err(cycle);
                 }
@@ -354,7 +426,11 @@ fn topo_order(nodes: &[NodeConfig], index: &HashMap<&str, usize>) -> Result<Vec<
         order.push(next);
         for (i, x) in nodes.iter().enumerate() {
             if !done[i] {
-                indegree[i] -= x.depends_on.iter().filter(|d| index[d.as_str()] == next).count();
+                indegree[i] -= x
+                    .depends_on
+                    .iter()
+                    .filter(|d| index[d.as_str()] == next)
+                    .count();
             }
         }
     }
@@ -395,7 +471,11 @@ kind = "k"
 
     #[test]
     fn unknown_key_names_key_and_line() {
-        let e = load(&OK.replace("kind = \"k\"\ndepends_on", "kind = \"k\"\nrespwn = \"always\"\ndepends_on")).unwrap_err();
+        let e = load(&OK.replace(
+            "kind = \"k\"\ndepends_on",
+            "kind = \"k\"\nrespwn = \"always\"\ndepends_on",
+        ))
+        .unwrap_err();
         let s = e.to_string();
         assert!(s.contains("unknown field `respwn`"), "{s}");
         assert!(s.contains("node[0]"), "{s}");
@@ -404,17 +484,23 @@ kind = "k"
 
     #[test]
     fn wrong_type_and_bad_enum_are_named() {
-        let e = load(&OK.replace("name = \"a\"", "name = \"a\"\nstartup_timeout_s = \"long\"")).unwrap_err();
+        let e = load(&OK.replace("name = \"a\"", "name = \"a\"\nstartup_timeout_s = \"long\""))
+            .unwrap_err();
         assert_eq!(e.key, "node[1].startup_timeout_s");
         assert!(e.message.contains("expected"), "{e}");
-        let e = load(&OK.replace("name = \"a\"", "name = \"a\"\nrespawn = \"sometimes\"")).unwrap_err();
+        let e =
+            load(&OK.replace("name = \"a\"", "name = \"a\"\nrespawn = \"sometimes\"")).unwrap_err();
         assert_eq!(e.key, "node[1].respawn");
         assert!(e.message.contains("never"), "{e}");
     }
 
     #[test]
     fn cycles_and_missing_dependencies_are_refused() {
-        let e = load(&OK.replace("name = \"a\"\nkind = \"k\"", "name = \"a\"\nkind = \"k\"\ndepends_on = [\"b\"]")).unwrap_err();
+        let e = load(&OK.replace(
+            "name = \"a\"\nkind = \"k\"",
+            "name = \"a\"\nkind = \"k\"\ndepends_on = [\"b\"]",
+        ))
+        .unwrap_err();
         assert!(e.message.contains("dependency cycle: b → a → b"), "{e}");
         let e = load(&OK.replace("[\"a\"]", "[\"zz\"]")).unwrap_err();
         assert_eq!(e.key, "node[0].depends_on[0]");
@@ -425,7 +511,11 @@ kind = "k"
     #[test]
     fn missing_file_is_one_clear_error() {
         let e = Graph::load(Path::new("/nonexistent/graph.toml"), &|_, _, _| Ok(())).unwrap_err();
-        assert!(e.to_string().starts_with("/nonexistent/graph.toml: cannot read the graph file"), "{e}");
+        assert!(
+            e.to_string()
+                .starts_with("/nonexistent/graph.toml: cannot read the graph file"),
+            "{e}"
+        );
     }
 
     #[test]

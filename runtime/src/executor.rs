@@ -4,6 +4,11 @@
 //! never drifts with the time spent computing. A cycle that finishes after the next release
 //! counts as a deadline miss; releases that already passed are skipped (counted), never run in a
 //! burst: a late control command is a wrong command.
+//!
+//! Timed sleeps on virtual machines and non-RT kernels wake 50-500 µs late. So the executor
+//! sleeps until a margin before the release and spins (`spin_loop`) for the rest. The margin
+//! tracks the recently observed wake-up lateness (a decaying maximum) and is capped by
+//! `rt.spin_max_us` (0 = never spin), so the CPU cost stays a few percent of one core at 50 Hz.
 
 use std::ops::ControlFlow;
 
@@ -13,7 +18,10 @@ use crate::telemetry::Telemetry;
 
 /// CLOCK_MONOTONIC now, ns.
 pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: valid pointer to a timespec.
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
@@ -28,7 +36,12 @@ pub fn sleep_until(deadline_ns: u64) -> bool {
     loop {
         // SAFETY: valid timespec; remaining time is not needed with TIMER_ABSTIME.
         let r = unsafe {
-            libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut())
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                std::ptr::null_mut(),
+            )
         };
         match r {
             0 => return true,
@@ -62,7 +75,9 @@ pub struct RtApplied {
 impl RtApplied {
     /// `NodeStatus::rt_flags` bits.
     pub fn flags(&self) -> u32 {
-        (self.fifo_priority.is_some() as u32) | (self.memory_locked as u32) << 1 | (self.affinity.is_some() as u32) << 2
+        (self.fifo_priority.is_some() as u32)
+            | (self.memory_locked as u32) << 1
+            | (self.affinity.is_some() as u32) << 2
     }
 }
 
@@ -81,7 +96,8 @@ pub fn apply_rt(cfg: &RtConfig) -> RtApplied {
             if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0 {
                 out.affinity = Some(cpus.clone());
             } else {
-                out.warnings.push(format!("CPU affinity {cpus:?} not applied: {}", os_err()));
+                out.warnings
+                    .push(format!("CPU affinity {cpus:?} not applied: {}", os_err()));
             }
         }
     }
@@ -90,16 +106,22 @@ pub fn apply_rt(cfg: &RtConfig) -> RtApplied {
         if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {
             out.memory_locked = true;
         } else {
-            out.warnings.push(format!("mlockall not applied: {}", os_err()));
+            out.warnings
+                .push(format!("mlockall not applied: {}", os_err()));
         }
     }
     if let Some(prio) = cfg.fifo_priority {
-        let param = libc::sched_param { sched_priority: prio as i32 };
+        let param = libc::sched_param {
+            sched_priority: prio as i32,
+        };
         // SAFETY: valid sched_param pointer.
         if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
             out.fifo_priority = Some(prio);
         } else {
-            out.warnings.push(format!("SCHED_FIFO priority {prio} not applied: {}", os_err()));
+            out.warnings.push(format!(
+                "SCHED_FIFO priority {prio} not applied: {}",
+                os_err()
+            ));
         }
     }
     for w in &out.warnings {
@@ -157,22 +179,96 @@ impl Schedule {
     }
 }
 
-/// Runs `task` every `period_ns` until it breaks or shutdown is requested, recording period
+/// The sleep-then-spin margin: a decaying maximum of how late timed sleeps wake up.
+#[derive(Debug, Clone)]
+pub struct SpinMargin {
+    est_ns: f64,
+    max_ns: u64,
+}
+
+impl SpinMargin {
+    /// Headroom above the estimate.
+    const PAD_NS: u64 = 30_000;
+    /// Per-cycle decay of the estimate: an outlier is forgotten in a few hundred cycles.
+    const DECAY: f64 = 0.995;
+
+    pub fn new(max_ns: u64) -> Self {
+        Self {
+            est_ns: 0.0,
+            max_ns,
+        }
+    }
+
+    /// How long before a release to wake up.
+    pub fn margin_ns(&self) -> u64 {
+        if self.max_ns == 0 {
+            0
+        } else {
+            (self.est_ns as u64 + Self::PAD_NS).min(self.max_ns)
+        }
+    }
+
+    /// Records how late a timed sleep woke.
+    pub fn observe(&mut self, late_ns: u64) {
+        self.est_ns = (self.est_ns * Self::DECAY).max(late_ns as f64);
+    }
+}
+
+/// Options of [`run_periodic`].
+#[derive(Debug, Clone, Copy)]
+pub struct PeriodicOptions {
+    pub period_ns: u64,
+    /// Longest spin before a release, ns (0 = pure sleep).
+    pub spin_max_ns: u64,
+}
+
+impl PeriodicOptions {
+    /// A task at `rate_hz` with the node's `rt.spin_max_us`.
+    pub fn new(rate_hz: f64, rt: &RtConfig) -> Self {
+        Self {
+            period_ns: (1e9 / rate_hz) as u64,
+            spin_max_ns: rt.spin_max_us as u64 * 1000,
+        }
+    }
+}
+
+/// Per-run counters of [`run_periodic`] beyond the telemetry.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PeriodicReport {
+    pub cycles: u64,
+    /// Total time spent spinning before releases, ns.
+    pub spin_ns: u64,
+}
+
+/// Runs `task` every period until it breaks or shutdown is requested, recording period
 /// error, compute time and misses in `telemetry` (published at 1 Hz after a cycle's work).
 pub fn run_periodic(
-    period_ns: u64,
+    opts: PeriodicOptions,
     telemetry: &mut Telemetry,
     mut task: impl FnMut(&Tick, &mut Telemetry) -> ControlFlow<()>,
-) {
+) -> PeriodicReport {
+    let period_ns = opts.period_ns;
     telemetry.status.period_ns = period_ns;
     set_min_timer_slack();
+    let mut spin = SpinMargin::new(opts.spin_max_ns);
+    let mut report = PeriodicReport::default();
     let mut sched = Schedule::new(period_ns, monotonic_ns() + period_ns);
     while signal::requested().is_none() {
         let release_ns = sched.next_release_ns;
-        if !sleep_until(release_ns) {
+        let coarse_ns = release_ns.saturating_sub(spin.margin_ns());
+        if !sleep_until(coarse_ns) {
             break;
         }
-        let wake_ns = monotonic_ns();
+        let mut wake_ns = monotonic_ns();
+        spin.observe(wake_ns.saturating_sub(coarse_ns));
+        if wake_ns < release_ns {
+            let spin_start = wake_ns;
+            while wake_ns < release_ns {
+                std::hint::spin_loop();
+                wake_ns = monotonic_ns();
+            }
+            report.spin_ns += wake_ns - spin_start;
+        }
         let tick = Tick {
             index: sched.index,
             release_ns,
@@ -181,7 +277,10 @@ pub fn run_periodic(
         let flow = task(&tick, telemetry);
         let end_ns = monotonic_ns();
         sched.finish(release_ns, end_ns);
-        telemetry.period_error.record(wake_ns.saturating_sub(release_ns));
+        report.cycles += 1;
+        telemetry
+            .period_error
+            .record(wake_ns.saturating_sub(release_ns));
         telemetry.record_compute(end_ns - wake_ns);
         telemetry.status.deadline_misses = sched.deadline_misses;
         telemetry.status.skipped_periods = sched.skipped_periods;
@@ -190,6 +289,7 @@ pub fn run_periodic(
             break;
         }
     }
+    report
 }
 
 #[cfg(test)]
@@ -218,6 +318,21 @@ mod tests {
     }
 
     #[test]
+    fn spin_margin_follows_lateness_and_is_capped() {
+        let mut m = SpinMargin::new(1_000_000);
+        assert_eq!(m.margin_ns(), 30_000);
+        m.observe(200_000);
+        assert_eq!(m.margin_ns(), 230_000);
+        m.observe(50_000_000);
+        assert_eq!(m.margin_ns(), 1_000_000, "capped at spin_max");
+        for _ in 0..5000 {
+            m.observe(0);
+        }
+        assert_eq!(m.margin_ns(), 30_000, "an old outlier decays away");
+        assert_eq!(SpinMargin::new(0).margin_ns(), 0, "spinning disabled");
+    }
+
+    #[test]
     fn sleep_until_reaches_the_deadline() {
         let t0 = monotonic_ns();
         assert!(sleep_until(t0 + 2_000_000));
@@ -228,9 +343,8 @@ mod tests {
     fn refused_rt_settings_fall_back_with_warnings() {
         // A CPU index far beyond any machine cannot be applied: a warning, no panic.
         let applied = apply_rt(&RtConfig {
-            fifo_priority: None,
-            lock_memory: false,
             cpus: Some(vec![1000]),
+            ..RtConfig::default()
         });
         assert!(applied.affinity.is_none());
         assert_eq!(applied.warnings.len(), 1);

@@ -49,10 +49,13 @@ impl NodeContext {
     ) -> Result<Self, NodeError> {
         crate::signal::install();
         let graph = Graph::load(graph_file, check_node)?;
-        let (index, config) = graph.node(name).map(|(i, c)| (i, c.clone())).ok_or_else(|| NodeError::NoSuchNode {
-            file: graph_file.display().to_string(),
-            name: name.to_string(),
-        })?;
+        let (index, config) = graph
+            .node(name)
+            .map(|(i, c)| (i, c.clone()))
+            .ok_or_else(|| NodeError::NoSuchNode {
+                file: graph_file.display().to_string(),
+                name: name.to_string(),
+            })?;
         let rt = apply_rt(&config.rt);
         let transport = Transport::new(graph.name(), name)?;
         let mut telemetry = Telemetry::new(&transport, name, &config.kind)?;
@@ -82,7 +85,11 @@ impl NodeContext {
 
     /// Tells the supervisor this node is up, and publishes a first status.
     pub fn ready(&mut self) {
-        let health = if self.rt.warnings.is_empty() { NodeHealth::Ok } else { NodeHealth::Warn };
+        let health = if self.rt.warnings.is_empty() {
+            NodeHealth::Ok
+        } else {
+            NodeHealth::Warn
+        };
         self.telemetry.status.health = health as u32;
         self.telemetry.maybe_publish(true);
         notify_ready();
@@ -92,7 +99,10 @@ impl NodeContext {
 
 /// Writes the readiness line to `$DAJI_READY_FD`, once.
 pub fn notify_ready() {
-    let Some(fd) = std::env::var(READY_FD_ENV).ok().and_then(|v| v.parse::<i32>().ok()) else {
+    let Some(fd) = std::env::var(READY_FD_ENV)
+        .ok()
+        .and_then(|v| v.parse::<i32>().ok())
+    else {
         return;
     };
     std::env::remove_var(READY_FD_ENV);

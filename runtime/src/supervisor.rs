@@ -110,7 +110,11 @@ fn pipe() -> std::io::Result<(OwnedFd, OwnedFd)> {
     Ok(unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) })
 }
 
-fn spawn(graph: &Graph, exe: &PathBuf, node: &NodeConfig) -> std::io::Result<(Child, std::fs::File)> {
+fn spawn(
+    graph: &Graph,
+    exe: &PathBuf,
+    node: &NodeConfig,
+) -> std::io::Result<(Child, std::fs::File)> {
     let (read_end, write_end) = pipe()?;
     let w = write_end.as_raw_fd();
     let mut cmd = Command::new(exe);
@@ -198,7 +202,9 @@ impl Supervisor {
         signal::install();
         match transport::cleanup_stale(self.graph.name()) {
             Ok(0) => {}
-            Ok(n) => self.say(&format!("removed stale iceoryx2 resources of {n} dead node(s)")),
+            Ok(n) => self.say(&format!(
+                "removed stale iceoryx2 resources of {n} dead node(s)"
+            )),
             Err(e) => self.say(&format!("warning: stale resource cleanup failed: {e}")),
         }
         let t0 = Instant::now();
@@ -225,11 +231,18 @@ impl Supervisor {
                         respawn_at: None,
                         gave_up: false,
                     });
-                    self.await_ready(self.nodes.len() - 1, Duration::from_secs_f64(node.startup_timeout_s))
+                    self.await_ready(
+                        self.nodes.len() - 1,
+                        Duration::from_secs_f64(node.startup_timeout_s),
+                    )
                 }
             };
             match outcome {
-                Ok(()) => self.say(&format!("{} is ready ({:.2} s)", node.name, started.elapsed().as_secs_f64())),
+                Ok(()) => self.say(&format!(
+                    "{} is ready ({:.2} s)",
+                    node.name,
+                    started.elapsed().as_secs_f64()
+                )),
                 Err(why) if signal::requested().is_some() => {
                     return Err(LaunchFailure {
                         code: exit::OK,
@@ -242,7 +255,10 @@ impl Supervisor {
                         reason: format!("required node {} {why}", node.name),
                     })
                 }
-                Err(why) => self.say(&format!("optional node {} {why}; continuing without it", node.name)),
+                Err(why) => self.say(&format!(
+                    "optional node {} {why}; continuing without it",
+                    node.name
+                )),
             }
         }
         Ok(())
@@ -272,7 +288,10 @@ impl Supervisor {
                 None => {}
             }
             if Instant::now() >= deadline {
-                return Err(format!("did not report ready within {:.1} s (startup_timeout_s)", timeout.as_secs_f64()));
+                return Err(format!(
+                    "did not report ready within {:.1} s (startup_timeout_s)",
+                    timeout.as_secs_f64()
+                ));
             }
         }
     }
@@ -280,7 +299,10 @@ impl Supervisor {
     fn supervise(&mut self, t0: Instant) -> Result<(), LaunchFailure> {
         loop {
             if let Some(sig) = signal::requested() {
-                self.say(&format!("{} received, stopping the graph", signal_name(sig)));
+                self.say(&format!(
+                    "{} received, stopping the graph",
+                    signal_name(sig)
+                ));
                 return Ok(());
             }
             if self.opts.duration.is_some_and(|d| t0.elapsed() >= d) {
@@ -334,7 +356,12 @@ impl Supervisor {
         let node = self.cfg(m).clone();
         let ran = now - self.nodes[m].started_at;
         let failed = !status.success();
-        self.say(&format!("{} {} after {:.1} s", node.name, describe(status), ran.as_secs_f64()));
+        self.say(&format!(
+            "{} {} after {:.1} s",
+            node.name,
+            describe(status),
+            ran.as_secs_f64()
+        ));
         let wants = match node.respawn {
             RespawnPolicy::Never => false,
             RespawnPolicy::OnFailure => failed,
@@ -345,7 +372,8 @@ impl Supervisor {
             mm.consecutive_failures = 0;
         }
         if wants && mm.restarts < node.respawn_max_retries {
-            let delay = (node.respawn_delay_s * 2f64.powi(mm.consecutive_failures.min(16) as i32)).min(node.respawn_delay_max_s);
+            let delay = (node.respawn_delay_s * 2f64.powi(mm.consecutive_failures.min(16) as i32))
+                .min(node.respawn_delay_max_s);
             mm.consecutive_failures += 1;
             mm.respawn_at = Some(now + Duration::from_secs_f64(delay));
             let attempt = mm.restarts + 1;
@@ -358,9 +386,18 @@ impl Supervisor {
         mm.gave_up = wants;
         if node.required && (failed || wants) {
             let why = if wants {
-                format!("required node {} {} and reached respawn_max_retries ({})", node.name, describe(status), node.respawn_max_retries)
+                format!(
+                    "required node {} {} and reached respawn_max_retries ({})",
+                    node.name,
+                    describe(status),
+                    node.respawn_max_retries
+                )
             } else {
-                format!("required node {} {} (respawn = never)", node.name, describe(status))
+                format!(
+                    "required node {} {} (respawn = never)",
+                    node.name,
+                    describe(status)
+                )
             };
             return Err(LaunchFailure {
                 code: exit::NODE_FAILED,
@@ -378,13 +415,19 @@ impl Supervisor {
             (libc::SIGTERM, sc.sigterm_timeout_s),
             (libc::SIGKILL, 5.0),
         ] {
-            let alive: Vec<usize> = (0..self.nodes.len()).filter(|&m| self.nodes[m].child.is_some()).collect();
+            let alive: Vec<usize> = (0..self.nodes.len())
+                .filter(|&m| self.nodes[m].child.is_some())
+                .collect();
             if alive.is_empty() {
                 break;
             }
             if sig != libc::SIGINT {
                 let names: Vec<&str> = alive.iter().map(|&m| self.cfg(m).name.as_str()).collect();
-                self.say(&format!("sending {} to {}", signal_name(sig), names.join(", ")));
+                self.say(&format!(
+                    "sending {} to {}",
+                    signal_name(sig),
+                    names.join(", ")
+                ));
             }
             // Reverse start order: consumers stop before their producers.
             for &m in alive.iter().rev() {

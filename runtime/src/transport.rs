@@ -140,7 +140,10 @@ pub fn cleanup_stale(graph: &str) -> Result<usize, TransportError> {
     })
     .map_err(|e| iox_err("listing nodes", "*", e))?;
     if !failures.is_empty() {
-        log::warn!("graph '{graph}': could not clean all dead nodes: {}", failures.join(", "));
+        log::warn!(
+            "graph '{graph}': could not clean all dead nodes: {}",
+            failures.join(", ")
+        );
     }
     Ok(cleaned)
 }
@@ -202,8 +205,12 @@ impl Transport {
 
     /// Whether some process of the graph has opened `topic` (its publish-subscribe service).
     pub fn topic_exists(&self, topic: &str) -> Result<bool, TransportError> {
-        Svc::does_exist(&Self::service_name(topic)?, &self.config, MessagingPattern::PublishSubscribe)
-            .map_err(|e| iox_err("looking up", topic, e))
+        Svc::does_exist(
+            &Self::service_name(topic)?,
+            &self.config,
+            MessagingPattern::PublishSubscribe,
+        )
+        .map_err(|e| iox_err("looking up", topic, e))
     }
 
     fn service_name(topic: &str) -> Result<ServiceName, TransportError> {
@@ -214,8 +221,10 @@ impl Transport {
     fn pubsub<T: Message>(
         &self,
         topic: &str,
-    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, T, ()>, TransportError>
-    {
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, T, ()>,
+        TransportError,
+    > {
         let name = Self::service_name(topic)?;
         let result = self
             .node
@@ -241,7 +250,11 @@ impl Transport {
     fn layout_error<T: Message>(&self, topic: &str, name: &ServiceName) -> TransportError {
         let theirs = match Svc::details(name, &self.config, MessagingPattern::PublishSubscribe) {
             Ok(Some(d)) => {
-                let p = &d.static_details.publish_subscribe().message_type_details().payload;
+                let p = &d
+                    .static_details
+                    .publish_subscribe()
+                    .message_type_details()
+                    .payload;
                 format!(
                     "{} ({} bytes, align {})",
                     {
@@ -453,7 +466,10 @@ pub fn event_loop(
     timeout: Duration,
     mut on_wake: impl FnMut(u64) -> std::ops::ControlFlow<()>,
 ) -> Result<(), TransportError> {
-    assert!(listeners.len() <= 64, "event_loop takes at most 64 listeners");
+    assert!(
+        listeners.len() <= 64,
+        "event_loop takes at most 64 listeners"
+    );
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()

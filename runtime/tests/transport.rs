@@ -75,7 +75,10 @@ fn a_subscriber_sleeps_until_notified() {
     let sub = a.subscriber::<IntentChunk>(topics::INTENT_CHUNK).unwrap();
     let publisher = a.publisher::<IntentChunk>(topics::INTENT_CHUNK).unwrap();
     let t0 = Instant::now();
-    assert!(!sub.wait(Duration::from_millis(50)), "no publication, no wake-up");
+    assert!(
+        !sub.wait(Duration::from_millis(50)),
+        "no publication, no wake-up"
+    );
     assert!(t0.elapsed() >= Duration::from_millis(45));
     publisher.publish_with(|_| {}).unwrap();
     assert!(sub.wait(Duration::from_secs(1)));
@@ -89,16 +92,21 @@ fn event_loop_reports_which_topic_fired() {
     let s1 = a.subscriber::<IntentChunk>(topics::INTENT_CHUNK).unwrap();
     let s2 = a.subscriber::<Instruction>(topics::INSTRUCTION).unwrap();
     let p2 = a.publisher::<Instruction>(topics::INSTRUCTION).unwrap();
-    p2.publish(&Instruction::new(1, "wave", 0, 0).unwrap()).unwrap();
+    p2.publish(&Instruction::new(1, "wave", 0, 0).unwrap())
+        .unwrap();
     let mut masks = Vec::new();
-    event_loop(&[s1.listener(), s2.listener()], Duration::from_millis(20), |mask| {
-        masks.push(mask);
-        if masks.len() == 2 {
-            ControlFlow::Break(())
-        } else {
-            ControlFlow::Continue(())
-        }
-    })
+    event_loop(
+        &[s1.listener(), s2.listener()],
+        Duration::from_millis(20),
+        |mask| {
+            masks.push(mask);
+            if masks.len() == 2 {
+                ControlFlow::Break(())
+            } else {
+                ControlFlow::Continue(())
+            }
+        },
+    )
     .unwrap();
     assert_eq!(masks, vec![0b10, 0], "instruction fired, then a timeout");
     assert_eq!(s2.receive().unwrap().unwrap().text().unwrap(), "wave");
@@ -109,7 +117,9 @@ fn late_subscriber_gets_history_after_update_connections() {
     let g = graph("hi");
     let a = Transport::new(&g, "a").unwrap();
     let publisher = a.publisher::<Instruction>(topics::INSTRUCTION).unwrap();
-    publisher.publish(&Instruction::new(3, "walk forward", 0, 0).unwrap()).unwrap();
+    publisher
+        .publish(&Instruction::new(3, "walk forward", 0, 0).unwrap())
+        .unwrap();
     let b = Transport::new(&g, "b").unwrap();
     let sub = b.subscriber::<Instruction>(topics::INSTRUCTION).unwrap();
     publisher.update_connections().unwrap();
@@ -119,7 +129,12 @@ fn late_subscriber_gets_history_after_update_connections() {
 
 #[test]
 fn names_are_validated() {
-    assert!(matches!(Transport::new("bad name", "x"), Err(transport::TransportError::InvalidGraphName(_))));
-    assert!(matches!(Transport::new("ok", "bad/name"), Err(transport::TransportError::InvalidNodeName(_))));
+    assert!(matches!(
+        Transport::new("bad name", "x"),
+        Err(transport::TransportError::InvalidGraphName(_))
+    ));
+    assert!(matches!(
+        Transport::new("ok", "bad/name"),
+        Err(transport::TransportError::InvalidNodeName(_))
+    ));
 }
-

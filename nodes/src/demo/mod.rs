@@ -6,7 +6,7 @@ use std::ops::ControlFlow;
 use std::time::Duration;
 
 use daji_msgs::{IntentChunk, NodeHealth};
-use daji_runtime::executor::run_periodic;
+use daji_runtime::executor::{run_periodic, PeriodicOptions};
 use daji_runtime::node::NodeContext;
 use daji_runtime::transport::{event_loop, topics};
 use daji_runtime::{executor, signal};
@@ -93,9 +93,13 @@ pub fn pattern(index: u64, frame: usize, dim: usize) -> f32 {
 fn run_talker(mut ctx: NodeContext) -> anyhow::Result<()> {
     let p: TalkerParams = ctx.params()?;
     let t0 = executor::monotonic_ns();
-    let crash_at = (p.fault_crash_after_s >= 0.0).then(|| t0 + (p.fault_crash_after_s * 1e9) as u64);
+    let crash_at =
+        (p.fault_crash_after_s >= 0.0).then(|| t0 + (p.fault_crash_after_s * 1e9) as u64);
     let crash = || -> anyhow::Result<()> {
-        anyhow::bail!("fault injection: crashing after {} s as configured", p.fault_crash_after_s)
+        anyhow::bail!(
+            "fault injection: crashing after {} s as configured",
+            p.fault_crash_after_s
+        )
     };
     let publisher = ctx.transport.publisher::<IntentChunk>(&p.topic)?;
     let ready_at = t0 + (p.fault_start_delay_s * 1e9) as u64;
@@ -114,53 +118,61 @@ fn run_talker(mut ctx: NodeContext) -> anyhow::Result<()> {
     let mut crashed = false;
     let mut stop_requested_at = None;
     loop {
-    run_periodic(period_ns, &mut ctx.telemetry, |tick, _| {
-        if crash_at.is_some_and(|c| tick.wake_ns >= c) {
-            crashed = true;
-            return ControlFlow::Break(());
-        }
-        if let Some(at) = stop_requested_at {
-            if tick.wake_ns >= at + (p.fault_stop_delay_s * 1e9) as u64 {
-                return ControlFlow::Break(());
-            }
-        }
-        let sent = publisher.publish_with(|c| {
-            c.chunk_index = tick.index;
-            c.first_frame_ns = c.header.stamp_ns + period_ns;
-            for (f, row) in c.latents.iter_mut().enumerate() {
-                for (d, v) in row.iter_mut().enumerate() {
-                    *v = pattern(tick.index, f, d);
+        run_periodic(
+            PeriodicOptions::new(p.rate_hz, &ctx.config.rt),
+            &mut ctx.telemetry,
+            |tick, _| {
+                if crash_at.is_some_and(|c| tick.wake_ns >= c) {
+                    crashed = true;
+                    return ControlFlow::Break(());
                 }
-            }
-        });
-        match sent {
-            Ok(_) => ControlFlow::Continue(()),
-            Err(e) => {
-                result = Err(e);
-                ControlFlow::Break(())
+                if let Some(at) = stop_requested_at {
+                    if tick.wake_ns >= at + (p.fault_stop_delay_s * 1e9) as u64 {
+                        return ControlFlow::Break(());
+                    }
+                }
+                let sent = publisher.publish_with(|c| {
+                    c.chunk_index = tick.index;
+                    c.first_frame_ns = c.header.stamp_ns + period_ns;
+                    for (f, row) in c.latents.iter_mut().enumerate() {
+                        for (d, v) in row.iter_mut().enumerate() {
+                            *v = pattern(tick.index, f, d);
+                        }
+                    }
+                });
+                match sent {
+                    Ok(_) => ControlFlow::Continue(()),
+                    Err(e) => {
+                        result = Err(e);
+                        ControlFlow::Break(())
+                    }
+                }
+            },
+        );
+        if crashed {
+            return crash();
+        }
+        // A stop request ended run_periodic; a slow-stopping node keeps going (ignoring further
+        // signals) for fault_stop_delay_s.
+        let delay_ns = (p.fault_stop_delay_s * 1e9) as u64;
+        if signal::requested().is_some() && delay_ns > 0 && result.is_ok() {
+            let now = executor::monotonic_ns();
+            let at = *stop_requested_at.get_or_insert_with(|| {
+                log::info!(
+                    "stop requested; stopping in {} s (fault_stop_delay_s)",
+                    p.fault_stop_delay_s
+                );
+                now
+            });
+            if now < at + delay_ns {
+                signal::clear();
+                continue;
             }
         }
-    });
-    if crashed {
-        return crash();
+        break;
     }
-    // A stop request ended run_periodic; a slow-stopping node keeps going (ignoring further
-    // signals) for fault_stop_delay_s.
-    let delay_ns = (p.fault_stop_delay_s * 1e9) as u64;
-    if signal::requested().is_some() && delay_ns > 0 && result.is_ok() {
-        let now = executor::monotonic_ns();
-        let at = *stop_requested_at.get_or_insert_with(|| {
-            log::info!("stop requested; stopping in {} s (fault_stop_delay_s)", p.fault_stop_delay_s);
-            now
-        });
-        if now < at + delay_ns {
-            signal::clear();
-            continue;
-        }
-    }
-    break;
-    }
-    ctx.telemetry.set_health(NodeHealth::Stopping, "shutting down");
+    ctx.telemetry
+        .set_health(NodeHealth::Stopping, "shutting down");
     ctx.telemetry.maybe_publish(true);
     Ok(result?)
 }
@@ -190,7 +202,9 @@ fn run_listener(mut ctx: NodeContext) -> anyhow::Result<()> {
                         bad_content += 1;
                     }
                     received += 1;
-                    ctx.telemetry.period_error.record(now.saturating_sub(c.header.stamp_ns));
+                    ctx.telemetry
+                        .period_error
+                        .record(now.saturating_sub(c.header.stamp_ns));
                     ctx.telemetry.record_compute(executor::monotonic_ns() - t0);
                 }
                 Ok(None) => break,
