@@ -1,0 +1,69 @@
+#!/usr/bin/env bash
+# daji set-up: system packages, the native libraries daji loads (extracted from PyPI wheels into
+# .deps/, never installed system-wide), and the release build. Safe to run again.
+#
+#   scripts/setup.sh            # everything
+#   DAJI_SKIP_BUILD=1 scripts/setup.sh   # packages and .deps only
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=$PWD
+deps=$root/.deps
+say() { printf '[setup] %s\n' "$*"; }
+
+# --- Rust toolchain -----------------------------------------------------------------------
+need_rust="1.95"
+if ! command -v cargo >/dev/null; then
+  echo "[setup] error: cargo not found. Install Rust >= $need_rust with rustup (https://rustup.rs)." >&2
+  exit 1
+fi
+have_rust=$(rustc --version | awk '{print $2}')
+if [ "$(printf '%s\n%s\n' "$need_rust" "$have_rust" | sort -V | head -1)" != "$need_rust" ]; then
+  echo "[setup] error: rustc $have_rust is older than $need_rust (mujoco-rs needs it); run 'rustup update'." >&2
+  exit 1
+fi
+
+# --- Debian packages ------------------------------------------------------------------------
+# gcc/pkg-config for -sys crates; python3-pip to fetch wheels; unzip to extract them;
+# iproute2 for the loopback-only network namespaces of DDS tests; EGL + Mesa (llvmpipe) for
+# headless MuJoCo rendering.
+pkgs=(build-essential pkg-config python3 python3-pip unzip iproute2 libegl1 libegl-mesa0 libgl1-mesa-dri libgles2)
+missing=()
+for p in "${pkgs[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  say "installing Debian packages: ${missing[*]}"
+  if [ "$(id -u)" -ne 0 ]; then sudo=sudo; else sudo=; fi
+  $sudo apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}"
+fi
+
+# --- native libraries from PyPI wheels ------------------------------------------------------
+# fetch NAME==VERSION DEST FILE-PATTERN...: downloads the wheel once and extracts the patterns.
+fetch() {
+  local spec=$1 dest=$2; shift 2
+  local stamp=$dest/.from-$(echo "$spec" | tr '=' '-')
+  [ -f "$stamp" ] && return 0
+  say "fetching $spec"
+  local tmp; tmp=$(mktemp -d)
+  python3 -m pip download -q --no-deps --only-binary=:all: \
+    --python-version 3.11 --platform manylinux_2_28_x86_64 -d "$tmp" "$spec"
+  rm -rf "$dest" && mkdir -p "$dest"
+  unzip -q -o "$tmp"/*.whl "$@" -d "$dest/wheel"
+  rm -rf "$tmp"
+  touch "$stamp"
+}
+
+# MuJoCo 3.17.0, exactly the version mujoco-rs 7.0.0+mj-3.17.0 binds.
+fetch mujoco==3.17.0 "$deps/mujoco" 'mujoco/libmujoco.so.3.17.0' 'mujoco/include/*'
+mkdir -p "$deps/mujoco/lib"
+ln -sf ../wheel/mujoco/libmujoco.so.3.17.0 "$deps/mujoco/lib/libmujoco.so.3.17.0"
+ln -sf libmujoco.so.3.17.0 "$deps/mujoco/lib/libmujoco.so"
+ln -sfn wheel/mujoco/include "$deps/mujoco/include"
+
+# --- build ----------------------------------------------------------------------------------
+if [ -z "${DAJI_SKIP_BUILD:-}" ]; then
+  say "building (release)"
+  cargo build --release --workspace --all-targets
+fi
+say "done: target/release/daji"

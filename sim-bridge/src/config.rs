@@ -1,0 +1,155 @@
+//! Parameters of the simulated G1 (the `params` table of a `sim` node in a graph file).
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use daji_msgs::NUM_JOINTS;
+use serde::Deserialize;
+
+/// How the simulation advances.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum SimMode {
+    /// Paced to the wall clock at the control rate.
+    #[default]
+    Realtime,
+    /// One control tick per received command, as fast as the controller answers; deterministic.
+    Lockstep,
+}
+
+/// Per-joint changes to the model, by joint name.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointOverride {
+    pub armature: Option<f64>,
+    pub damping: Option<f64>,
+    pub frictionloss: Option<f64>,
+    /// Symmetric actuator torque limit, N·m (replaces the model's ctrlrange).
+    pub torque_limit: Option<f64>,
+}
+
+/// Velocity kicks applied to the base at intervals (as legged-robot training does).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PushConfig {
+    /// Seconds between pushes (simulation time).
+    pub interval_s: f64,
+    /// Each push adds a horizontal base velocity uniformly in ±max_velocity (m/s) per axis.
+    pub max_velocity: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    /// MJCF scene; relative paths are relative to the graph file's folder.
+    pub model: PathBuf,
+    pub mode: SimMode,
+    /// Physics time step, s.
+    pub physics_dt: f64,
+    /// Physics steps per control tick (control rate = 1 / (physics_dt · decimation)).
+    pub decimation: u32,
+    /// Realtime mode: no valid command for this long → damping.
+    pub command_timeout_s: f64,
+    /// Velocity gain of damping mode (and e-stop), N·m·s/rad, all joints.
+    pub damping_kd: f64,
+    /// Initial joint positions in motor order (rad); the default is the G1's standing pose.
+    pub initial_q: Vec<f64>,
+    /// Initial pelvis height, m.
+    pub initial_height: f64,
+    /// Scales every geom's sliding friction.
+    pub friction_scale: f64,
+    /// Scales every body's mass.
+    pub mass_scale: f64,
+    pub push: Option<PushConfig>,
+    /// Seed of the perturbations' random numbers.
+    pub seed: u64,
+    pub joints: BTreeMap<String, JointOverride>,
+}
+
+/// The G1 standing pose used by the pretrained walking policies (motor order).
+pub const G1_STAND_Q: [f64; NUM_JOINTS] = [
+    -0.312, 0.0, 0.0, 0.669, -0.363, 0.0, // left leg
+    -0.312, 0.0, 0.0, 0.669, -0.363, 0.0, // right leg
+    0.0, 0.0, 0.0, // waist
+    0.2, 0.2, 0.0, 0.6, 0.0, 0.0, 0.0, // left arm
+    0.2, -0.2, 0.0, 0.6, 0.0, 0.0, 0.0, // right arm
+];
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            model: PathBuf::from("../../shared/robots/g1/scene_29dof.xml"),
+            mode: SimMode::Realtime,
+            physics_dt: 0.005,
+            decimation: 4,
+            command_timeout_s: 0.1,
+            damping_kd: 2.0,
+            initial_q: G1_STAND_Q.to_vec(),
+            initial_height: 0.793,
+            friction_scale: 1.0,
+            mass_scale: 1.0,
+            push: None,
+            seed: 0,
+            joints: BTreeMap::new(),
+        }
+    }
+}
+
+impl SimConfig {
+    /// Control period, ns.
+    pub fn control_period_ns(&self) -> u64 {
+        (self.physics_dt * self.decimation as f64 * 1e9).round() as u64
+    }
+
+    /// Checks values a type cannot: returns (key, what was expected and found).
+    pub fn check(&self) -> Result<(), (String, String)> {
+        let pos = |k: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err((k.to_string(), format!("expected a positive number, found {v}")))
+            }
+        };
+        pos("physics_dt", self.physics_dt)?;
+        pos("command_timeout_s", self.command_timeout_s)?;
+        pos("friction_scale", self.friction_scale)?;
+        pos("mass_scale", self.mass_scale)?;
+        pos("initial_height", self.initial_height)?;
+        if !(self.damping_kd.is_finite() && self.damping_kd >= 0.0) {
+            return Err(("damping_kd".into(), format!("expected a number ≥ 0, found {}", self.damping_kd)));
+        }
+        if self.decimation == 0 {
+            return Err(("decimation".into(), "expected at least 1".into()));
+        }
+        if self.initial_q.len() != NUM_JOINTS {
+            return Err((
+                "initial_q".into(),
+                format!("expected {NUM_JOINTS} joint positions in motor order, found {}", self.initial_q.len()),
+            ));
+        }
+        if let Some(i) = self.initial_q.iter().position(|v| !v.is_finite()) {
+            return Err((format!("initial_q[{i}]"), "expected a finite angle".into()));
+        }
+        if let Some(p) = &self.push {
+            pos("push.interval_s", p.interval_s)?;
+            if !(p.max_velocity.is_finite() && p.max_velocity >= 0.0) {
+                return Err(("push.max_velocity".into(), format!("expected a number ≥ 0, found {}", p.max_velocity)));
+            }
+        }
+        for (name, o) in &self.joints {
+            for (k, v) in [
+                ("armature", o.armature),
+                ("damping", o.damping),
+                ("frictionloss", o.frictionloss),
+                ("torque_limit", o.torque_limit),
+            ] {
+                if let Some(v) = v {
+                    if !(v.is_finite() && v >= 0.0) {
+                        return Err((format!("joints.{name}.{k}"), format!("expected a number ≥ 0, found {v}")));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,274 @@
+//! The simulated robot: Unitree MotorCmd PD at every physics step, modes, sensing, resets and
+//! perturbations. Deterministic: the same commands from the same reset give bit-identical states.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use daji_msgs::{CommandMode, JointCommand, Message, RobotState, StateSource, NUM_JOINTS};
+use mujoco_rs::prelude::*;
+
+use crate::config::SimConfig;
+use crate::model::{G1Model, JointMap, ModelError};
+
+/// What the motors did during a control tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AppliedMode {
+    /// Tracked the command's targets.
+    Normal,
+    /// Held the pose measured when hold began.
+    Hold,
+    /// Damping as commanded.
+    Damping,
+    /// E-stop latched: damping until reset.
+    EStop,
+    /// No valid command yet, or none within the timeout: damping.
+    NoCommand,
+}
+
+/// SplitMix64: small, seedable, good enough for perturbations.
+#[derive(Debug, Clone)]
+struct Rng(u64);
+
+impl Rng {
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// Uniform in [-1, 1).
+    fn symmetric(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    }
+}
+
+pub struct G1Sim {
+    model: Arc<MjModel>,
+    data: MjData<Arc<MjModel>>,
+    map: JointMap,
+    torque_range: [(f64, f64); NUM_JOINTS],
+    cfg: SimConfig,
+    tick: u64,
+    /// The command being applied (latched until the next valid one).
+    cmd: Option<JointCommand>,
+    last_cmd_ns: Option<u64>,
+    estop: bool,
+    hold_q: Option<[f64; NUM_JOINTS]>,
+    rng: Rng,
+    next_push_s: f64,
+    rejected: u64,
+    /// Torques applied in the last physics step.
+    applied_tau: [f64; NUM_JOINTS],
+}
+
+impl G1Sim {
+    /// Loads the model (relative paths against `base_dir`) and resets to the initial pose.
+    pub fn new(cfg: &SimConfig, base_dir: &Path) -> Result<Self, ModelError> {
+        let G1Model { model, path, map } = G1Model::load(cfg, base_dir)?;
+        cfg.check().map_err(|(k, m)| ModelError {
+            file: path.clone(),
+            message: format!("params.{k}: {m}"),
+        })?;
+        let mut torque_range = map.torque_range;
+        for (i, a) in map.actuator.iter().enumerate() {
+            if model.actuator_ctrllimited()[*a] {
+                let c = model.actuator_ctrlrange()[*a];
+                torque_range[i] = (c[0], c[1]);
+            }
+        }
+        let model = Arc::new(model);
+        let data = MjData::new(model.clone());
+        let mut sim = Self {
+            model,
+            data,
+            map,
+            torque_range,
+            cfg: cfg.clone(),
+            tick: 0,
+            cmd: None,
+            last_cmd_ns: None,
+            estop: false,
+            hold_q: None,
+            rng: Rng(cfg.seed),
+            next_push_s: f64::INFINITY,
+            rejected: 0,
+            applied_tau: [0.0; NUM_JOINTS],
+        };
+        sim.reset();
+        Ok(sim)
+    }
+
+    /// Back to the initial pose at time 0; forgets commands, e-stop and perturbation state.
+    pub fn reset(&mut self) {
+        self.data.reset();
+        let b = self.map.base_qpos;
+        {
+            let q = self.data.qpos_mut();
+            q[b..b + 3].copy_from_slice(&[0.0, 0.0, self.cfg.initial_height]);
+            q[b + 3..b + 7].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
+        }
+        for i in 0..NUM_JOINTS {
+            let a = self.map.qpos[i];
+            self.data.qpos_mut()[a] = self.cfg.initial_q[i];
+        }
+        self.data.forward();
+        self.tick = 0;
+        self.cmd = None;
+        self.last_cmd_ns = None;
+        self.estop = false;
+        self.hold_q = None;
+        self.rng = Rng(self.cfg.seed);
+        self.next_push_s = self.cfg.push.as_ref().map_or(f64::INFINITY, |p| p.interval_s);
+        self.rejected = 0;
+        self.applied_tau = [0.0; NUM_JOINTS];
+    }
+
+    pub fn model(&self) -> &Arc<MjModel> {
+        &self.model
+    }
+    pub fn data(&self) -> &MjData<Arc<MjModel>> {
+        &self.data
+    }
+    pub fn config(&self) -> &SimConfig {
+        &self.cfg
+    }
+    pub fn tick_count(&self) -> u64 {
+        self.tick
+    }
+    /// Commands refused because they were not finite, had negative gains or an unknown mode.
+    pub fn rejected_commands(&self) -> u64 {
+        self.rejected
+    }
+    pub fn sim_time(&self) -> f64 {
+        self.data.time()
+    }
+    pub fn pelvis_height(&self) -> f64 {
+        self.data.qpos()[self.map.base_qpos + 2]
+    }
+    /// Torques applied in the last physics step, motor order.
+    pub fn applied_torques(&self) -> &[f64; NUM_JOINTS] {
+        &self.applied_tau
+    }
+
+    fn joint_q(&self) -> [f64; NUM_JOINTS] {
+        let q = self.data.qpos();
+        std::array::from_fn(|i| q[self.map.qpos[i]])
+    }
+
+    /// Advances one control tick (`decimation` physics steps). `cmd` is the command received for
+    /// this tick, if any; `now_ns` is the clock the command timeout is measured on (wall time in
+    /// realtime mode, simulation time in lockstep).
+    pub fn tick(&mut self, cmd: Option<&JointCommand>, now_ns: u64) -> AppliedMode {
+        if let Some(c) = cmd {
+            if c.is_valid() {
+                if c.mode() == Some(CommandMode::EStop) {
+                    self.estop = true;
+                }
+                if c.mode() == Some(CommandMode::Hold) {
+                    if self.hold_q.is_none() {
+                        self.hold_q = Some(self.joint_q());
+                    }
+                } else {
+                    self.hold_q = None;
+                }
+                self.cmd = Some(*c);
+                self.last_cmd_ns = Some(now_ns);
+            } else {
+                self.rejected += 1;
+            }
+        }
+        let timeout_ns = (self.cfg.command_timeout_s * 1e9) as u64;
+        let fresh = self.last_cmd_ns.is_some_and(|t| now_ns.saturating_sub(t) <= timeout_ns);
+        let mode = match (&self.cmd, fresh) {
+            _ if self.estop => AppliedMode::EStop,
+            (Some(c), true) => match c.mode() {
+                Some(CommandMode::Normal) => AppliedMode::Normal,
+                Some(CommandMode::Hold) => AppliedMode::Hold,
+                Some(CommandMode::Damping) => AppliedMode::Damping,
+                _ => AppliedMode::EStop,
+            },
+            _ => AppliedMode::NoCommand,
+        };
+        if mode != AppliedMode::Hold {
+            self.hold_q = None;
+        }
+
+        // Per-motor (q*, dq*, kp, kd, τ_ff) for this tick.
+        let d = self.cfg.damping_kd;
+        let targets: [(f64, f64, f64, f64, f64); NUM_JOINTS] = std::array::from_fn(|i| {
+            let m = self.cmd.as_ref().map(|c| c.motors[i]);
+            match (mode, m) {
+                (AppliedMode::Normal, Some(m)) => (m.q as f64, m.dq as f64, m.kp as f64, m.kd as f64, m.tau as f64),
+                (AppliedMode::Hold, Some(m)) => (self.hold_q.unwrap()[i], 0.0, m.kp as f64, m.kd as f64, 0.0),
+                (AppliedMode::Damping, Some(m)) => (0.0, 0.0, 0.0, if m.kd > 0.0 { m.kd as f64 } else { d }, 0.0),
+                _ => (0.0, 0.0, 0.0, d, 0.0),
+            }
+        });
+
+        for _ in 0..self.cfg.decimation {
+            // Positions, velocities and their sensors for the current state.
+            self.data.step1();
+            for (i, &(q_t, dq_t, kp, kd, ff)) in targets.iter().enumerate() {
+                let q = self.data.qpos()[self.map.qpos[i]];
+                let dq = self.data.qvel()[self.map.qvel[i]];
+                let (lo, hi) = self.torque_range[i];
+                let mut tau = (kp * (q_t - q) + kd * (dq_t - dq) + ff).clamp(lo, hi);
+                if !tau.is_finite() {
+                    tau = 0.0;
+                }
+                self.applied_tau[i] = tau;
+                self.data.ctrl_mut()[self.map.actuator[i]] = tau;
+            }
+            // Actuation, acceleration (and acceleration-stage sensors), integration.
+            self.data.step2();
+        }
+        self.tick += 1;
+
+        if self.data.time() + 1e-9 >= self.next_push_s {
+            let v = self.cfg.push.as_ref().map_or(0.0, |p| p.max_velocity);
+            let b = self.map.base_qvel;
+            let (kx, ky) = (self.rng.symmetric() * v, self.rng.symmetric() * v);
+            self.data.qvel_mut()[b] += kx;
+            self.data.qvel_mut()[b + 1] += ky;
+            self.next_push_s += self.cfg.push.as_ref().map_or(f64::INFINITY, |p| p.interval_s);
+        }
+        // Position and velocity sensors of the state the next tick starts from.
+        self.data.step1();
+        mode
+    }
+
+    /// The measurement a hardware driver would report now (header left for the publisher).
+    pub fn state(&self) -> RobotState {
+        let s = self.data.sensordata();
+        let mut st = RobotState::zeroed();
+        st.robot_time_ns = (self.data.time() * 1e9).round() as u64;
+        st.tick = self.tick;
+        st.source = StateSource::Simulation as u32;
+        for i in 0..NUM_JOINTS {
+            st.joints.q[i] = s[self.map.sensor_q[i]] as f32;
+            st.joints.dq[i] = s[self.map.sensor_dq[i]] as f32;
+            st.joints.tau[i] = s[self.map.sensor_tau[i]] as f32;
+        }
+        for k in 0..4 {
+            st.imu.quat_wxyz[k] = s[self.map.imu_quat + k] as f32;
+        }
+        for k in 0..3 {
+            st.imu.gyro[k] = s[self.map.imu_gyro + k] as f32;
+            st.imu.acc[k] = s[self.map.imu_acc + k] as f32;
+        }
+        let (q, v) = (self.data.qpos(), self.data.qvel());
+        let (b, bv) = (self.map.base_qpos, self.map.base_qvel);
+        let p = &mut st.privileged;
+        p.valid = 1;
+        for k in 0..3 {
+            p.base_pos[k] = q[b + k] as f32;
+            p.base_lin_vel[k] = v[bv + k] as f32;
+            p.base_ang_vel[k] = v[bv + 3 + k] as f32;
+        }
+        for k in 0..4 {
+            p.base_quat_wxyz[k] = q[b + 3 + k] as f32;
+        }
+        st
+    }
+}
