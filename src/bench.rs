@@ -40,6 +40,16 @@ pub enum BenchCmd {
         #[arg(long)]
         fifo: Option<u32>,
     },
+    /// Lockstep control ticks per second of the simulated G1, against raw `mj_step` on the same
+    /// model and trajectory.
+    Sim {
+        /// Control ticks per measurement.
+        #[arg(long, default_value_t = 2000)]
+        ticks: u64,
+        /// Graph file whose `sim` node parameters to use (model, dt, decimation).
+        #[arg(long, default_value = "configs/g1_lockstep.toml")]
+        graph: std::path::PathBuf,
+    },
     /// (internal) subscriber side of the transport benchmark.
     #[command(hide = true)]
     TransportSub {
@@ -67,6 +77,7 @@ pub fn run(cmd: BenchCmd) -> ExitCode {
             no_load,
             fifo,
         } => bench_executor(duration, rate_hz, no_load, fifo),
+        BenchCmd::Sim { ticks, graph } => crate::bench_sim::run(ticks, &graph),
         BenchCmd::TransportSub {
             mode,
             graph,

@@ -10,6 +10,7 @@ use daji_runtime::node::NodeContext;
 use daji_runtime::supervisor::{exit, LaunchOptions, Supervisor};
 
 mod bench;
+mod bench_sim;
 mod echo;
 mod status;
 
@@ -158,7 +159,7 @@ fn main() -> ExitCode {
                 eprintln!("daji: error: unknown node kind {kind:?} (see `daji nodes`)");
                 return ExitCode::from(exit::CONFIG as u8);
             };
-            let ctx = match NodeContext::start(&graph, &name, &daji_nodes::check_node) {
+            let ctx = match NodeContext::start(&graph, &name) {
                 Ok(c) => c,
                 Err(e) => {
                     eprintln!("daji: error: node {name}: {e}");

@@ -11,19 +11,23 @@ fn us(ns: u64) -> String {
     format!("{:.1}", ns as f64 / 1e3)
 }
 
+/// "p50/p99/max" in µs.
+fn triple(t: &daji_msgs::status::TimingStats) -> String {
+    format!("{}/{}/{}", us(t.p50_ns), us(t.p99_ns), us(t.max_ns))
+}
+
 fn print_table(graph: &str, nodes: &BTreeMap<String, (NodeStatus, Instant)>) {
-    println!("graph {graph}: {} node(s) reporting", nodes.len());
+    println!("graph {graph}: {} node(s) reporting (times in µs; RATE in Hz; RT bits: 1 FIFO, 2 mlock, 4 affinity)", nodes.len());
     println!(
-        "{:<16} {:<14} {:>7} {:<8} {:>9} {:>9} {:>13} {:>13} {:>13} {:>6} {:>4}",
+        "{:<16} {:<14} {:>7} {:<8} {:>7} {:>8} {:>24} {:>24} {:>6} {:>3}",
         "NODE",
         "KIND",
         "PID",
         "HEALTH",
-        "RATE Hz",
+        "RATE",
         "CYCLES",
-        "PERIOD-ERR µs",
-        "COMPUTE µs",
-        "(p99 / max)",
+        "PERIOD ERR p50/p99/max",
+        "COMPUTE p50/p99/max",
         "MISSES",
         "RT"
     );
@@ -34,25 +38,21 @@ fn print_table(graph: &str, nodes: &BTreeMap<String, (NodeStatus, Instant)>) {
         } else {
             "event".into()
         };
+        let health = if stale {
+            "stale"
+        } else {
+            s.health().map_or("invalid", |h| h.as_str())
+        };
         println!(
-            "{:<16} {:<14} {:>7} {:<8} {:>9} {:>9} {:>13} {:>13} {:>13} {:>6} {:>4}",
+            "{:<16} {:<14} {:>7} {:<8} {:>7} {:>8} {:>24} {:>24} {:>6} {:>3}",
             name,
             s.kind(),
             s.pid,
-            if stale {
-                "stale"
-            } else {
-                s.health().map_or("invalid", |h| h.as_str())
-            },
+            health,
             rate,
             s.cycles,
-            format!(
-                "{} / {}",
-                us(s.period_error.p50_ns),
-                us(s.period_error.p99_ns)
-            ),
-            format!("{} / {}", us(s.compute.p50_ns), us(s.compute.p99_ns)),
-            format!("{} / {}", us(s.compute.p99_ns), us(s.compute.max_ns)),
+            triple(&s.period_error),
+            triple(&s.compute),
             s.deadline_misses,
             s.rt_flags
         );

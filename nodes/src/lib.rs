@@ -8,6 +8,9 @@
 //! |---|---|---|---|
 //! | `demo-talker` | – | `IntentChunk` on `params.topic` | `params.rate_hz` |
 //! | `demo-listener` | `IntentChunk` on `params.topic` | (log, telemetry) | event driven |
+//! | `sim` | `JointCommand` | `RobotState` | control rate (realtime) or per command (lockstep) |
+//! | `posture` | `RobotState` | `JointCommand` | per state |
+//! | `renderer` | `RobotState` | PNG frames, GIF | `params.fps` of robot time |
 
 use std::path::Path;
 
@@ -15,6 +18,9 @@ use daji_runtime::config::{ConfigError, NodeConfig};
 use daji_runtime::node::NodeContext;
 
 pub mod demo;
+pub mod posture;
+pub mod renderer;
+pub mod sim;
 
 /// One kind of node.
 pub struct NodeKind {
@@ -27,7 +33,13 @@ pub struct NodeKind {
 }
 
 /// Every node kind this build knows.
-pub const KINDS: &[NodeKind] = &[demo::TALKER, demo::LISTENER];
+pub const KINDS: &[NodeKind] = &[
+    demo::TALKER,
+    demo::LISTENER,
+    sim::SIM,
+    posture::POSTURE,
+    renderer::RENDERER,
+];
 
 pub fn find(kind: &str) -> Option<&'static NodeKind> {
     KINDS.iter().find(|k| k.name == kind)

@@ -13,6 +13,7 @@ use daji_msgs::NodeHealth;
 use serde::de::DeserializeOwned;
 
 use crate::config::{parse_params, ConfigError, Graph, NodeConfig};
+
 use crate::executor::{apply_rt, RtApplied};
 use crate::telemetry::Telemetry;
 use crate::transport::{Transport, TransportError};
@@ -42,13 +43,11 @@ pub struct NodeContext {
 
 impl NodeContext {
     /// Loads the graph, finds node `name`, applies its real-time settings and joins the graph.
-    pub fn start(
-        graph_file: &Path,
-        name: &str,
-        check_node: &dyn Fn(&Path, usize, &NodeConfig) -> Result<(), ConfigError>,
-    ) -> Result<Self, NodeError> {
+    /// Node kinds' parameter checks are not re-run here (the supervisor ran them before
+    /// starting anything; a node parses its own params with [`Self::params`]).
+    pub fn start(graph_file: &Path, name: &str) -> Result<Self, NodeError> {
         crate::signal::install();
-        let graph = Graph::load(graph_file, check_node)?;
+        let graph = Graph::load(graph_file, &|_, _, _| Ok(()))?;
         let (index, config) = graph
             .node(name)
             .map(|(i, c)| (i, c.clone()))

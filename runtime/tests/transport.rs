@@ -60,11 +60,12 @@ fn latest_drains_to_the_newest() {
     let a = Transport::new(&g, "a").unwrap();
     let sub = a.subscriber::<RobotState>(topics::ROBOT_STATE).unwrap();
     let publisher = a.publisher::<RobotState>(topics::ROBOT_STATE).unwrap();
-    for t in 0..10 {
+    let n = RobotState::QUEUE_DEPTH as u64 + 10;
+    for t in 0..n {
         publisher.publish_with(|s| s.tick = t).unwrap();
     }
-    // Queue depth 4 with safe overflow: the oldest were dropped, the newest is kept.
-    assert_eq!(sub.latest().unwrap().unwrap().tick, 9);
+    // Safe overflow: the oldest were dropped, the newest is kept.
+    assert_eq!(sub.latest().unwrap().unwrap().tick, n - 1);
     assert!(sub.latest().unwrap().is_none());
 }
 

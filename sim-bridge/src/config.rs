@@ -50,6 +50,9 @@ pub struct SimConfig {
     pub decimation: u32,
     /// Realtime mode: no valid command for this long → damping.
     pub command_timeout_s: f64,
+    /// Realtime mode: keep the robot at its initial pose (as on a gantry), publishing its
+    /// state, until the first valid command arrives; physics starts then.
+    pub wait_for_first_command: bool,
     /// Velocity gain of damping mode (and e-stop), N·m·s/rad, all joints.
     pub damping_kd: f64,
     /// Initial joint positions in motor order (rad); the default is the G1's standing pose.
@@ -75,6 +78,25 @@ pub const G1_STAND_Q: [f64; NUM_JOINTS] = [
     0.2, -0.2, 0.0, 0.6, 0.0, 0.0, 0.0, // right arm
 ];
 
+/// Stiff PD gains (kp) that hold the free-base G1 model standing at [`G1_STAND_Q`]
+/// (measured: it stands for 10 s; typical RL gains, ankle kp 40, fall within ~1.5 s).
+pub const G1_STIFF_KP: [f64; NUM_JOINTS] = [
+    200.0, 200.0, 200.0, 300.0, 300.0, 300.0, // left leg
+    200.0, 200.0, 200.0, 300.0, 300.0, 300.0, // right leg
+    200.0, 200.0, 200.0, // waist
+    40.0, 40.0, 40.0, 40.0, 20.0, 20.0, 20.0, // left arm
+    40.0, 40.0, 40.0, 40.0, 20.0, 20.0, 20.0, // right arm
+];
+
+/// Velocity gains (kd) matching [`G1_STIFF_KP`].
+pub const G1_STIFF_KD: [f64; NUM_JOINTS] = [
+    2.0, 2.0, 2.0, 4.0, 2.0, 2.0, // left leg
+    2.0, 2.0, 2.0, 4.0, 2.0, 2.0, // right leg
+    5.0, 5.0, 5.0, // waist
+    1.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.5, // left arm
+    1.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.5, // right arm
+];
+
 impl Default for SimConfig {
     fn default() -> Self {
         Self {
@@ -83,6 +105,7 @@ impl Default for SimConfig {
             physics_dt: 0.005,
             decimation: 4,
             command_timeout_s: 0.1,
+            wait_for_first_command: true,
             damping_kd: 2.0,
             initial_q: G1_STAND_Q.to_vec(),
             initial_height: 0.793,
@@ -107,7 +130,10 @@ impl SimConfig {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err((k.to_string(), format!("expected a positive number, found {v}")))
+                Err((
+                    k.to_string(),
+                    format!("expected a positive number, found {v}"),
+                ))
             }
         };
         pos("physics_dt", self.physics_dt)?;
@@ -116,7 +142,10 @@ impl SimConfig {
         pos("mass_scale", self.mass_scale)?;
         pos("initial_height", self.initial_height)?;
         if !(self.damping_kd.is_finite() && self.damping_kd >= 0.0) {
-            return Err(("damping_kd".into(), format!("expected a number ≥ 0, found {}", self.damping_kd)));
+            return Err((
+                "damping_kd".into(),
+                format!("expected a number ≥ 0, found {}", self.damping_kd),
+            ));
         }
         if self.decimation == 0 {
             return Err(("decimation".into(), "expected at least 1".into()));
@@ -124,7 +153,10 @@ impl SimConfig {
         if self.initial_q.len() != NUM_JOINTS {
             return Err((
                 "initial_q".into(),
-                format!("expected {NUM_JOINTS} joint positions in motor order, found {}", self.initial_q.len()),
+                format!(
+                    "expected {NUM_JOINTS} joint positions in motor order, found {}",
+                    self.initial_q.len()
+                ),
             ));
         }
         if let Some(i) = self.initial_q.iter().position(|v| !v.is_finite()) {
@@ -133,7 +165,10 @@ impl SimConfig {
         if let Some(p) = &self.push {
             pos("push.interval_s", p.interval_s)?;
             if !(p.max_velocity.is_finite() && p.max_velocity >= 0.0) {
-                return Err(("push.max_velocity".into(), format!("expected a number ≥ 0, found {}", p.max_velocity)));
+                return Err((
+                    "push.max_velocity".into(),
+                    format!("expected a number ≥ 0, found {}", p.max_velocity),
+                ));
             }
         }
         for (name, o) in &self.joints {
@@ -145,7 +180,10 @@ impl SimConfig {
             ] {
                 if let Some(v) = v {
                     if !(v.is_finite() && v >= 0.0) {
-                        return Err((format!("joints.{name}.{k}"), format!("expected a number ≥ 0, found {v}")));
+                        return Err((
+                            format!("joints.{name}.{k}"),
+                            format!("expected a number ≥ 0, found {v}"),
+                        ));
                     }
                 }
             }

@@ -23,6 +23,9 @@ pub mod model;
 pub mod render;
 pub mod sim;
 
-pub use config::{JointOverride, PushConfig, SimConfig, SimMode, G1_STAND_Q};
-pub use model::{G1Model, ModelError};
+pub use config::{
+    JointOverride, PushConfig, SimConfig, SimMode, G1_STAND_Q, G1_STIFF_KD, G1_STIFF_KP,
+};
+pub use model::{G1Model, JointMap, ModelError};
+pub use render::{GifWriter, RenderError, Renderer};
 pub use sim::{AppliedMode, G1Sim};

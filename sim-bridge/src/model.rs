@@ -54,12 +54,22 @@ impl G1Model {
     /// Loads `cfg.model` (relative to `base_dir`), applies the config's physics step, joint
     /// overrides and mass/friction scaling, and checks the model against daji's G1 layout.
     pub fn load(cfg: &SimConfig, base_dir: &Path) -> Result<Self, ModelError> {
-        let path = if cfg.model.is_absolute() { cfg.model.clone() } else { base_dir.join(&cfg.model) };
-        let err = |message: String| ModelError { file: path.clone(), message };
+        let path = if cfg.model.is_absolute() {
+            cfg.model.clone()
+        } else {
+            base_dir.join(&cfg.model)
+        };
+        let err = |message: String| ModelError {
+            file: path.clone(),
+            message,
+        };
         if !path.is_file() {
-            return Err(err("model file not found (set params.model to a MuJoCo MJCF scene of the G1)".into()));
+            return Err(err(
+                "model file not found (set params.model to a MuJoCo MJCF scene of the G1)".into(),
+            ));
         }
-        let mut model = MjModel::from_xml(&path).map_err(|e| err(format!("MuJoCo could not load it: {e}")))?;
+        let mut model =
+            MjModel::from_xml(&path).map_err(|e| err(format!("MuJoCo could not load it: {e}")))?;
         let map = Self::map(&model).map_err(err)?;
         Self::configure(&mut model, &map, cfg).map_err(err)?;
         Ok(Self { model, path, map })
@@ -97,7 +107,9 @@ impl G1Model {
         };
         let sensor_of = |ty: i32, joint: usize| {
             (0..m.nsensor as usize)
-                .find(|&s| model.sensor_type()[s] as i32 == ty && model.sensor_objid()[s] as usize == joint)
+                .find(|&s| {
+                    model.sensor_type()[s] as i32 == ty && model.sensor_objid()[s] as usize == joint
+                })
                 .map(|s| model.sensor_adr()[s] as usize)
         };
         for (i, name) in JOINT_NAMES.iter().enumerate() {
@@ -107,23 +119,39 @@ impl G1Model {
             map.qpos[i] = model.jnt_qposadr()[j] as usize;
             map.qvel[i] = model.jnt_dofadr()[j] as usize;
             let a = (0..m.nu as usize)
-                .find(|&a| model.actuator_trntype()[a] as i32 == TRN_JOINT && model.actuator_trnid()[a][0] as usize == j)
+                .find(|&a| {
+                    model.actuator_trntype()[a] as i32 == TRN_JOINT
+                        && model.actuator_trnid()[a][0] as usize == j
+                })
                 .ok_or_else(|| format!("joint '{name}' has no actuator"))?;
             if model.actuator_gainprm()[a][0] != 1.0 || model.actuator_biasprm()[a][1] != 0.0 {
-                return Err(format!("the actuator of joint '{name}' is not a torque motor (gain 1, no bias)"));
+                return Err(format!(
+                    "the actuator of joint '{name}' is not a torque motor (gain 1, no bias)"
+                ));
             }
             map.actuator[i] = a;
             let r = model.actuator_ctrlrange()[a];
-            map.torque_range[i] = if model.actuator_ctrllimited()[a] { (r[0], r[1]) } else { (f64::NEG_INFINITY, f64::INFINITY) };
-            map.sensor_q[i] = sensor_of(SENS_JOINTPOS, j).ok_or_else(|| format!("joint '{name}' has no jointpos sensor"))?;
-            map.sensor_dq[i] = sensor_of(SENS_JOINTVEL, j).ok_or_else(|| format!("joint '{name}' has no jointvel sensor"))?;
-            map.sensor_tau[i] =
-                sensor_of(SENS_JOINTACTFRC, j).ok_or_else(|| format!("joint '{name}' has no jointactuatorfrc sensor"))?;
+            map.torque_range[i] = if model.actuator_ctrllimited()[a] {
+                (r[0], r[1])
+            } else {
+                (f64::NEG_INFINITY, f64::INFINITY)
+            };
+            map.sensor_q[i] = sensor_of(SENS_JOINTPOS, j)
+                .ok_or_else(|| format!("joint '{name}' has no jointpos sensor"))?;
+            map.sensor_dq[i] = sensor_of(SENS_JOINTVEL, j)
+                .ok_or_else(|| format!("joint '{name}' has no jointvel sensor"))?;
+            map.sensor_tau[i] = sensor_of(SENS_JOINTACTFRC, j)
+                .ok_or_else(|| format!("joint '{name}' has no jointactuatorfrc sensor"))?;
         }
         let named = |n: &str, dim: usize| -> Result<usize, String> {
-            let s = model.name_to_id(MjtObjBase::mjOBJ_SENSOR, n).ok_or_else(|| format!("no sensor named '{n}' (the pelvis IMU)"))?;
+            let s = model
+                .name_to_id(MjtObjBase::mjOBJ_SENSOR, n)
+                .ok_or_else(|| format!("no sensor named '{n}' (the pelvis IMU)"))?;
             if model.sensor_dim()[s] as usize != dim {
-                return Err(format!("sensor '{n}' has {} values, expected {dim}", model.sensor_dim()[s]));
+                return Err(format!(
+                    "sensor '{n}' has {} values, expected {dim}",
+                    model.sensor_dim()[s]
+                ));
             }
             Ok(model.sensor_adr()[s] as usize)
         };

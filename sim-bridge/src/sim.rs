@@ -60,6 +60,8 @@ pub struct G1Sim {
     rejected: u64,
     /// Torques applied in the last physics step.
     applied_tau: [f64; NUM_JOINTS],
+    /// When set, the torques of every physics step are appended (benchmarks, replay).
+    torque_log: Option<Vec<[f64; NUM_JOINTS]>>,
 }
 
 impl G1Sim {
@@ -94,6 +96,7 @@ impl G1Sim {
             next_push_s: f64::INFINITY,
             rejected: 0,
             applied_tau: [0.0; NUM_JOINTS],
+            torque_log: None,
         };
         sim.reset();
         Ok(sim)
@@ -119,7 +122,11 @@ impl G1Sim {
         self.estop = false;
         self.hold_q = None;
         self.rng = Rng(self.cfg.seed);
-        self.next_push_s = self.cfg.push.as_ref().map_or(f64::INFINITY, |p| p.interval_s);
+        self.next_push_s = self
+            .cfg
+            .push
+            .as_ref()
+            .map_or(f64::INFINITY, |p| p.interval_s);
         self.rejected = 0;
         self.applied_tau = [0.0; NUM_JOINTS];
     }
@@ -129,6 +136,9 @@ impl G1Sim {
     }
     pub fn data(&self) -> &MjData<Arc<MjModel>> {
         &self.data
+    }
+    pub fn map(&self) -> &JointMap {
+        &self.map
     }
     pub fn config(&self) -> &SimConfig {
         &self.cfg
@@ -179,7 +189,9 @@ impl G1Sim {
             }
         }
         let timeout_ns = (self.cfg.command_timeout_s * 1e9) as u64;
-        let fresh = self.last_cmd_ns.is_some_and(|t| now_ns.saturating_sub(t) <= timeout_ns);
+        let fresh = self
+            .last_cmd_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) <= timeout_ns);
         let mode = match (&self.cmd, fresh) {
             _ if self.estop => AppliedMode::EStop,
             (Some(c), true) => match c.mode() {
@@ -199,16 +211,29 @@ impl G1Sim {
         let targets: [(f64, f64, f64, f64, f64); NUM_JOINTS] = std::array::from_fn(|i| {
             let m = self.cmd.as_ref().map(|c| c.motors[i]);
             match (mode, m) {
-                (AppliedMode::Normal, Some(m)) => (m.q as f64, m.dq as f64, m.kp as f64, m.kd as f64, m.tau as f64),
-                (AppliedMode::Hold, Some(m)) => (self.hold_q.unwrap()[i], 0.0, m.kp as f64, m.kd as f64, 0.0),
-                (AppliedMode::Damping, Some(m)) => (0.0, 0.0, 0.0, if m.kd > 0.0 { m.kd as f64 } else { d }, 0.0),
+                (AppliedMode::Normal, Some(m)) => (
+                    m.q as f64,
+                    m.dq as f64,
+                    m.kp as f64,
+                    m.kd as f64,
+                    m.tau as f64,
+                ),
+                (AppliedMode::Hold, Some(m)) => {
+                    (self.hold_q.unwrap()[i], 0.0, m.kp as f64, m.kd as f64, 0.0)
+                }
+                (AppliedMode::Damping, Some(m)) => {
+                    (0.0, 0.0, 0.0, if m.kd > 0.0 { m.kd as f64 } else { d }, 0.0)
+                }
                 _ => (0.0, 0.0, 0.0, d, 0.0),
             }
         });
 
-        for _ in 0..self.cfg.decimation {
-            // Positions, velocities and their sensors for the current state.
-            self.data.step1();
+        for sub in 0..self.cfg.decimation {
+            // Positions, velocities and their sensors for the current state. The previous tick
+            // (or reset) ended with exactly this computation for the unchanged state: skip it.
+            if sub > 0 {
+                self.data.step1();
+            }
             for (i, &(q_t, dq_t, kp, kd, ff)) in targets.iter().enumerate() {
                 let q = self.data.qpos()[self.map.qpos[i]];
                 let dq = self.data.qvel()[self.map.qvel[i]];
@@ -219,6 +244,9 @@ impl G1Sim {
                 }
                 self.applied_tau[i] = tau;
                 self.data.ctrl_mut()[self.map.actuator[i]] = tau;
+            }
+            if let Some(log) = self.torque_log.as_mut() {
+                log.push(self.applied_tau);
             }
             // Actuation, acceleration (and acceleration-stage sensors), integration.
             self.data.step2();
@@ -231,11 +259,34 @@ impl G1Sim {
             let (kx, ky) = (self.rng.symmetric() * v, self.rng.symmetric() * v);
             self.data.qvel_mut()[b] += kx;
             self.data.qvel_mut()[b + 1] += ky;
-            self.next_push_s += self.cfg.push.as_ref().map_or(f64::INFINITY, |p| p.interval_s);
+            self.next_push_s += self
+                .cfg
+                .push
+                .as_ref()
+                .map_or(f64::INFINITY, |p| p.interval_s);
         }
         // Position and velocity sensors of the state the next tick starts from.
         self.data.step1();
         mode
+    }
+
+    /// Starts (or stops, returning it) logging the torques of every physics step.
+    pub fn log_torques(&mut self, on: bool) -> Option<Vec<[f64; NUM_JOINTS]>> {
+        if on {
+            self.torque_log.get_or_insert_with(Vec::new);
+            None
+        } else {
+            self.torque_log.take()
+        }
+    }
+
+    /// One plain `mj_step` with the given motor torques: no PD, no modes, no sensing work
+    /// beyond MuJoCo's own. The baseline of `daji bench sim`, and a way to replay a torque log.
+    pub fn step_raw(&mut self, torques: &[f64; NUM_JOINTS]) {
+        for (i, &t) in torques.iter().enumerate() {
+            self.data.ctrl_mut()[self.map.actuator[i]] = t;
+        }
+        self.data.step();
     }
 
     /// The measurement a hardware driver would report now (header left for the publisher).
