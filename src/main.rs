@@ -12,6 +12,7 @@ use daji_runtime::supervisor::{exit, LaunchOptions, Supervisor};
 mod bench;
 mod bench_sim;
 mod echo;
+mod render_cmd;
 mod status;
 
 #[derive(Parser)]
@@ -58,6 +59,25 @@ enum Cmd {
         /// Stop after this many seconds.
         #[arg(long)]
         timeout: Option<f64>,
+    },
+    /// Render the graph's simulated G1 offscreen: `--out x.png` (initial pose) or `--out x.gif`
+    /// (a deterministic in-process run under the posture controller).
+    Render {
+        /// Graph file with a `sim` node (its model and overrides are used).
+        #[arg(default_value = "configs/g1_sim.toml")]
+        graph: PathBuf,
+        #[arg(long, default_value = "robot.png")]
+        out: PathBuf,
+        /// GIF: seconds of robot time.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+        /// GIF: frames per second of robot time.
+        #[arg(long, default_value_t = 10.0)]
+        fps: f64,
+        #[arg(long, default_value_t = 320)]
+        width: usize,
+        #[arg(long, default_value_t = 240)]
+        height: usize,
     },
     /// List the node kinds this build knows.
     Nodes,
@@ -148,6 +168,30 @@ fn main() -> ExitCode {
             count,
             timeout,
         } => echo::run(&graph, &topic, count, timeout),
+        Cmd::Render {
+            graph,
+            out,
+            seconds,
+            fps,
+            width,
+            height,
+        } => {
+            let args = render_cmd::RenderArgs {
+                graph,
+                out,
+                seconds,
+                fps,
+                width,
+                height,
+            };
+            match render_cmd::run(&args) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("daji: error: {e:#}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
         Cmd::Nodes => {
             for k in daji_nodes::KINDS {
                 println!("{:<16} {}", k.name, k.about);

@@ -64,9 +64,9 @@ fn stiff_pd_holds_the_g1_standing_for_10_s_and_runs_are_bit_identical() {
 fn sensors_report_joint_state_imu_and_applied_torque() {
     let mut sim = G1Sim::new(&SimConfig::default(), &base()).unwrap();
     let s0 = sim.state();
-    for i in 0..NUM_JOINTS {
+    for (i, (q, q0)) in s0.joints.q.iter().zip(G1_STAND_Q).enumerate() {
         assert!(
-            (s0.joints.q[i] as f64 - G1_STAND_Q[i]).abs() < 1e-6,
+            (*q as f64 - q0).abs() < 1e-6,
             "joint {i} starts at the initial pose"
         );
     }
@@ -137,12 +137,11 @@ fn no_command_within_the_timeout_means_damping() {
         tau.iter().any(|t| t.abs() > 1e-6),
         "the joints move, so damping acts"
     );
-    for i in 0..NUM_JOINTS {
+    for (i, t) in tau.iter().enumerate() {
         let v = sim.data().qvel()[6 + i];
         assert!(
-            tau[i] * v <= 1e-9,
-            "damping opposes motion at joint {i}: τ {} dq {v}",
-            tau[i]
+            t * v <= 1e-9,
+            "damping opposes motion at joint {i}: τ {t} dq {v}"
         );
     }
 }

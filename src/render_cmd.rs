@@ -1,0 +1,88 @@
+//! `daji render`: pictures of the simulated G1 without running a graph — a PNG of the initial
+//! pose, or a GIF of a deterministic in-process lockstep run under the posture controller.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use daji_nodes::posture::{posture_command, PostureParams};
+use daji_runtime::config::{parse_params, Graph};
+use daji_sim::{G1Sim, GifWriter, Renderer, SimConfig};
+
+pub struct RenderArgs {
+    pub graph: PathBuf,
+    pub out: PathBuf,
+    pub seconds: f64,
+    pub fps: f64,
+    pub width: usize,
+    pub height: usize,
+}
+
+pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
+    let graph = Graph::load(&a.graph, &daji_nodes::check_node)?;
+    let (index, node) = graph
+        .config
+        .nodes
+        .iter()
+        .enumerate()
+        .find(|(_, n)| n.kind == "sim")
+        .ok_or_else(|| anyhow::anyhow!("{}: no node of kind \"sim\"", a.graph.display()))?;
+    let cfg: SimConfig = parse_params(&a.graph, index, &node.params)?;
+    let base = a.graph.parent().unwrap_or(Path::new("."));
+    let mut sim = G1Sim::new(&cfg, base)?;
+    let mut renderer = Renderer::new(
+        Arc::clone(sim.model()),
+        sim.map().clone(),
+        a.width,
+        a.height,
+        cfg.initial_height,
+    )?;
+    let is_gif = a
+        .out
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("gif"));
+    if !is_gif {
+        renderer.save_png(&sim.state(), &a.out)?;
+        println!(
+            "wrote {} ({}×{}, initial pose)",
+            a.out.display(),
+            a.width,
+            a.height
+        );
+        return Ok(());
+    }
+    anyhow::ensure!(
+        a.seconds > 0.0 && a.fps > 0.0 && a.fps <= 50.0,
+        "--seconds > 0 and 0 < --fps ≤ 50"
+    );
+    let mut gif = GifWriter::create(&a.out, a.width, a.height, a.fps)?;
+    let posture = PostureParams::default();
+    let mut state = sim.state();
+    let q0 = state.joints.q;
+    let dt = cfg.physics_dt * cfg.decimation as f64;
+    let ticks = (a.seconds / dt).round() as u64;
+    let every = ((1.0 / a.fps) / dt).round().max(1.0) as u64;
+    let t0 = Instant::now();
+    let mut render_s = 0.0;
+    for k in 0..=ticks {
+        if k % every == 0 {
+            let t = Instant::now();
+            let rgb = renderer.render(&state)?.to_vec();
+            render_s += t.elapsed().as_secs_f64();
+            gif.add(&rgb)?;
+        }
+        let cmd = posture_command(&posture, &q0, 0, &state);
+        sim.tick(Some(&cmd), (sim.sim_time() * 1e9).round() as u64);
+        state = sim.state();
+    }
+    println!(
+        "wrote {} ({} frames, {:.1} s of robot time, pelvis z {:.3} m at the end) in {:.1} s ({:.0} ms rendering per frame)",
+        a.out.display(),
+        gif.frames(),
+        a.seconds,
+        state.privileged.base_pos[2],
+        t0.elapsed().as_secs_f64(),
+        render_s * 1e3 / gif.frames().max(1) as f64
+    );
+    Ok(())
+}
