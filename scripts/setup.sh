@@ -61,6 +61,13 @@ ln -sf ../wheel/mujoco/libmujoco.so.3.17.0 "$deps/mujoco/lib/libmujoco.so.3.17.0
 ln -sf libmujoco.so.3.17.0 "$deps/mujoco/lib/libmujoco.so"
 ln -sfn wheel/mujoco/include "$deps/mujoco/include"
 
+# ONNX Runtime (loaded at run time by `ort`'s load-dynamic), from the onnxruntime wheel.
+fetch onnxruntime==1.32.0 "$deps/onnxruntime" 'onnxruntime/capi/libonnxruntime.so*'
+ln -sf "$(cd "$deps/onnxruntime/wheel/onnxruntime/capi" && ls libonnxruntime.so.* | head -1)" "$deps/onnxruntime/wheel/onnxruntime/capi/libonnxruntime.so"
+
+# Pretrained G1 policies (walking, dance tracking) of holosoma-inference: the ONNX files only.
+fetch holosoma-inference==0.1.3 "$deps/holosoma" 'holosoma_inference/models/*'
+
 # --- build ----------------------------------------------------------------------------------
 if [ -z "${DAJI_SKIP_BUILD:-}" ]; then
   say "building (release)"

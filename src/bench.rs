@@ -50,6 +50,14 @@ pub enum BenchCmd {
         #[arg(long, default_value = "configs/g1_lockstep.toml")]
         graph: std::path::PathBuf,
     },
+    /// ONNX policy call and full lockstep tick (observation + policy + physics) of a graph's
+    /// onnx-policy on its sim.
+    Policy {
+        #[arg(long, default_value = "configs/teacher-walk.toml")]
+        graph: std::path::PathBuf,
+        #[arg(long, default_value_t = 2000)]
+        ticks: usize,
+    },
     /// (internal) subscriber side of the transport benchmark.
     #[command(hide = true)]
     TransportSub {
@@ -78,6 +86,7 @@ pub fn run(cmd: BenchCmd) -> ExitCode {
             fifo,
         } => bench_executor(duration, rate_hz, no_load, fifo),
         BenchCmd::Sim { ticks, graph } => crate::bench_sim::run(ticks, &graph),
+        BenchCmd::Policy { graph, ticks } => crate::bench_policy::run(&graph, ticks),
         BenchCmd::TransportSub {
             mode,
             graph,

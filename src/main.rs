@@ -10,8 +10,10 @@ use daji_runtime::node::NodeContext;
 use daji_runtime::supervisor::{exit, LaunchOptions, Supervisor};
 
 mod bench;
+mod bench_policy;
 mod bench_sim;
 mod echo;
+mod eval_cmd;
 mod render_cmd;
 mod status;
 
@@ -79,6 +81,38 @@ enum Cmd {
         #[arg(long, default_value_t = 240)]
         height: usize,
     },
+    /// Lockstep rollouts of a graph's controller on its simulated G1: success, falls, velocity
+    /// tracking, jerk (PJ/MJ), controller latency.
+    Eval {
+        #[arg(default_value = "configs/teacher-walk.toml")]
+        graph: PathBuf,
+        /// Controller node of the graph (default: its onnx-policy or posture node).
+        #[arg(long)]
+        node: Option<String>,
+        /// Comma-separated: stand, forward, backward, turn, circle, sidestep, switch.
+        #[arg(long, default_value = "stand,forward,backward,turn,circle")]
+        scenarios: String,
+        #[arg(long, default_value_t = 5)]
+        seeds: u64,
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+        /// Initial joint noise, ± rad (seeded).
+        #[arg(long, default_value_t = 0.05)]
+        noise: f64,
+        /// Pushes: INTERVAL_S:MAX_VELOCITY (m/s), e.g. 5:0.5.
+        #[arg(long)]
+        push: Option<String>,
+        #[arg(long)]
+        json: Option<PathBuf>,
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        /// GIF of the first scenario's first rollout.
+        #[arg(long)]
+        video: Option<PathBuf>,
+    },
+    /// Publish a message on a running graph's topic.
+    #[command(subcommand)]
+    Send(SendCmd),
     /// List the node kinds this build knows.
     Nodes,
     /// Run one node (the supervisor does this for every node of a graph).
@@ -92,6 +126,69 @@ enum Cmd {
     /// Benchmarks (print p50/p99/max against a baseline measured in the same run).
     #[command(subcommand)]
     Bench(bench::BenchCmd),
+}
+
+#[derive(Subcommand)]
+enum SendCmd {
+    /// A base velocity command for walking controllers (velocity_command topic).
+    Velocity {
+        /// Forward, m/s.
+        #[arg(allow_hyphen_values = true)]
+        vx: f32,
+        /// Leftward, m/s.
+        #[arg(allow_hyphen_values = true)]
+        vy: f32,
+        /// Yaw rate, rad/s.
+        #[arg(allow_hyphen_values = true)]
+        yaw_rate: f32,
+        #[arg(long, default_value = "teacher")]
+        graph: String,
+        /// Keep re-sending for this long, s (subscribers that join late still get it).
+        #[arg(long, default_value_t = 0.5)]
+        repeat_for: f64,
+    },
+}
+
+fn send(cmd: SendCmd) -> ExitCode {
+    let SendCmd::Velocity {
+        vx,
+        vy,
+        yaw_rate,
+        graph,
+        repeat_for,
+    } = cmd;
+    if ![vx, vy, yaw_rate].iter().all(|v| v.is_finite()) {
+        eprintln!("daji: error: velocity components must be finite numbers");
+        return ExitCode::from(2);
+    }
+    let run = || -> Result<(), daji_runtime::transport::TransportError> {
+        let t = daji_runtime::transport::Transport::new(
+            &graph,
+            &format!("daji-send-{}", std::process::id()),
+        )?;
+        let p = t.publisher::<daji_msgs::VelocityCommand>(
+            daji_runtime::transport::topics::VELOCITY_COMMAND,
+        )?;
+        let until = std::time::Instant::now() + Duration::from_secs_f64(repeat_for.max(0.0));
+        loop {
+            p.publish_with(|c| {
+                c.vx = vx;
+                c.vy = vy;
+                c.yaw_rate = yaw_rate;
+            })?;
+            if std::time::Instant::now() >= until {
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    };
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("daji: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
 }
 
 fn load_graph(path: &Path) -> Result<Graph, ExitCode> {
@@ -185,6 +282,39 @@ fn main() -> ExitCode {
                 height,
             };
             match render_cmd::run(&args) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("daji: error: {e:#}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+        Cmd::Send(c) => send(c),
+        Cmd::Eval {
+            graph,
+            node,
+            scenarios,
+            seeds,
+            seconds,
+            noise,
+            push,
+            json,
+            csv,
+            video,
+        } => {
+            let a = eval_cmd::EvalArgs {
+                graph,
+                node,
+                scenarios,
+                seeds,
+                seconds,
+                noise,
+                push,
+                json,
+                csv,
+                video,
+            };
+            match eval_cmd::run(&a) {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {
                     eprintln!("daji: error: {e:#}");

@@ -23,12 +23,14 @@ pub mod intent;
 pub mod ros;
 pub mod state;
 pub mod status;
+pub mod velocity;
 
 pub use command::{CommandMode, JointCommand, MotorCommand};
 pub use instruction::{Instruction, InstructionError, MAX_INSTRUCTION_BYTES};
 pub use intent::{ExecutedIntent, IntentChunk, CHUNK_LEN, LATENT_DIM};
 pub use state::{ImuState, JointStateArrays, Privileged, RobotState, StateSource};
 pub use status::{Histogram, NodeHealth, NodeStatus, HIST_BUCKETS};
+pub use velocity::VelocityCommand;
 
 pub use iceoryx2::prelude::ZeroCopySend;
 
@@ -232,6 +234,7 @@ mod tests {
             ExecutedIntent::FORMAT,
             Instruction::FORMAT,
             NodeStatus::FORMAT,
+            VelocityCommand::FORMAT,
         ];
         for (i, a) in all.iter().enumerate() {
             for b in &all[i + 1..] {

@@ -82,6 +82,14 @@ pub struct Quaternion {
     pub w: f64,
 }
 
+/// `geometry_msgs/msg/Twist`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Twist {
+    pub linear: Vector3,
+    pub angular: Vector3,
+}
+ros_type!(Twist, "geometry_msgs/msg/Twist");
+
 /// `sensor_msgs/msg/JointState`.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct JointState {

@@ -10,6 +10,7 @@
 //! | `demo-listener` | `IntentChunk` on `params.topic` | (log, telemetry) | event driven |
 //! | `sim` | `JointCommand` | `RobotState` | control rate (realtime) or per command (lockstep) |
 //! | `posture` | `RobotState` | `JointCommand` | per state |
+//! | `onnx-policy` | `RobotState`, `VelocityCommand` | `JointCommand` | per state |
 //! | `renderer` | `RobotState` | PNG frames, GIF | `params.fps` of robot time |
 
 use std::path::Path;
@@ -17,7 +18,11 @@ use std::path::Path;
 use daji_runtime::config::{ConfigError, NodeConfig};
 use daji_runtime::node::NodeContext;
 
+pub mod controller;
 pub mod demo;
+pub mod eval;
+pub mod obs;
+pub mod policy;
 pub mod posture;
 pub mod renderer;
 pub mod sim;
@@ -39,6 +44,7 @@ pub const KINDS: &[NodeKind] = &[
     sim::SIM,
     posture::POSTURE,
     renderer::RENDERER,
+    policy::POLICY,
 ];
 
 pub fn find(kind: &str) -> Option<&'static NodeKind> {

@@ -50,6 +50,7 @@ pub mod topics {
     pub const EXECUTED_INTENT: &str = "executed_intent";
     pub const INSTRUCTION: &str = "instruction";
     pub const DIAGNOSTICS: &str = "diagnostics";
+    pub const VELOCITY_COMMAND: &str = "velocity_command";
 }
 
 /// Ports per service: enough for every node of a graph plus tools (`daji status`, recorder).

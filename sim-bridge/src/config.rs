@@ -59,6 +59,8 @@ pub struct SimConfig {
     pub initial_q: Vec<f64>,
     /// Initial pelvis height, m.
     pub initial_height: f64,
+    /// Uniform noise (± rad) added to `initial_q` at every reset, drawn from `seed`.
+    pub initial_q_noise: f64,
     /// Scales every geom's sliding friction.
     pub friction_scale: f64,
     /// Scales every body's mass.
@@ -109,6 +111,7 @@ impl Default for SimConfig {
             damping_kd: 2.0,
             initial_q: G1_STAND_Q.to_vec(),
             initial_height: 0.793,
+            initial_q_noise: 0.0,
             friction_scale: 1.0,
             mass_scale: 1.0,
             push: None,
@@ -141,6 +144,15 @@ impl SimConfig {
         pos("friction_scale", self.friction_scale)?;
         pos("mass_scale", self.mass_scale)?;
         pos("initial_height", self.initial_height)?;
+        if !(self.initial_q_noise.is_finite() && (0.0..=0.5).contains(&self.initial_q_noise)) {
+            return Err((
+                "initial_q_noise".into(),
+                format!(
+                    "expected 0 ≤ noise ≤ 0.5 rad, found {}",
+                    self.initial_q_noise
+                ),
+            ));
+        }
         if !(self.damping_kd.is_finite() && self.damping_kd >= 0.0) {
             return Err((
                 "damping_kd".into(),

@@ -111,9 +111,15 @@ impl G1Sim {
             q[b..b + 3].copy_from_slice(&[0.0, 0.0, self.cfg.initial_height]);
             q[b + 3..b + 7].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
         }
+        self.rng = Rng(self.cfg.seed);
         for i in 0..NUM_JOINTS {
             let a = self.map.qpos[i];
-            self.data.qpos_mut()[a] = self.cfg.initial_q[i];
+            let noise = if self.cfg.initial_q_noise > 0.0 {
+                self.rng.symmetric() * self.cfg.initial_q_noise
+            } else {
+                0.0
+            };
+            self.data.qpos_mut()[a] = self.cfg.initial_q[i] + noise;
         }
         self.data.forward();
         self.tick = 0;
@@ -121,7 +127,6 @@ impl G1Sim {
         self.last_cmd_ns = None;
         self.estop = false;
         self.hold_q = None;
-        self.rng = Rng(self.cfg.seed);
         self.next_push_s = self
             .cfg
             .push

@@ -1,0 +1,337 @@
+//! The evaluation harness: lockstep rollouts of a controller on the simulated G1, measured the
+//! way the paper's tables are — success and falls, velocity tracking, jerk, latency.
+
+use std::time::Instant;
+
+use daji_msgs::RobotState;
+use daji_sim::{G1Sim, SimConfig};
+use serde::Serialize;
+
+use crate::controller::Controller;
+use crate::obs::{projected_gravity, yaw};
+
+/// A scripted command sequence: (start time s, [vx, vy, yaw rate]).
+#[derive(Debug, Clone, Serialize)]
+pub struct Scenario {
+    pub name: String,
+    pub segments: Vec<(f64, [f64; 3])>,
+}
+
+impl Scenario {
+    pub fn constant(name: &str, cmd: [f64; 3]) -> Self {
+        Self {
+            name: name.into(),
+            segments: vec![(0.0, cmd)],
+        }
+    }
+
+    /// The built-in scenarios by name.
+    pub fn builtin(name: &str) -> Option<Self> {
+        Some(match name {
+            "stand" => Self::constant(name, [0.0, 0.0, 0.0]),
+            "forward" => Self::constant(name, [0.5, 0.0, 0.0]),
+            "backward" => Self::constant(name, [-0.3, 0.0, 0.0]),
+            "turn" => Self::constant(name, [0.0, 0.0, 0.5]),
+            "circle" => Self::constant(name, [0.4, 0.0, 0.4]),
+            "sidestep" => Self::constant(name, [0.0, 0.3, 0.0]),
+            "switch" => Self {
+                name: name.into(),
+                segments: vec![
+                    (0.0, [0.5, 0.0, 0.0]),
+                    (7.0, [0.0, 0.0, 0.5]),
+                    (14.0, [0.0, 0.0, 0.0]),
+                ],
+            },
+            _ => return None,
+        })
+    }
+
+    pub const BUILTIN: [&'static str; 7] = [
+        "stand", "forward", "backward", "turn", "circle", "sidestep", "switch",
+    ];
+
+    fn command_at(&self, t: f64) -> [f64; 3] {
+        self.segments
+            .iter()
+            .rev()
+            .find(|(s, _)| t + 1e-9 >= *s)
+            .map_or([0.0; 3], |(_, c)| *c)
+    }
+}
+
+/// Termination thresholds (the paper's body-height and gravity-direction criteria).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct FallCriteria {
+    /// Pelvis below this height (m) is a fall.
+    pub min_height: f64,
+    /// Projected gravity z above this (less upright than ~37° tilt) is a fall.
+    pub max_gravity_z: f64,
+}
+
+impl Default for FallCriteria {
+    fn default() -> Self {
+        Self {
+            min_height: 0.5,
+            max_gravity_z: -0.8,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RolloutResult {
+    pub scenario: String,
+    pub seed: u64,
+    pub fell: bool,
+    /// Robot time of the fall, s.
+    pub fall_time_s: Option<f64>,
+    /// Mean achieved (vx, vy) in the heading frame and yaw rate, over each segment after its
+    /// first `settle_s` seconds (time-weighted over segments), and the commanded values.
+    pub achieved: [f64; 3],
+    pub commanded: [f64; 3],
+    /// Paper's jerk metrics on joint positions (rad per tick³), whole rollout after the first
+    /// `settle_s` (the reset transient is not the controller's smoothness).
+    pub peak_jerk: f64,
+    pub mean_jerk: f64,
+    /// The same, within ±0.5 s of command switches (None without switches).
+    pub switch_peak_jerk: Option<f64>,
+    pub switch_mean_jerk: Option<f64>,
+    /// Controller step time, µs.
+    pub latency_p50_us: f64,
+    pub latency_p99_us: f64,
+}
+
+/// Jerk magnitudes ‖x_{t+3} − 3x_{t+2} + 3x_{t+1} − x_t‖₂ of a joint-position sequence.
+pub fn jerks(q: &[[f32; daji_msgs::NUM_JOINTS]]) -> Vec<f64> {
+    q.windows(4)
+        .map(|w| {
+            (0..daji_msgs::NUM_JOINTS)
+                .map(|i| {
+                    let j = w[3][i] as f64 - 3.0 * w[2][i] as f64 + 3.0 * w[1][i] as f64
+                        - w[0][i] as f64;
+                    j * j
+                })
+                .sum::<f64>()
+                .sqrt()
+        })
+        .collect()
+}
+
+fn peak_mean(v: &[f64]) -> (f64, f64) {
+    let peak = v.iter().copied().fold(0.0, f64::max);
+    let mean = if v.is_empty() {
+        0.0
+    } else {
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    (peak, mean)
+}
+
+pub struct RolloutOptions {
+    pub seconds: f64,
+    /// Time after each command change before tracking is measured, s.
+    pub settle_s: f64,
+    pub fall: FallCriteria,
+    /// Stop at the first fall.
+    pub stop_on_fall: bool,
+}
+
+impl Default for RolloutOptions {
+    fn default() -> Self {
+        Self {
+            seconds: 20.0,
+            settle_s: 3.0,
+            fall: FallCriteria::default(),
+            stop_on_fall: true,
+        }
+    }
+}
+
+/// One lockstep rollout; `on_state` sees every state (rendering, recording).
+pub fn rollout(
+    sim_cfg: &SimConfig,
+    base_dir: &std::path::Path,
+    controller: &mut dyn Controller,
+    scenario: &Scenario,
+    seed: u64,
+    opts: &RolloutOptions,
+    on_state: &mut dyn FnMut(&RobotState),
+) -> anyhow::Result<RolloutResult> {
+    let cfg = SimConfig {
+        seed,
+        ..sim_cfg.clone()
+    };
+    let mut sim = G1Sim::new(&cfg, base_dir)?;
+    controller.reset();
+    let dt = cfg.physics_dt * cfg.decimation as f64;
+    let ticks = (opts.seconds / dt).round() as usize;
+    let mut state = sim.state();
+    let mut qs = Vec::with_capacity(ticks + 1);
+    let mut latency = Vec::with_capacity(ticks);
+    let mut fall_time = None;
+    // Tracking accumulators per segment window: Σ body-frame velocity, Σ yaw rate, samples.
+    let (mut acc, mut cmd_acc, mut n_acc) = ([0.0f64; 3], [0.0f64; 3], 0usize);
+    let mut prev_yaw = yaw(state.privileged.base_quat_wxyz);
+    let mut current = scenario.command_at(0.0);
+    controller
+        .set_command(current)
+        .map_err(anyhow::Error::msg)?;
+    let mut seg_start = 0.0;
+    let mut switches = Vec::new();
+    on_state(&state);
+    qs.push(state.joints.q);
+    for k in 0..ticks {
+        let t = k as f64 * dt;
+        let cmd = scenario.command_at(t);
+        if cmd != current {
+            current = cmd;
+            controller.set_command(cmd).map_err(anyhow::Error::msg)?;
+            seg_start = t;
+            switches.push(k);
+        }
+        let t0 = Instant::now();
+        let c = controller.step(&state).map_err(anyhow::Error::msg)?;
+        latency.push(t0.elapsed().as_nanos() as u64);
+        sim.tick(Some(&c), (sim.sim_time() * 1e9).round() as u64);
+        state = sim.state();
+        on_state(&state);
+        qs.push(state.joints.q);
+
+        let p = &state.privileged;
+        let y = yaw(p.base_quat_wxyz);
+        let mut dy = y - prev_yaw;
+        dy = (dy + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
+            - std::f64::consts::PI;
+        prev_yaw = y;
+        if t - seg_start >= opts.settle_s {
+            let (vx, vy) = (p.base_lin_vel[0] as f64, p.base_lin_vel[1] as f64);
+            let (s, c) = y.sin_cos();
+            acc[0] += c * vx + s * vy;
+            acc[1] += -s * vx + c * vy;
+            acc[2] += dy / dt;
+            for i in 0..3 {
+                cmd_acc[i] += current[i];
+            }
+            n_acc += 1;
+        }
+        let g = projected_gravity(state.imu.quat_wxyz);
+        let down =
+            (p.base_pos[2] as f64) < opts.fall.min_height || g[2] as f64 > opts.fall.max_gravity_z;
+        if down && fall_time.is_none() {
+            fall_time = Some((k + 1) as f64 * dt);
+            if opts.stop_on_fall {
+                break;
+            }
+        }
+    }
+    let j = jerks(&qs);
+    let skip = ((opts.settle_s / dt) as usize).min(j.len());
+    let (pj, mj) = peak_mean(&j[skip..]);
+    let (spj, smj) = if switches.is_empty() {
+        (None, None)
+    } else {
+        let w = (0.5 / dt) as usize;
+        let near: Vec<f64> = j
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| switches.iter().any(|&s| i + w >= s && *i <= s + w))
+            .map(|(_, v)| *v)
+            .collect();
+        let (a, b) = peak_mean(&near);
+        (Some(a), Some(b))
+    };
+    latency.sort_unstable();
+    let pct = |q: f64| daji_runtime::telemetry::percentile(&latency, q) as f64 / 1e3;
+    let n = n_acc.max(1) as f64;
+    Ok(RolloutResult {
+        scenario: scenario.name.clone(),
+        seed,
+        fell: fall_time.is_some(),
+        fall_time_s: fall_time,
+        achieved: acc.map(|a| a / n),
+        commanded: cmd_acc.map(|a| a / n),
+        peak_jerk: pj,
+        mean_jerk: mj,
+        switch_peak_jerk: spj,
+        switch_mean_jerk: smj,
+        latency_p50_us: pct(0.5),
+        latency_p99_us: pct(0.99),
+    })
+}
+
+/// Per-scenario aggregate over seeds.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    pub scenario: String,
+    pub rollouts: usize,
+    pub success_pct: f64,
+    pub fall_pct: f64,
+    pub commanded: [f64; 3],
+    pub achieved: [f64; 3],
+    pub peak_jerk: f64,
+    pub mean_jerk: f64,
+    pub switch_peak_jerk: Option<f64>,
+    pub switch_mean_jerk: Option<f64>,
+    pub latency_p50_us: f64,
+    pub latency_p99_us: f64,
+}
+
+pub fn summarize(results: &[RolloutResult]) -> Vec<Summary> {
+    let mut names: Vec<&str> = Vec::new();
+    for r in results {
+        if !names.contains(&r.scenario.as_str()) {
+            names.push(&r.scenario);
+        }
+    }
+    names
+        .into_iter()
+        .map(|name| {
+            let rs: Vec<&RolloutResult> = results.iter().filter(|r| r.scenario == name).collect();
+            let n = rs.len() as f64;
+            let mean = |f: &dyn Fn(&RolloutResult) -> f64| rs.iter().map(|r| f(r)).sum::<f64>() / n;
+            let mean_opt = |f: &dyn Fn(&RolloutResult) -> Option<f64>| {
+                let v: Vec<f64> = rs.iter().filter_map(|r| f(r)).collect();
+                (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+            };
+            let falls = rs.iter().filter(|r| r.fell).count() as f64;
+            Summary {
+                scenario: name.to_string(),
+                rollouts: rs.len(),
+                success_pct: 100.0 * (n - falls) / n,
+                fall_pct: 100.0 * falls / n,
+                commanded: std::array::from_fn(|i| mean(&|r| r.commanded[i])),
+                achieved: std::array::from_fn(|i| mean(&|r| r.achieved[i])),
+                peak_jerk: rs.iter().map(|r| r.peak_jerk).fold(0.0, f64::max),
+                mean_jerk: mean(&|r| r.mean_jerk),
+                switch_peak_jerk: mean_opt(&|r| r.switch_peak_jerk),
+                switch_mean_jerk: mean_opt(&|r| r.switch_mean_jerk),
+                latency_p50_us: mean(&|r| r.latency_p50_us),
+                latency_p99_us: rs.iter().map(|r| r.latency_p99_us).fold(0.0, f64::max),
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn jerk_of_a_cubic_is_constant_and_of_a_line_is_zero() {
+        let line: Vec<[f32; 29]> = (0..10).map(|t| [t as f32 * 0.1; 29]).collect();
+        assert!(jerks(&line).iter().all(|j| j.abs() < 1e-5));
+        let cubic: Vec<[f32; 29]> = (0..10).map(|t| [(t * t * t) as f32 * 0.001; 29]).collect();
+        // Third difference of t³ is 6 per joint → ‖·‖ = 6·0.001·√29.
+        for j in jerks(&cubic) {
+            assert!((j - 0.006 * 29f64.sqrt()).abs() < 1e-4, "{j}");
+        }
+    }
+
+    #[test]
+    fn scenarios_switch_commands_at_their_times() {
+        let s = Scenario::builtin("switch").unwrap();
+        assert_eq!(s.command_at(0.0), [0.5, 0.0, 0.0]);
+        assert_eq!(s.command_at(7.0), [0.0, 0.0, 0.5]);
+        assert_eq!(s.command_at(20.0), [0.0, 0.0, 0.0]);
+        assert!(Scenario::builtin("moonwalk").is_none());
+    }
+}

@@ -1,0 +1,228 @@
+//! `daji eval`: lockstep rollouts of a graph's controller on its simulated G1, printed as a
+//! table and optionally written as JSON / CSV, with an optional GIF of one rollout.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use daji_nodes::controller::{Controller, Posture};
+use daji_nodes::eval::{rollout, summarize, RolloutOptions, RolloutResult, Scenario};
+use daji_nodes::policy::{PolicyController, PolicyParams};
+use daji_nodes::posture::PostureParams;
+use daji_runtime::config::{parse_params, Graph};
+use daji_sim::{G1Sim, GifWriter, PushConfig, Renderer, SimConfig};
+
+pub struct EvalArgs {
+    pub graph: PathBuf,
+    pub node: Option<String>,
+    pub scenarios: String,
+    pub seeds: u64,
+    pub seconds: f64,
+    pub noise: f64,
+    pub push: Option<String>,
+    pub json: Option<PathBuf>,
+    pub csv: Option<PathBuf>,
+    pub video: Option<PathBuf>,
+}
+
+fn controller(graph: &Graph, name: Option<&str>) -> anyhow::Result<Box<dyn Controller>> {
+    let (index, node) = graph
+        .config
+        .nodes
+        .iter()
+        .enumerate()
+        .find(|(_, n)| match name {
+            Some(x) => n.name == x,
+            None => n.kind == "onnx-policy" || n.kind == "posture",
+        })
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "{}: no controller node {}",
+                graph.file.display(),
+                name.unwrap_or("(onnx-policy or posture)")
+            )
+        })?;
+    let base = graph.file.parent().unwrap_or(Path::new("."));
+    Ok(match node.kind.as_str() {
+        "onnx-policy" => {
+            let p: PolicyParams = parse_params(&graph.file, index, &node.params)?;
+            Box::new(PolicyController::load(&base.join(&p.policy))?)
+        }
+        "posture" => Box::new(Posture::new(parse_params::<PostureParams>(
+            &graph.file,
+            index,
+            &node.params,
+        )?)),
+        k => anyhow::bail!(
+            "node {} is a {k}, which daji eval cannot drive (onnx-policy or posture)",
+            node.name
+        ),
+    })
+}
+
+pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
+    let graph = Graph::load(&a.graph, &daji_nodes::check_node)?;
+    let (si, sim_node) = graph
+        .config
+        .nodes
+        .iter()
+        .enumerate()
+        .find(|(_, n)| n.kind == "sim")
+        .ok_or_else(|| anyhow::anyhow!("{}: no node of kind \"sim\"", a.graph.display()))?;
+    let mut cfg: SimConfig = parse_params(&a.graph, si, &sim_node.params)?;
+    cfg.initial_q_noise = a.noise;
+    if let Some(p) = &a.push {
+        let (i, v) = p.split_once(':').ok_or_else(|| {
+            anyhow::anyhow!("--push: expected INTERVAL_S:MAX_VELOCITY, found {p:?}")
+        })?;
+        cfg.push = Some(PushConfig {
+            interval_s: i.parse()?,
+            max_velocity: v.parse()?,
+        });
+    }
+    let base = a.graph.parent().unwrap_or(Path::new("."));
+    let scenarios: Vec<Scenario> = a
+        .scenarios
+        .split(',')
+        .map(|s| {
+            Scenario::builtin(s.trim()).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "unknown scenario {s:?}; expected one of {}",
+                    Scenario::BUILTIN.join(", ")
+                )
+            })
+        })
+        .collect::<Result<_, _>>()?;
+    anyhow::ensure!(
+        a.seeds > 0 && a.seconds > 0.0,
+        "--seeds > 0 and --seconds > 0"
+    );
+    let mut ctl = controller(&graph, a.node.as_deref())?;
+    let opts = RolloutOptions {
+        seconds: a.seconds,
+        ..Default::default()
+    };
+    println!(
+        "eval: {} on {}, {} scenario(s) × {} seed(s) × {} s, lockstep, initial joint noise ±{} rad{}",
+        ctl.name(),
+        a.graph.display(),
+        scenarios.len(),
+        a.seeds,
+        a.seconds,
+        a.noise,
+        cfg.push.as_ref().map_or(String::new(), |p| format!(", pushes ±{} m/s every {} s", p.max_velocity, p.interval_s))
+    );
+    let mut results: Vec<RolloutResult> = Vec::new();
+    for (si, sc) in scenarios.iter().enumerate() {
+        for seed in 0..a.seeds {
+            let mut frames: Option<(Renderer, GifWriter, u64)> = None;
+            if si == 0 && seed == 0 {
+                if let Some(v) = &a.video {
+                    let s = G1Sim::new(&cfg, base)?;
+                    let r = Renderer::new(
+                        Arc::clone(s.model()),
+                        s.map().clone(),
+                        320,
+                        240,
+                        cfg.initial_height,
+                    )?;
+                    frames = Some((r, GifWriter::create(v, 320, 240, 10.0)?, 0));
+                }
+            }
+            let mut video_err = None;
+            let r = rollout(&cfg, base, ctl.as_mut(), sc, seed, &opts, &mut |s| {
+                if let Some((r, g, n)) = frames.as_mut() {
+                    if *n % 5 == 0 && video_err.is_none() {
+                        if let Err(e) = r
+                            .render(s)
+                            .map(|rgb| rgb.to_vec())
+                            .and_then(|rgb| g.add(&rgb))
+                        {
+                            video_err = Some(e);
+                        }
+                    }
+                    *n += 1;
+                }
+            })?;
+            if let Some(e) = video_err {
+                return Err(e.into());
+            }
+            if let (Some(v), Some((_, g, _))) = (&a.video, &frames) {
+                println!(
+                    "video of {} seed 0: {} ({} frames)",
+                    sc.name,
+                    v.display(),
+                    g.frames()
+                );
+            }
+            results.push(r);
+        }
+    }
+    let table = summarize(&results);
+    println!(
+        "{:<9} {:>4} {:>6} {:>6} {:>20} {:>20} {:>8} {:>8} {:>15} {:>15}",
+        "scenario",
+        "n",
+        "succ%",
+        "fall%",
+        "cmd vx/vy/yaw",
+        "got vx/vy/yaw",
+        "PJ",
+        "MJ",
+        "switch PJ/MJ",
+        "lat p50/p99 µs"
+    );
+    for s in &table {
+        let v3 = |v: [f64; 3]| format!("{:+.2}/{:+.2}/{:+.2}", v[0], v[1], v[2]);
+        let sw = match (s.switch_peak_jerk, s.switch_mean_jerk) {
+            (Some(p), Some(m)) => format!("{p:.4}/{m:.4}"),
+            _ => "—".into(),
+        };
+        println!(
+            "{:<9} {:>4} {:>6.0} {:>6.0} {:>20} {:>20} {:>8.4} {:>8.4} {:>15} {:>15}",
+            s.scenario,
+            s.rollouts,
+            s.success_pct,
+            s.fall_pct,
+            v3(s.commanded),
+            v3(s.achieved),
+            s.peak_jerk,
+            s.mean_jerk,
+            sw,
+            format!("{:.1}/{:.1}", s.latency_p50_us, s.latency_p99_us)
+        );
+    }
+    println!("(velocities from t ≥ 3 s after each command change, heading frame; jerk in rad/tick³ on joint positions after t = 3 s, switch jerk within ±0.5 s of command changes; fall: pelvis < 0.5 m or gravity z > −0.8)");
+    if let Some(p) = &a.json {
+        let doc = serde_json::json!({ "controller": ctl.name(), "graph": a.graph, "summary": table, "rollouts": results });
+        std::fs::write(p, serde_json::to_string_pretty(&doc)?)?;
+        println!("wrote {}", p.display());
+    }
+    if let Some(p) = &a.csv {
+        let mut out = String::from("scenario,seed,fell,fall_time_s,cmd_vx,cmd_vy,cmd_yaw,vx,vy,yaw,peak_jerk,mean_jerk,switch_peak_jerk,switch_mean_jerk,latency_p50_us,latency_p99_us\n");
+        for r in &results {
+            let o = |v: Option<f64>| v.map_or(String::new(), |x| x.to_string());
+            out += &format!(
+                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+                r.scenario,
+                r.seed,
+                r.fell,
+                o(r.fall_time_s),
+                r.commanded[0],
+                r.commanded[1],
+                r.commanded[2],
+                r.achieved[0],
+                r.achieved[1],
+                r.achieved[2],
+                r.peak_jerk,
+                r.mean_jerk,
+                o(r.switch_peak_jerk),
+                o(r.switch_mean_jerk),
+                r.latency_p50_us,
+                r.latency_p99_us
+            );
+        }
+        std::fs::write(p, out)?;
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}

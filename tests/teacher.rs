@@ -1,0 +1,268 @@
+//! The pretrained holosoma walker as an ONNX policy node: walking in the graph, policy-file
+//! errors, and the evaluation harness.
+
+mod common;
+
+use std::path::PathBuf;
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use common::*;
+use daji_msgs::RobotState;
+use daji_runtime::transport::{topics, Transport};
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn walk_policy() -> PathBuf {
+    repo().join("configs/policies/holosoma_g1_walk.toml")
+}
+
+fn model() -> PathBuf {
+    repo()
+        .join("../shared/robots/g1/scene_29dof.xml")
+        .canonicalize()
+        .unwrap()
+}
+
+fn graph_text(graph: &str, mode: &str, policy: &std::path::Path) -> String {
+    format!(
+        r#"
+[graph]
+name = "{graph}"
+[[node]]
+name = "sim"
+kind = "sim"
+respawn = "never"
+params = {{ model = "{}", mode = "{mode}" }}
+[[node]]
+name = "walker"
+kind = "onnx-policy"
+depends_on = ["sim"]
+respawn = "never"
+params = {{ policy = "{}" }}
+"#,
+        model().display(),
+        policy.display()
+    )
+}
+
+#[test]
+fn lockstep_walker_follows_a_published_velocity_command_for_20_s() {
+    let graph = unique_graph("walk");
+    let file = write_graph(&graph, &graph_text(&graph, "lockstep", &walk_policy()));
+    let t = Transport::new(&graph, "test-observer").unwrap();
+    let sub = t.subscriber::<RobotState>(topics::ROBOT_STATE).unwrap();
+    let mut run = Launched::start(&file, &[]);
+    assert!(
+        run.wait_for("walker is ready", Duration::from_secs(60))
+            .is_some(),
+        "{}",
+        run.output()
+    );
+
+    // Standing first; then a velocity command on the topic, as a user would send it.
+    let mut states: Vec<RobotState> = Vec::new();
+    let observe = |until: u64, states: &mut Vec<RobotState>| {
+        let deadline = Instant::now() + Duration::from_secs(60);
+        while states.last().is_none_or(|s| s.tick < until) && Instant::now() < deadline {
+            sub.wait(Duration::from_millis(20));
+            while let Ok(Some(s)) = sub.receive() {
+                if states.last().is_none_or(|l| s.tick > l.tick) {
+                    states.push(*s);
+                }
+            }
+        }
+    };
+    observe(50, &mut states);
+    let send = daji()
+        .args([
+            "send",
+            "velocity",
+            "0.5",
+            "0",
+            "0",
+            "--graph",
+            &graph,
+            "--repeat-for",
+            "0",
+        ])
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(send.success());
+    let sent_at = states.last().unwrap().tick;
+    observe(sent_at + 1200, &mut states);
+    run.signal(libc::SIGINT);
+    assert_eq!(
+        run.wait_exit(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        run.output()
+    );
+    assert!(
+        run.output().contains("velocity command [0.5, 0.0, 0.0]"),
+        "{}",
+        run.output()
+    );
+
+    let last = states.last().unwrap();
+    assert!(last.tick >= sent_at + 1200, "reached tick {}", last.tick);
+    let low = states
+        .iter()
+        .map(|s| s.privileged.base_pos[2])
+        .fold(f32::INFINITY, f32::min);
+    assert!(low > 0.6, "the robot stayed up: lowest pelvis {low} m");
+    // Forward speed from 3 s after the command to 20 s later: distance / time along x.
+    let a = states.iter().find(|s| s.tick >= sent_at + 150).unwrap();
+    let b = states
+        .iter()
+        .rev()
+        .find(|s| s.tick <= sent_at + 1150)
+        .unwrap();
+    let v = (b.privileged.base_pos[0] - a.privileged.base_pos[0]) as f64
+        / ((b.tick - a.tick) as f64 * 0.02);
+    assert!(v >= 0.6 * 0.5, "forward {v:.3} m/s at a 0.5 m/s command");
+    assert!(v <= 0.6, "not running away: {v:.3} m/s");
+}
+
+fn policy_variant(tag: &str, edit: impl Fn(String) -> String) -> PathBuf {
+    let text = std::fs::read_to_string(walk_policy()).unwrap();
+    let onnx = repo()
+        .join(".deps/holosoma/wheel/holosoma_inference/models/loco/g1_29dof/ppo_g1_29dof.onnx");
+    let text = text.replace(
+        "../../.deps/holosoma/wheel/holosoma_inference/models/loco/g1_29dof/ppo_g1_29dof.onnx",
+        &onnx.display().to_string(),
+    );
+    let dir = std::env::temp_dir().join("daji-tests");
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(format!("policy-{tag}-{}.toml", std::process::id()));
+    std::fs::write(&p, edit(text)).unwrap();
+    p
+}
+
+fn check_fails(tag: &str, policy: &std::path::Path) -> String {
+    let graph = unique_graph(tag);
+    let file = write_graph(&graph, &graph_text(&graph, "lockstep", policy));
+    let out = daji().arg("check").arg(&file).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("key `node[1].params.policy`"), "{err}");
+    err
+}
+
+#[test]
+fn missing_or_malformed_onnx_files_are_named() {
+    let e = check_fails(
+        "nofile",
+        &policy_variant("nofile", |t| t.replace("ppo_g1_29dof.onnx", "nope.onnx")),
+    );
+    assert!(e.contains("nope.onnx: ONNX model file not found"), "{e}");
+
+    let junk = std::env::temp_dir().join(format!("daji-junk-{}.onnx", std::process::id()));
+    std::fs::write(&junk, b"this is not an onnx model").unwrap();
+    let e = check_fails(
+        "junk",
+        &policy_variant("junk", |t| {
+            let start = t.find("model = \"").unwrap() + 9;
+            let end = start + t[start..].find('"').unwrap();
+            format!("{}{}{}", &t[..start], junk.display(), &t[end..])
+        }),
+    );
+    assert!(
+        e.contains(&format!("{}: ONNX Runtime cannot load it", junk.display())),
+        "{e}"
+    );
+}
+
+#[test]
+fn shape_or_tensor_mismatch_names_the_tensor_and_both_shapes() {
+    // Drop the 3-value gravity term: the config now describes a 97-value observation.
+    let p = policy_variant("shape", |t| {
+        t.replace(
+            "  { term = \"projected_gravity\" },              # projected_gravity\n",
+            "",
+        )
+    });
+    let e = check_fails("shape", &p);
+    assert!(
+        e.contains(
+            "input tensor 'actor_obs' has shape [1, 100], the policy config expects [1, 97]"
+        ),
+        "{e}"
+    );
+    assert!(e.contains("ppo_g1_29dof.onnx"), "names the model file: {e}");
+
+    let p = policy_variant("name", |t| {
+        t.replace("input = \"actor_obs\"", "input = \"obs\"")
+    });
+    let e = check_fails("name", &p);
+    assert!(
+        e.contains("the model has no input tensor 'obs' (it has: actor_obs)"),
+        "{e}"
+    );
+
+    let p = policy_variant("dims", |t| t.replace("default_q = [", "default_q = [0.0, "));
+    let e = check_fails("dims", &p);
+    assert!(
+        e.contains("default_q: expected 29 values in motor order, found 30"),
+        "{e}"
+    );
+}
+
+#[test]
+fn eval_prints_the_table_and_writes_json_and_csv() {
+    let json = std::env::temp_dir().join(format!("daji-eval-{}.json", std::process::id()));
+    let csv = std::env::temp_dir().join(format!("daji-eval-{}.csv", std::process::id()));
+    let out = daji()
+        .arg("eval")
+        .arg(repo().join("configs/teacher-walk.toml"))
+        .args([
+            "--scenarios",
+            "stand,forward,switch",
+            "--seeds",
+            "2",
+            "--seconds",
+            "16",
+            "--json",
+        ])
+        .arg(&json)
+        .arg("--csv")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("succ%") && stdout.contains("forward"),
+        "{stdout}"
+    );
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let summary = doc["summary"].as_array().unwrap();
+    assert_eq!(summary.len(), 3);
+    for s in summary {
+        assert_eq!(s["success_pct"], 100.0, "{s}");
+        assert!(s["latency_p50_us"].as_f64().unwrap() > 0.0);
+    }
+    let fwd = &summary[1];
+    assert!(fwd["achieved"][0].as_f64().unwrap() > 0.3, "{fwd}");
+    let stand = &summary[0];
+    assert!(
+        stand["achieved"][0].as_f64().unwrap().abs() < 0.1,
+        "{stand}"
+    );
+    assert!(
+        summary[2]["switch_peak_jerk"].as_f64().is_some(),
+        "switch scenario has switch jerk"
+    );
+    assert!(summary[2]["switch_peak_jerk"].as_f64().unwrap() > 0.0);
+    let rows = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(rows.lines().count(), 1 + 6, "{rows}");
+}
