@@ -191,6 +191,15 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
             format!("{:.1}/{:.1}", s.latency_p50_us, s.latency_p99_us)
         );
     }
+    for s in &table {
+        if let (Some(j), Some(m)) = (s.joint_error_rad, s.local_mpjpe_m) {
+            println!(
+                "{:<9} tracking: mean joint error {j:.3} rad, local MPJPE {:.1} mm",
+                s.scenario,
+                m * 1e3
+            );
+        }
+    }
     println!("(velocities from t ≥ 3 s after each command change, heading frame; jerk in rad/tick³ on joint positions after t = 3 s, switch jerk within ±0.5 s of command changes; fall: pelvis < 0.5 m or gravity z > −0.8)");
     if let Some(p) = &a.json {
         let doc = serde_json::json!({ "controller": ctl.name(), "graph": a.graph, "summary": table, "rollouts": results });
@@ -198,11 +207,11 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
         println!("wrote {}", p.display());
     }
     if let Some(p) = &a.csv {
-        let mut out = String::from("scenario,seed,fell,fall_time_s,cmd_vx,cmd_vy,cmd_yaw,vx,vy,yaw,peak_jerk,mean_jerk,switch_peak_jerk,switch_mean_jerk,latency_p50_us,latency_p99_us\n");
+        let mut out = String::from("scenario,seed,fell,fall_time_s,cmd_vx,cmd_vy,cmd_yaw,vx,vy,yaw,peak_jerk,mean_jerk,switch_peak_jerk,switch_mean_jerk,joint_error_rad,local_mpjpe_m,latency_p50_us,latency_p99_us\n");
         for r in &results {
             let o = |v: Option<f64>| v.map_or(String::new(), |x| x.to_string());
             out += &format!(
-                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
                 r.scenario,
                 r.seed,
                 r.fell,
@@ -217,6 +226,8 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
                 r.mean_jerk,
                 o(r.switch_peak_jerk),
                 o(r.switch_mean_jerk),
+                o(r.joint_error_rad),
+                o(r.local_mpjpe_m),
                 r.latency_p50_us,
                 r.latency_p99_us
             );

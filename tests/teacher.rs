@@ -266,3 +266,38 @@ fn eval_prints_the_table_and_writes_json_and_csv() {
     let rows = std::fs::read_to_string(&csv).unwrap();
     assert_eq!(rows.lines().count(), 1 + 6, "{rows}");
 }
+
+#[test]
+fn dance_tracker_follows_its_clip_for_30_s_without_falling() {
+    let json = std::env::temp_dir().join(format!("daji-dance-{}.json", std::process::id()));
+    let out = daji()
+        .arg("eval")
+        .arg(repo().join("configs/teacher-dance.toml"))
+        .args([
+            "--scenarios",
+            "dance",
+            "--seeds",
+            "1",
+            "--seconds",
+            "30",
+            "--json",
+        ])
+        .arg(&json)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("tracking: mean joint error"), "{stdout}");
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let s = &doc["summary"][0];
+    assert_eq!(s["success_pct"], 100.0, "{s}");
+    let err = s["joint_error_rad"].as_f64().unwrap();
+    assert!(err > 0.0 && err < 0.2, "mean joint error {err} rad");
+    let mpjpe = s["local_mpjpe_m"].as_f64().unwrap();
+    assert!(mpjpe > 0.0 && mpjpe < 0.1, "local MPJPE {mpjpe} m");
+}

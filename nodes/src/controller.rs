@@ -14,6 +14,11 @@ pub trait Controller {
     fn set_command(&mut self, cmd: [f64; 3]) -> Result<(), String>;
     /// The command answering `state`.
     fn step(&mut self, state: &RobotState) -> Result<JointCommand, String>;
+    /// For tracking controllers: the reference joint positions being tracked now (after the
+    /// last step), once the reference motion has started.
+    fn reference(&self) -> Option<[f32; daji_msgs::NUM_JOINTS]> {
+        None
+    }
 }
 
 impl Controller for PolicyController {
@@ -28,6 +33,12 @@ impl Controller for PolicyController {
     }
     fn step(&mut self, state: &RobotState) -> Result<JointCommand, String> {
         PolicyController::step(self, state)
+    }
+    fn reference(&self) -> Option<[f32; daji_msgs::NUM_JOINTS]> {
+        match self.clip_progress() {
+            Some((_, true)) => self.reference_joint_pos(),
+            _ => None,
+        }
     }
 }
 

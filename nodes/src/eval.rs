@@ -29,6 +29,8 @@ impl Scenario {
     pub fn builtin(name: &str) -> Option<Self> {
         Some(match name {
             "stand" => Self::constant(name, [0.0, 0.0, 0.0]),
+            // No velocity command: for tracking policies that follow their own reference clip.
+            "dance" => Self::constant(name, [0.0, 0.0, 0.0]),
             "forward" => Self::constant(name, [0.5, 0.0, 0.0]),
             "backward" => Self::constant(name, [-0.3, 0.0, 0.0]),
             "turn" => Self::constant(name, [0.0, 0.0, 0.5]),
@@ -95,6 +97,10 @@ pub struct RolloutResult {
     /// The same, within ±0.5 s of command switches (None without switches).
     pub switch_peak_jerk: Option<f64>,
     pub switch_mean_jerk: Option<f64>,
+    /// Tracking controllers: mean |q − q_ref| over joints and ticks (rad), and local MPJPE
+    /// (mean body-position error with the pelvis at the origin, m) against the reference.
+    pub joint_error_rad: Option<f64>,
+    pub local_mpjpe_m: Option<f64>,
     /// Controller step time, µs.
     pub latency_p50_us: f64,
     pub latency_p99_us: f64,
@@ -161,6 +167,9 @@ pub fn rollout(
         ..sim_cfg.clone()
     };
     let mut sim = G1Sim::new(&cfg, base_dir)?;
+    let mut bodies =
+        daji_sim::LocalBodies::new(std::sync::Arc::clone(sim.model()), sim.map().clone());
+    let (mut jerr, mut mpjpe, mut n_ref) = (0.0f64, 0.0f64, 0usize);
     controller.reset();
     let dt = cfg.physics_dt * cfg.decimation as f64;
     let ticks = (opts.seconds / dt).round() as usize;
@@ -191,10 +200,21 @@ pub fn rollout(
         let t0 = Instant::now();
         let c = controller.step(&state).map_err(anyhow::Error::msg)?;
         latency.push(t0.elapsed().as_nanos() as u64);
+        let reference_before = controller.reference();
         sim.tick(Some(&c), (sim.sim_time() * 1e9).round() as u64);
         state = sim.state();
         on_state(&state);
         qs.push(state.joints.q);
+        // The reference the controller answered this state with is for the next state: compare
+        // the state reached with the reference it was driven towards.
+        if let Some(r) = reference_before {
+            jerr += (0..daji_msgs::NUM_JOINTS)
+                .map(|i| (state.joints.q[i] - r[i]).abs() as f64)
+                .sum::<f64>()
+                / daji_msgs::NUM_JOINTS as f64;
+            mpjpe += bodies.mpjpe(&state.joints.q, &r);
+            n_ref += 1;
+        }
 
         let p = &state.privileged;
         let y = yaw(p.base_quat_wxyz);
@@ -253,6 +273,8 @@ pub fn rollout(
         mean_jerk: mj,
         switch_peak_jerk: spj,
         switch_mean_jerk: smj,
+        joint_error_rad: (n_ref > 0).then(|| jerr / n_ref as f64),
+        local_mpjpe_m: (n_ref > 0).then(|| mpjpe / n_ref as f64),
         latency_p50_us: pct(0.5),
         latency_p99_us: pct(0.99),
     })
@@ -271,6 +293,8 @@ pub struct Summary {
     pub mean_jerk: f64,
     pub switch_peak_jerk: Option<f64>,
     pub switch_mean_jerk: Option<f64>,
+    pub joint_error_rad: Option<f64>,
+    pub local_mpjpe_m: Option<f64>,
     pub latency_p50_us: f64,
     pub latency_p99_us: f64,
 }
@@ -304,6 +328,8 @@ pub fn summarize(results: &[RolloutResult]) -> Vec<Summary> {
                 mean_jerk: mean(&|r| r.mean_jerk),
                 switch_peak_jerk: mean_opt(&|r| r.switch_peak_jerk),
                 switch_mean_jerk: mean_opt(&|r| r.switch_mean_jerk),
+                joint_error_rad: mean_opt(&|r| r.joint_error_rad),
+                local_mpjpe_m: mean_opt(&|r| r.local_mpjpe_m),
                 latency_p50_us: mean(&|r| r.latency_p50_us),
                 latency_p99_us: rs.iter().map(|r| r.latency_p99_us).fold(0.0, f64::max),
             }

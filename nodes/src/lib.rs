@@ -21,6 +21,7 @@ use daji_runtime::node::NodeContext;
 pub mod controller;
 pub mod demo;
 pub mod eval;
+pub mod kinematics;
 pub mod obs;
 pub mod policy;
 pub mod posture;

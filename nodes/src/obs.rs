@@ -15,9 +15,12 @@ pub fn projected_gravity(quat_wxyz: [f32; 4]) -> [f32; 3] {
 /// Yaw of a (w, x, y, z) quaternion, rad.
 pub fn yaw(quat_wxyz: [f32; 4]) -> f64 {
     let [w, x, y, z] = quat_wxyz.map(|v| v as f64);
-    UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z))
-        .euler_angles()
-        .2
+    yaw_of(UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)))
+}
+
+/// Yaw (Z of the roll-pitch-yaw decomposition) of a rotation, rad.
+pub fn yaw_of(q: UnitQuaternion<f64>) -> f64 {
+    q.euler_angles().2
 }
 
 /// A two-foot gait clock: phases advance 2π per period, are pinned to `stand` while the

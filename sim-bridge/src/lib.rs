@@ -28,4 +28,4 @@ pub use config::{
 };
 pub use model::{G1Model, JointMap, ModelError};
 pub use render::{GifWriter, RenderError, Renderer};
-pub use sim::{AppliedMode, G1Sim};
+pub use sim::{AppliedMode, G1Sim, LocalBodies};

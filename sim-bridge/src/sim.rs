@@ -328,3 +328,50 @@ impl G1Sim {
         st
     }
 }
+
+/// Body positions of the G1 for given joint angles with the pelvis at the origin, unrotated:
+/// the "local" frame of the paper's MPJPE.
+pub struct LocalBodies {
+    data: MjData<Arc<MjModel>>,
+    map: JointMap,
+}
+
+impl LocalBodies {
+    pub fn new(model: Arc<MjModel>, map: JointMap) -> Self {
+        Self {
+            data: MjData::new(model),
+            map,
+        }
+    }
+
+    /// Positions (m) of every body but the world, pelvis-relative, for joint angles `q`.
+    pub fn positions(&mut self, q: &[f32; NUM_JOINTS], out: &mut Vec<[f64; 3]>) {
+        let b = self.map.base_qpos;
+        {
+            let qp = self.data.qpos_mut();
+            qp[b..b + 3].copy_from_slice(&[0.0; 3]);
+            qp[b + 3..b + 7].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
+            for i in 0..NUM_JOINTS {
+                qp[self.map.qpos[i]] = q[i] as f64;
+            }
+        }
+        self.data.kinematics();
+        out.clear();
+        out.extend(self.data.xpos().iter().skip(1).copied());
+    }
+
+    /// Mean distance (m) between corresponding bodies of two poses.
+    pub fn mpjpe(&mut self, a: &[f32; NUM_JOINTS], b: &[f32; NUM_JOINTS]) -> f64 {
+        let (mut pa, mut pb) = (Vec::new(), Vec::new());
+        self.positions(a, &mut pa);
+        self.positions(b, &mut pb);
+        let n = pa.len().max(1) as f64;
+        pa.iter()
+            .zip(&pb)
+            .map(|(x, y)| {
+                ((x[0] - y[0]).powi(2) + (x[1] - y[1]).powi(2) + (x[2] - y[2]).powi(2)).sqrt()
+            })
+            .sum::<f64>()
+            / n
+    }
+}

@@ -52,24 +52,22 @@ fn shape_of(t: &ValueType) -> Option<Vec<i64>> {
     }
 }
 
-/// A loaded policy network with one float input and one float output of known sizes.
+/// A loaded policy network: float tensors of known sizes in and out, by name.
 pub struct OnnxPolicy {
     session: Session,
     pub file: PathBuf,
-    input_len: usize,
-    output: String,
-    output_len: usize,
+    /// Our inputs in the session's input order: (name, length).
+    inputs: Vec<(String, usize)>,
+    outputs: Vec<(String, usize)>,
 }
 
 impl OnnxPolicy {
-    /// Loads `file` and checks that tensor `input` is [1, input_len] (or [N, input_len] with a
-    /// dynamic batch) and `output` is [1, output_len].
+    /// Loads `file` and checks that every named input and output is a [1, len] tensor (a
+    /// dynamic batch dimension is accepted) and that the model has no other inputs.
     pub fn load(
         file: &Path,
-        input: &str,
-        input_len: usize,
-        output: &str,
-        output_len: usize,
+        inputs: &[(&str, usize)],
+        outputs: &[(&str, usize)],
     ) -> Result<Self, ModelFileError> {
         let err = |message: String| ModelFileError {
             file: file.to_path_buf(),
@@ -108,22 +106,39 @@ impl OnnxPolicy {
             }
             Ok(())
         };
-        check("input", session.inputs(), input, input_len)?;
-        check("output", session.outputs(), output, output_len)?;
-        if session.inputs().len() != 1 {
+        for (n, l) in inputs {
+            check("input", session.inputs(), n, *l)?;
+        }
+        for (n, l) in outputs {
+            check("output", session.outputs(), n, *l)?;
+        }
+        if session.inputs().len() != inputs.len() {
             let names: Vec<&str> = session.inputs().iter().map(|o| o.name()).collect();
+            let ours: Vec<&str> = inputs.iter().map(|(n, _)| *n).collect();
             return Err(err(format!(
-                "the model has {} inputs ({}); this policy kind feeds exactly one, '{input}'",
+                "the model has {} inputs ({}); the policy config feeds {} ({})",
                 names.len(),
-                names.join(", ")
+                names.join(", "),
+                ours.len(),
+                ours.join(", ")
             )));
         }
+        let ordered = session
+            .inputs()
+            .iter()
+            .map(|o| {
+                inputs
+                    .iter()
+                    .find(|(n, _)| *n == o.name())
+                    .map(|(n, l)| (n.to_string(), *l))
+                    .unwrap()
+            })
+            .collect();
         Ok(Self {
             session,
             file: file.to_path_buf(),
-            input_len,
-            output: output.to_string(),
-            output_len,
+            inputs: ordered,
+            outputs: outputs.iter().map(|(n, l)| (n.to_string(), *l)).collect(),
         })
     }
 
@@ -132,26 +147,50 @@ impl OnnxPolicy {
         self.session.metadata().ok()?.custom(key)
     }
 
-    /// Runs the network on `obs`, writing the action into `action`.
-    pub fn run(&mut self, obs: &[f32], action: &mut [f32]) -> Result<(), String> {
-        debug_assert_eq!(obs.len(), self.input_len);
-        let input = TensorRef::from_array_view(([1usize, self.input_len], obs))
-            .map_err(|e| e.to_string())?;
-        let outputs = self
-            .session
-            .run(ort::inputs![input])
-            .map_err(|e| e.to_string())?;
-        let (_, data) = outputs[self.output.as_str()]
-            .try_extract_tensor::<f32>()
-            .map_err(|e| e.to_string())?;
-        if data.len() != self.output_len {
-            return Err(format!(
-                "output has {} values, expected {}",
-                data.len(),
-                self.output_len
-            ));
+    /// Runs the network. `inputs` are given in the order passed to [`Self::load`] (by name);
+    /// `outputs[i]` receives the i-th output passed to `load`.
+    pub fn run(
+        &mut self,
+        inputs: &[(&str, &[f32])],
+        outputs: &mut [&mut [f32]],
+    ) -> Result<(), String> {
+        let get = |name: &str| {
+            inputs
+                .iter()
+                .find(|(n, _)| *n == name)
+                .map(|(_, v)| *v)
+                .ok_or_else(|| format!("no value for input '{name}'"))
+        };
+        let tensor = |name: &str, len: usize| -> Result<TensorRef<'_, f32>, String> {
+            let v = get(name)?;
+            if v.len() != len {
+                return Err(format!(
+                    "input '{name}' has {} values, expected {len}",
+                    v.len()
+                ));
+            }
+            TensorRef::from_array_view(([1usize, len], v)).map_err(|e| e.to_string())
+        };
+        let result = match self.inputs.as_slice() {
+            [(a, la)] => self.session.run(ort::inputs![tensor(a, *la)?]),
+            [(a, la), (b, lb)] => self
+                .session
+                .run(ort::inputs![tensor(a, *la)?, tensor(b, *lb)?]),
+            other => return Err(format!("{} inputs are not supported (1 or 2)", other.len())),
+        };
+        let out = result.map_err(|e| e.to_string())?;
+        for ((name, len), dst) in self.outputs.iter().zip(outputs.iter_mut()) {
+            let (_, data) = out[name.as_str()]
+                .try_extract_tensor::<f32>()
+                .map_err(|e| e.to_string())?;
+            if data.len() != *len {
+                return Err(format!(
+                    "output '{name}' has {} values, expected {len}",
+                    data.len()
+                ));
+            }
+            dst.copy_from_slice(data);
         }
-        action.copy_from_slice(data);
         Ok(())
     }
 }

@@ -29,6 +29,11 @@ pub enum Term {
     GaitPhaseSin,
     /// cos of the two gait phases, 2.
     GaitPhaseCos,
+    /// Reference joint positions and velocities the model output on its previous call, 58.
+    ReferenceMotion,
+    /// First two columns (row-major) of R(robot body⁻¹ ⊗ reference body), yaw offsets at the
+    /// clip start removed, 6.
+    ReferenceOrientation,
 }
 
 impl Term {
@@ -38,6 +43,8 @@ impl Term {
             Term::BaseAngVel | Term::ProjectedGravity => 3,
             Term::CommandLinVelXy | Term::GaitPhaseSin | Term::GaitPhaseCos => 2,
             Term::CommandYawRate => 1,
+            Term::ReferenceMotion => 2 * NUM_JOINTS,
+            Term::ReferenceOrientation => 6,
         }
     }
 }
@@ -83,6 +90,27 @@ pub struct GaitSpec {
     pub stand_threshold: f64,
 }
 
+/// A motion-tracking policy that carries its reference clip (BeyondMimic-style): it is fed the
+/// clip frame index and returns the reference it tracks next.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReferenceSpec {
+    /// Input tensor [1, 1] fed with the clip frame index.
+    pub time_input: String,
+    /// Outputs: reference joint positions [1, 29], velocities [1, 29], body orientation [1, 4] (x, y, z, w).
+    pub joint_pos: String,
+    pub joint_vel: String,
+    pub quat_xyzw: String,
+    /// Metadata key holding the URDF (a JSON string) whose chain gives the robot's body orientation.
+    pub urdf_metadata: String,
+    pub root_link: String,
+    pub body_link: String,
+    /// Seconds to ramp from the measured pose to the clip's first frame before it starts.
+    pub start_ramp_s: f64,
+    /// Frames of the clip; after the last one the final pose is held.
+    pub frames: u64,
+}
+
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PolicySpec {
@@ -105,6 +133,7 @@ pub struct PolicySpec {
     pub command_limits: Option<[f64; 3]>,
     pub obs: Vec<ObsTerm>,
     pub gait: Option<GaitSpec>,
+    pub reference: Option<ReferenceSpec>,
 }
 
 /// A policy config problem: file, key, what is wrong.
@@ -171,6 +200,24 @@ impl PolicySpec {
                 "gait",
                 "the observation uses gait phases but there is no [gait] table".into(),
             ));
+        }
+        let uses_ref = spec
+            .obs
+            .iter()
+            .any(|t| matches!(t.term, Term::ReferenceMotion | Term::ReferenceOrientation));
+        if uses_ref && spec.reference.is_none() {
+            return Err(err(
+                "reference",
+                "the observation uses reference terms but there is no [reference] table".into(),
+            ));
+        }
+        if let Some(r) = &spec.reference {
+            if !(r.start_ramp_s.is_finite() && r.start_ramp_s >= 0.0) || r.frames == 0 {
+                return Err(err(
+                    "reference",
+                    "expected start_ramp_s ≥ 0 and frames ≥ 1".into(),
+                ));
+            }
         }
         if !(spec.control_hz.is_finite() && spec.control_hz > 0.0) {
             return Err(err(

@@ -1,0 +1,97 @@
+//! Orientation of a body along a URDF joint chain, from the base orientation and the joint
+//! angles (the torso of the G1 for whole-body tracking policies).
+
+use daji_msgs::{JOINT_NAMES, NUM_JOINTS};
+use nalgebra::{Unit, UnitQuaternion, Vector3};
+
+/// One joint of a chain: its fixed origin rotation, its axis and the daji motor driving it
+/// (None for a fixed joint).
+type Link = (UnitQuaternion<f64>, Unit<Vector3<f64>>, Option<usize>);
+
+/// The revolute joints from a root link to a tip link.
+#[derive(Debug, Clone)]
+pub struct Chain {
+    /// From root to tip.
+    links: Vec<Link>,
+}
+
+impl Chain {
+    /// Parses `urdf` and collects the joints from `root` to `tip`.
+    pub fn from_urdf(urdf: &str, root: &str, tip: &str) -> Result<Self, String> {
+        let robot =
+            urdf_rs::read_from_string(urdf).map_err(|e| format!("cannot parse the URDF: {e}"))?;
+        let mut links = Vec::new();
+        let mut at = tip.to_string();
+        while at != root {
+            let j = robot
+                .joints
+                .iter()
+                .find(|j| j.child.link == at)
+                .ok_or_else(|| {
+                    format!(
+                        "URDF: no joint leads to link '{at}' on the way from '{root}' to '{tip}'"
+                    )
+                })?;
+            let [r, p, y] = j.origin.rpy.0;
+            let fixed = UnitQuaternion::from_euler_angles(r, p, y);
+            let axis = Unit::new_normalize(Vector3::from(j.axis.xyz.0));
+            let motor = match j.joint_type {
+                urdf_rs::JointType::Fixed => None,
+                urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => Some(
+                    JOINT_NAMES
+                        .iter()
+                        .position(|n| *n == j.name)
+                        .ok_or_else(|| {
+                            format!("URDF joint '{}' is not one of daji's motors", j.name)
+                        })?,
+                ),
+                ref t => {
+                    return Err(format!(
+                        "URDF joint '{}' is {t:?}; only revolute and fixed joints are supported",
+                        j.name
+                    ))
+                }
+            };
+            links.push((fixed, axis, motor));
+            at = j.parent.link.clone();
+        }
+        links.reverse();
+        Ok(Self { links })
+    }
+
+    /// The tip's orientation given the root's (w, x, y, z) and the joint angles.
+    pub fn orientation(&self, root_wxyz: [f32; 4], q: &[f32; NUM_JOINTS]) -> UnitQuaternion<f64> {
+        let [w, x, y, z] = root_wxyz.map(|v| v as f64);
+        let mut r = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+        for (fixed, axis, motor) in &self.links {
+            r *= fixed;
+            if let Some(i) = motor {
+                r *= UnitQuaternion::from_axis_angle(axis, q[*i] as f64);
+            }
+        }
+        r
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn g1_torso_follows_the_waist_joints() {
+        let urdf = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../shared/robots/g1/g1_29dof.urdf"
+        ))
+        .unwrap();
+        let c = Chain::from_urdf(&urdf, "pelvis", "torso_link").unwrap();
+        assert_eq!(c.links.len(), 3);
+        let mut q = [0.0f32; NUM_JOINTS];
+        let id = c.orientation([1.0, 0.0, 0.0, 0.0], &q);
+        assert!(id.angle() < 1e-12);
+        q[12] = 0.5; // waist yaw
+        let r = c.orientation([1.0, 0.0, 0.0, 0.0], &q);
+        assert!((r.euler_angles().2 - 0.5).abs() < 1e-6);
+        assert!(Chain::from_urdf(&urdf, "pelvis", "no_such_link").is_err());
+    }
+}
