@@ -189,8 +189,9 @@ pub struct SpinMargin {
 impl SpinMargin {
     /// Headroom above the estimate.
     const PAD_NS: u64 = 30_000;
-    /// Per-cycle decay of the estimate: an outlier is forgotten in a few hundred cycles.
-    const DECAY: f64 = 0.995;
+    /// Per-cycle decay of the estimate (half-life ≈ 700 cycles): late wake-ups on a VM come in
+    /// bursts seconds apart, so the margin must remember them that long.
+    const DECAY: f64 = 0.999;
 
     pub fn new(max_ns: u64) -> Self {
         Self {
@@ -325,7 +326,7 @@ mod tests {
         assert_eq!(m.margin_ns(), 230_000);
         m.observe(50_000_000);
         assert_eq!(m.margin_ns(), 1_000_000, "capped at spin_max");
-        for _ in 0..5000 {
+        for _ in 0..20_000 {
             m.observe(0);
         }
         assert_eq!(m.margin_ns(), 30_000, "an old outlier decays away");
