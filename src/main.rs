@@ -191,6 +191,17 @@ fn send(cmd: SendCmd) -> ExitCode {
     }
 }
 
+/// Exit status of a command: 0, or 1 with the error chain on one line.
+fn exit_on(r: anyhow::Result<()>) -> ExitCode {
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("daji: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
 fn load_graph(path: &Path) -> Result<Graph, ExitCode> {
     Graph::load(path, &daji_nodes::check_node).map_err(|e| {
         eprintln!("daji: error: {e}");
@@ -281,13 +292,7 @@ fn main() -> ExitCode {
                 width,
                 height,
             };
-            match render_cmd::run(&args) {
-                Ok(()) => ExitCode::SUCCESS,
-                Err(e) => {
-                    eprintln!("daji: error: {e:#}");
-                    ExitCode::FAILURE
-                }
-            }
+            exit_on(render_cmd::run(&args))
         }
         Cmd::Send(c) => send(c),
         Cmd::Eval {
@@ -314,13 +319,7 @@ fn main() -> ExitCode {
                 csv,
                 video,
             };
-            match eval_cmd::run(&a) {
-                Ok(()) => ExitCode::SUCCESS,
-                Err(e) => {
-                    eprintln!("daji: error: {e:#}");
-                    ExitCode::FAILURE
-                }
-            }
+            exit_on(eval_cmd::run(&a))
         }
         Cmd::Nodes => {
             for k in daji_nodes::KINDS {

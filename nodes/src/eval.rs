@@ -88,7 +88,8 @@ pub struct RolloutResult {
     pub fall_time_s: Option<f64>,
     /// Mean achieved (vx, vy) in the heading frame and yaw rate, over each segment after its
     /// first `settle_s` seconds (time-weighted over segments), and the commanded values.
-    pub achieved: [f64; 3],
+    /// None when the rollout is shorter than `settle_s` after its last command change.
+    pub achieved: Option<[f64; 3]>,
     pub commanded: [f64; 3],
     /// Paper's jerk metrics on joint positions (rad per tick³), whole rollout after the first
     /// `settle_s` (the reset transient is not the controller's smoothness).
@@ -261,14 +262,18 @@ pub fn rollout(
     };
     latency.sort_unstable();
     let pct = |q: f64| daji_runtime::telemetry::percentile(&latency, q) as f64 / 1e3;
-    let n = n_acc.max(1) as f64;
+    let n = n_acc as f64;
     Ok(RolloutResult {
         scenario: scenario.name.clone(),
         seed,
         fell: fall_time.is_some(),
         fall_time_s: fall_time,
-        achieved: acc.map(|a| a / n),
-        commanded: cmd_acc.map(|a| a / n),
+        achieved: (n_acc > 0).then(|| acc.map(|a| a / n)),
+        commanded: if n_acc > 0 {
+            cmd_acc.map(|a| a / n)
+        } else {
+            current
+        },
         peak_jerk: pj,
         mean_jerk: mj,
         switch_peak_jerk: spj,
@@ -288,7 +293,7 @@ pub struct Summary {
     pub success_pct: f64,
     pub fall_pct: f64,
     pub commanded: [f64; 3],
-    pub achieved: [f64; 3],
+    pub achieved: Option<[f64; 3]>,
     pub peak_jerk: f64,
     pub mean_jerk: f64,
     pub switch_peak_jerk: Option<f64>,
@@ -323,7 +328,14 @@ pub fn summarize(results: &[RolloutResult]) -> Vec<Summary> {
                 success_pct: 100.0 * (n - falls) / n,
                 fall_pct: 100.0 * falls / n,
                 commanded: std::array::from_fn(|i| mean(&|r| r.commanded[i])),
-                achieved: std::array::from_fn(|i| mean(&|r| r.achieved[i])),
+                achieved: {
+                    let v: Vec<[f64; 3]> = rs.iter().filter_map(|r| r.achieved).collect();
+                    (!v.is_empty()).then(|| {
+                        std::array::from_fn(|i| {
+                            v.iter().map(|a| a[i]).sum::<f64>() / v.len() as f64
+                        })
+                    })
+                },
                 peak_jerk: rs.iter().map(|r| r.peak_jerk).fold(0.0, f64::max),
                 mean_jerk: mean(&|r| r.mean_jerk),
                 switch_peak_jerk: mean_opt(&|r| r.switch_peak_jerk),

@@ -5,15 +5,9 @@
 //! lockstep): targets ramp linearly from the first measured pose to `target_q` over `ramp_s`
 //! of robot time, with gains `kp` / `kd`.
 
-use std::ops::ControlFlow;
-use std::time::Duration;
-
-use daji_msgs::{CommandMode, JointCommand, MotorCommand, NodeHealth, RobotState, NUM_JOINTS};
+use daji_msgs::{JointCommand, RobotState, NUM_JOINTS};
 use daji_runtime::config::{parse_params, ConfigError};
-use daji_runtime::executor;
 use daji_runtime::node::NodeContext;
-use daji_runtime::signal;
-use daji_runtime::transport::{event_loop, topics};
 use daji_sim::{G1_STAND_Q, G1_STIFF_KD, G1_STIFF_KP};
 use serde::Deserialize;
 
@@ -94,23 +88,13 @@ pub fn posture_command(
     } else {
         1.0
     };
-    let mut c = JointCommand {
-        header: Default::default(),
-        state_tick: state.tick,
-        mode: CommandMode::Normal as u32,
-        motors: [MotorCommand::default(); NUM_JOINTS],
-    };
-    for (i, m) in c.motors.iter_mut().enumerate() {
+    let q: [f32; NUM_JOINTS] = std::array::from_fn(|i| {
         let q0 = start_q[i] as f64;
-        *m = MotorCommand {
-            q: (q0 + a * (p.target_q[i] - q0)) as f32,
-            dq: 0.0,
-            kp: p.kp[i] as f32,
-            kd: p.kd[i] as f32,
-            tau: 0.0,
-        };
-    }
-    c
+        (q0 + a * (p.target_q[i] - q0)) as f32
+    });
+    let kp: [f32; NUM_JOINTS] = std::array::from_fn(|i| p.kp[i] as f32);
+    let kd: [f32; NUM_JOINTS] = std::array::from_fn(|i| p.kd[i] as f32);
+    crate::obs::position_command(state, &q, &kp, &kd)
 }
 
 pub const POSTURE: NodeKind = NodeKind {
@@ -128,58 +112,7 @@ pub const POSTURE: NodeKind = NodeKind {
     run,
 };
 
-fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
+fn run(ctx: NodeContext) -> anyhow::Result<()> {
     let p: PostureParams = ctx.params()?;
-    let sub = ctx
-        .transport
-        .subscriber::<RobotState>(topics::ROBOT_STATE)?;
-    let publisher = ctx
-        .transport
-        .publisher::<JointCommand>(topics::JOINT_COMMAND)?;
-    ctx.ready();
-    let mut start: Option<([f32; NUM_JOINTS], u64)> = None;
-    let mut failure = None;
-    event_loop(&[sub.listener()], Duration::from_millis(100), |_| {
-        loop {
-            let state = match sub.receive() {
-                Ok(Some(s)) => *s,
-                Ok(None) => break,
-                Err(e) => {
-                    log::warn!("{e}");
-                    continue;
-                }
-            };
-            let t0 = executor::monotonic_ns();
-            if !state.is_finite() {
-                ctx.telemetry
-                    .set_health(NodeHealth::Warn, "non-finite state ignored");
-                continue;
-            }
-            // A state from before the start (a reset robot) restarts the ramp.
-            if start.is_none_or(|(_, t)| state.robot_time_ns < t) {
-                start = Some((state.joints.q, state.robot_time_ns));
-            }
-            let (q0, t_start) = start.unwrap();
-            let cmd = posture_command(&p, &q0, t_start, &state);
-            if let Err(e) = publisher.publish_with(|c| {
-                let h = c.header;
-                *c = cmd;
-                c.header = h;
-            }) {
-                failure = Some(e);
-                return ControlFlow::Break(());
-            }
-            ctx.telemetry.record_compute(executor::monotonic_ns() - t0);
-        }
-        ctx.telemetry.maybe_publish(false);
-        if signal::requested().is_some() {
-            ControlFlow::Break(())
-        } else {
-            ControlFlow::Continue(())
-        }
-    })?;
-    match failure {
-        Some(e) => Err(e.into()),
-        None => Ok(()),
-    }
+    crate::controller::run_controller_node(ctx, &mut crate::controller::Posture::new(p))
 }

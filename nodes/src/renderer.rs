@@ -12,7 +12,6 @@ use std::time::Duration;
 use daji_msgs::{NodeHealth, RobotState};
 use daji_runtime::config::{parse_params, ConfigError, Graph};
 use daji_runtime::node::NodeContext;
-use daji_runtime::signal;
 use daji_runtime::transport::{event_loop, topics};
 use daji_sim::{G1Model, GifWriter, Renderer, SimConfig};
 use serde::Deserialize;
@@ -140,12 +139,7 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
                     .record_compute(daji_runtime::executor::monotonic_ns() - t0);
             }
         }
-        ctx.telemetry.maybe_publish(false);
-        if signal::requested().is_some() {
-            ControlFlow::Break(())
-        } else {
-            ControlFlow::Continue(())
-        }
+        ctx.keep_running()
     })?;
     if let Some(s) = last {
         renderer.save_png(&s, &p.out_dir.join("last.png"))?;

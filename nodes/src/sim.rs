@@ -16,7 +16,6 @@ use daji_msgs::{JointCommand, NodeHealth, RobotState};
 use daji_runtime::config::{parse_params, ConfigError};
 use daji_runtime::executor::{self, run_periodic, PeriodicOptions};
 use daji_runtime::node::NodeContext;
-use daji_runtime::signal;
 use daji_runtime::transport::{event_loop, topics, Publisher};
 use daji_sim::{AppliedMode, G1Model, G1Sim, SimConfig, SimMode};
 
@@ -178,12 +177,7 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
                     last_publish = now;
                 }
                 ctx.telemetry.status.skipped_periods = stale;
-                ctx.telemetry.maybe_publish(false);
-                if signal::requested().is_some() {
-                    ControlFlow::Break(())
-                } else {
-                    ControlFlow::Continue(())
-                }
+                ctx.keep_running()
             })?;
         }
     }

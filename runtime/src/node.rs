@@ -82,6 +82,17 @@ impl NodeContext {
         &self.config.name
     }
 
+    /// The end of every event-loop wake-up: publish telemetry when due, and stop on a
+    /// shutdown request.
+    pub fn keep_running(&mut self) -> std::ops::ControlFlow<()> {
+        self.telemetry.maybe_publish(false);
+        if crate::signal::requested().is_some() {
+            std::ops::ControlFlow::Break(())
+        } else {
+            std::ops::ControlFlow::Continue(())
+        }
+    }
+
     /// Tells the supervisor this node is up, and publishes a first status.
     pub fn ready(&mut self) {
         let health = if self.rt.warnings.is_empty() {

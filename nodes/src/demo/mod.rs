@@ -226,12 +226,7 @@ fn run_listener(mut ctx: NodeContext) -> anyhow::Result<()> {
                 lat.p50_ns as f64 / 1e3
             );
         }
-        ctx.telemetry.maybe_publish(false);
-        if signal::requested().is_some() {
-            ControlFlow::Break(())
-        } else {
-            ControlFlow::Continue(())
-        }
+        ctx.keep_running()
     })?;
     match error {
         Some(e) => Err(e.into()),

@@ -5,16 +5,11 @@
 pub mod onnx;
 pub mod spec;
 
-use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 
-use daji_msgs::{JointCommand, NodeHealth, RobotState, VelocityCommand, NUM_JOINTS};
+use daji_msgs::{JointCommand, RobotState, NUM_JOINTS};
 use daji_runtime::config::{parse_params, ConfigError};
-use daji_runtime::executor;
 use daji_runtime::node::NodeContext;
-use daji_runtime::signal;
-use daji_runtime::transport::{event_loop, topics};
 use serde::Deserialize;
 
 use nalgebra::{Quaternion, UnitQuaternion};
@@ -405,86 +400,14 @@ pub const POLICY: NodeKind = NodeKind {
     run,
 };
 
-fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
+fn run(ctx: NodeContext) -> anyhow::Result<()> {
     let p: PolicyParams = ctx.params()?;
     let mut policy = PolicyController::load(&spec_path(&ctx.graph.file, &p))?;
     policy.set_command(p.command).map_err(anyhow::Error::msg)?;
-    let states = ctx
-        .transport
-        .subscriber::<RobotState>(topics::ROBOT_STATE)?;
-    let commands = ctx
-        .transport
-        .subscriber::<VelocityCommand>(topics::VELOCITY_COMMAND)?;
-    let out = ctx
-        .transport
-        .publisher::<JointCommand>(topics::JOINT_COMMAND)?;
     log::info!(
         "{} loaded from {}",
         policy.spec.name,
         policy.net.file.display()
     );
-    ctx.ready();
-    let mut last_time: Option<u64> = None;
-    let mut failure = None;
-    event_loop(
-        &[states.listener(), commands.listener()],
-        Duration::from_millis(100),
-        |_| {
-            while let Ok(Some(c)) = commands.receive() {
-                let cmd = [c.vx as f64, c.vy as f64, c.yaw_rate as f64];
-                let before = policy.command();
-                match policy.set_command(cmd) {
-                    Ok(()) if policy.command() != before => {
-                        log::info!("velocity command {:?}", policy.command())
-                    }
-                    Ok(()) => {}
-                    Err(e) => log::warn!("{e}; keeping {:?}", policy.command()),
-                }
-            }
-            loop {
-                let state = match states.receive() {
-                    Ok(Some(s)) => *s,
-                    Ok(None) => break,
-                    Err(e) => {
-                        log::warn!("{e}");
-                        continue;
-                    }
-                };
-                let t0 = executor::monotonic_ns();
-                // A state from before the last one: the robot was reset, start a new episode.
-                if last_time.is_some_and(|t| state.robot_time_ns < t) {
-                    policy.reset();
-                }
-                last_time = Some(state.robot_time_ns);
-                match policy.step(&state) {
-                    Ok(cmd) => {
-                        if let Err(e) = out.publish_with(|c| {
-                            let h = c.header;
-                            *c = cmd;
-                            c.header = h;
-                        }) {
-                            failure = Some(e);
-                            return ControlFlow::Break(());
-                        }
-                        ctx.telemetry.record_compute(executor::monotonic_ns() - t0);
-                    }
-                    Err(e) => {
-                        // No command this tick: the robot's command timeout takes over.
-                        ctx.telemetry.set_health(NodeHealth::Warn, &e);
-                        log::warn!("tick {}: {e}", state.tick);
-                    }
-                }
-            }
-            ctx.telemetry.maybe_publish(false);
-            if signal::requested().is_some() {
-                ControlFlow::Break(())
-            } else {
-                ControlFlow::Continue(())
-            }
-        },
-    )?;
-    match failure {
-        Some(e) => Err(e.into()),
-        None => Ok(()),
-    }
+    crate::controller::run_controller_node(ctx, &mut policy)
 }
