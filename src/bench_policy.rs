@@ -6,7 +6,7 @@ use std::time::Instant;
 use daji_nodes::policy::{PolicyController, PolicyParams};
 use daji_runtime::config::{parse_params, Graph};
 use daji_runtime::telemetry::percentile;
-use daji_sim::{G1Sim, SimConfig};
+use daji_sim::G1Sim;
 
 pub fn run(graph_path: &Path, ticks: usize) -> anyhow::Result<()> {
     let graph = Graph::load(graph_path, &daji_nodes::check_node)?;
@@ -21,16 +21,14 @@ pub fn run(graph_path: &Path, ticks: usize) -> anyhow::Result<()> {
     };
     let (pi, pn) = find("onnx-policy")
         .ok_or_else(|| anyhow::anyhow!("{}: no onnx-policy node", graph_path.display()))?;
-    let (si, sn) =
-        find("sim").ok_or_else(|| anyhow::anyhow!("{}: no sim node", graph_path.display()))?;
     let p: PolicyParams = parse_params(graph_path, pi, &pn.params)?;
-    let cfg: SimConfig = parse_params(graph_path, si, &sn.params)?;
+    let cfg = daji_nodes::sim::graph_sim_config(&graph, None)?;
     let mut policy = PolicyController::load(&base.join(&p.policy))?;
     policy
         .set_command([0.5, 0.0, 0.0])
         .map_err(anyhow::Error::msg)?;
-    let mut sim = G1Sim::new(&cfg, base)?;
-    let mut raw = G1Sim::new(&cfg, base)?;
+    let mut sim = G1Sim::new(&cfg, Path::new("."))?;
+    let mut raw = G1Sim::new(&cfg, Path::new("."))?;
     sim.log_torques(true);
     let (mut call, mut tick, mut physics) = (Vec::new(), Vec::new(), Vec::new());
     let mut state = sim.state();

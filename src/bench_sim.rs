@@ -7,24 +7,23 @@ use std::time::{Duration, Instant};
 
 use daji_msgs::RobotState;
 use daji_nodes::posture::{posture_command, PostureParams};
-use daji_runtime::config::{parse_params, Graph};
+use daji_runtime::config::Graph;
 use daji_runtime::transport::{self, topics, Transport};
-use daji_sim::{G1Sim, SimConfig};
+use daji_sim::G1Sim;
 
 pub fn run(ticks: u64, graph_path: &Path) -> anyhow::Result<()> {
     anyhow::ensure!(ticks >= 10, "--ticks must be at least 10");
     let graph = Graph::load(graph_path, &daji_nodes::check_node)?;
-    let (index, node) = graph
+    let mut cfg = daji_nodes::sim::graph_sim_config(&graph, None)?;
+    let model = cfg.model.canonicalize()?;
+    cfg.model = model.clone();
+    let params = graph
         .config
         .nodes
         .iter()
-        .enumerate()
-        .find(|(_, n)| n.kind == "sim")
-        .ok_or_else(|| anyhow::anyhow!("{}: no node of kind \"sim\"", graph_path.display()))?;
-    let mut cfg: SimConfig = parse_params(graph_path, index, &node.params)?;
-    let base = graph_path.parent().unwrap_or(Path::new("."));
-    let model = base.join(&cfg.model).canonicalize()?;
-    cfg.model = model.clone();
+        .find(|n| n.kind == "sim")
+        .map(|n| n.params.clone())
+        .unwrap_or_default();
     let dt = cfg.physics_dt * cfg.decimation as f64;
     println!(
         "sim: {} (physics dt {} s × {}), standing under the posture controller, {ticks} control ticks",
@@ -45,8 +44,8 @@ pub fn run(ticks: u64, graph_path: &Path) -> anyhow::Result<()> {
     let mut drift: f64 = 0.0;
     let mut last_z = 0.0;
     for _ in 0..ROUNDS {
-        let mut sim = G1Sim::new(&cfg, base)?;
-        let mut raw = G1Sim::new(&cfg, base)?;
+        let mut sim = G1Sim::new(&cfg, Path::new("."))?;
+        let mut raw = G1Sim::new(&cfg, Path::new("."))?;
         sim.log_torques(true);
         let mut state = sim.state();
         let q0 = state.joints.q;
@@ -73,7 +72,7 @@ pub fn run(ticks: u64, graph_path: &Path) -> anyhow::Result<()> {
 
     // 3. The lockstep graph: sim and posture as two processes over iceoryx2.
     let graph_name = format!("benchsim{}", std::process::id());
-    let mut params = node.params.clone();
+    let mut params = params;
     params.insert("mode".into(), toml::Value::String("lockstep".into()));
     params.insert(
         "model".into(),

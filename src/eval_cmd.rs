@@ -9,7 +9,7 @@ use daji_nodes::eval::{rollout, summarize, RolloutOptions, RolloutResult, Scenar
 use daji_nodes::policy::{PolicyController, PolicyParams};
 use daji_nodes::posture::PostureParams;
 use daji_runtime::config::{parse_params, Graph};
-use daji_sim::{G1Sim, GifWriter, PushConfig, Renderer, SimConfig};
+use daji_sim::{G1Sim, GifWriter, PushConfig, Renderer};
 
 pub struct EvalArgs {
     pub graph: PathBuf,
@@ -61,14 +61,7 @@ fn controller(graph: &Graph, name: Option<&str>) -> anyhow::Result<Box<dyn Contr
 
 pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
     let graph = Graph::load(&a.graph, &daji_nodes::check_node)?;
-    let (si, sim_node) = graph
-        .config
-        .nodes
-        .iter()
-        .enumerate()
-        .find(|(_, n)| n.kind == "sim")
-        .ok_or_else(|| anyhow::anyhow!("{}: no node of kind \"sim\"", a.graph.display()))?;
-    let mut cfg: SimConfig = parse_params(&a.graph, si, &sim_node.params)?;
+    let mut cfg = daji_nodes::sim::graph_sim_config(&graph, None)?;
     cfg.initial_q_noise = a.noise;
     if let Some(p) = &a.push {
         let (i, v) = p.split_once(':').ok_or_else(|| {
@@ -79,7 +72,6 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
             max_velocity: v.parse()?,
         });
     }
-    let base = a.graph.parent().unwrap_or(Path::new("."));
     let scenarios: Vec<Scenario> = a
         .scenarios
         .split(',')
@@ -117,7 +109,7 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
             let mut frames: Option<(Renderer, GifWriter, u64)> = None;
             if si == 0 && seed == 0 {
                 if let Some(v) = &a.video {
-                    let s = G1Sim::new(&cfg, base)?;
+                    let s = G1Sim::new(&cfg, Path::new("."))?;
                     let r = Renderer::new(
                         Arc::clone(s.model()),
                         s.map().clone(),
@@ -129,20 +121,28 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
                 }
             }
             let mut video_err = None;
-            let r = rollout(&cfg, base, ctl.as_mut(), sc, seed, &opts, &mut |s| {
-                if let Some((r, g, n)) = frames.as_mut() {
-                    if *n % 5 == 0 && video_err.is_none() {
-                        if let Err(e) = r
-                            .render(s)
-                            .map(|rgb| rgb.to_vec())
-                            .and_then(|rgb| g.add(&rgb))
-                        {
-                            video_err = Some(e);
+            let r = rollout(
+                &cfg,
+                Path::new("."),
+                ctl.as_mut(),
+                sc,
+                seed,
+                &opts,
+                &mut |s| {
+                    if let Some((r, g, n)) = frames.as_mut() {
+                        if *n % 5 == 0 && video_err.is_none() {
+                            if let Err(e) = r
+                                .render(s)
+                                .map(|rgb| rgb.to_vec())
+                                .and_then(|rgb| g.add(&rgb))
+                            {
+                                video_err = Some(e);
+                            }
                         }
+                        *n += 1;
                     }
-                    *n += 1;
-                }
-            })?;
+                },
+            )?;
             if let Some(e) = video_err {
                 return Err(e.into());
             }

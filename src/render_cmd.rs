@@ -6,8 +6,8 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use daji_nodes::posture::{posture_command, PostureParams};
-use daji_runtime::config::{parse_params, Graph};
-use daji_sim::{G1Sim, GifWriter, Renderer, SimConfig};
+use daji_runtime::config::Graph;
+use daji_sim::{G1Sim, GifWriter, Renderer};
 
 pub struct RenderArgs {
     pub graph: PathBuf,
@@ -20,16 +20,8 @@ pub struct RenderArgs {
 
 pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
     let graph = Graph::load(&a.graph, &daji_nodes::check_node)?;
-    let (index, node) = graph
-        .config
-        .nodes
-        .iter()
-        .enumerate()
-        .find(|(_, n)| n.kind == "sim")
-        .ok_or_else(|| anyhow::anyhow!("{}: no node of kind \"sim\"", a.graph.display()))?;
-    let cfg: SimConfig = parse_params(&a.graph, index, &node.params)?;
-    let base = a.graph.parent().unwrap_or(Path::new("."));
-    let mut sim = G1Sim::new(&cfg, base)?;
+    let cfg = daji_nodes::sim::graph_sim_config(&graph, None)?;
+    let mut sim = G1Sim::new(&cfg, Path::new("."))?;
     let mut renderer = Renderer::new(
         Arc::clone(sim.model()),
         sim.map().clone(),

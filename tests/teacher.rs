@@ -217,8 +217,9 @@ fn eval_prints_the_table_and_writes_json_and_csv() {
     let json = std::env::temp_dir().join(format!("daji-eval-{}.json", std::process::id()));
     let csv = std::env::temp_dir().join(format!("daji-eval-{}.csv", std::process::id()));
     let out = daji()
+        .current_dir(repo())
         .arg("eval")
-        .arg(repo().join("configs/teacher-walk.toml"))
+        .arg("configs/teacher-walk.toml")
         .args([
             "--scenarios",
             "stand,forward,switch",

@@ -10,10 +10,10 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use daji_msgs::{NodeHealth, RobotState};
-use daji_runtime::config::{parse_params, ConfigError, Graph};
+use daji_runtime::config::{parse_params, ConfigError};
 use daji_runtime::node::NodeContext;
 use daji_runtime::transport::{event_loop, topics};
-use daji_sim::{G1Model, GifWriter, Renderer, SimConfig};
+use daji_sim::{G1Model, GifWriter, Renderer};
 use serde::Deserialize;
 
 use crate::NodeKind;
@@ -44,14 +44,6 @@ impl Default for RendererParams {
             png_frames: false,
         }
     }
-}
-
-/// The sim node's parameters from the graph.
-fn sim_config(graph: &Graph, sim_node: &str) -> Result<SimConfig, String> {
-    let (i, n) = graph
-        .node(sim_node)
-        .ok_or_else(|| format!("the graph has no node named {sim_node:?}"))?;
-    parse_params(&graph.file, i, &n.params).map_err(|e| e.to_string())
 }
 
 pub const RENDERER: NodeKind = NodeKind {
@@ -87,8 +79,8 @@ pub const RENDERER: NodeKind = NodeKind {
 
 fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
     let p: RendererParams = ctx.params()?;
-    let cfg = sim_config(&ctx.graph, &p.sim_node).map_err(anyhow::Error::msg)?;
-    let g1 = G1Model::load(&cfg, ctx.graph.file.parent().unwrap_or(Path::new(".")))?;
+    let cfg = crate::sim::graph_sim_config(&ctx.graph, Some(&p.sim_node))?;
+    let g1 = G1Model::load(&cfg, Path::new("."))?;
     let mut renderer = Renderer::new(
         Arc::new(g1.model),
         g1.map,

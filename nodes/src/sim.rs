@@ -32,6 +32,30 @@ fn base_dir(graph_file: &Path) -> &Path {
     graph_file.parent().unwrap_or(Path::new("."))
 }
 
+/// The parameters of a graph's `sim` node (the first, or the one named `name`) with the
+/// model path made absolute, for tools that run the sim in-process (eval, render, benches).
+pub fn graph_sim_config(
+    graph: &daji_runtime::config::Graph,
+    name: Option<&str>,
+) -> anyhow::Result<SimConfig> {
+    let (index, node) = graph
+        .config
+        .nodes
+        .iter()
+        .enumerate()
+        .find(|(_, n)| name.map_or(n.kind == "sim", |x| n.name == x))
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "{}: no sim node{}",
+                graph.file.display(),
+                name.map_or(String::new(), |x| format!(" named {x:?}"))
+            )
+        })?;
+    let mut cfg: SimConfig = parse_params(&graph.file, index, &node.params)?;
+    cfg.model = base_dir(&graph.file).join(&cfg.model);
+    Ok(cfg)
+}
+
 /// Parses the params and loads the model, so a bad model path or joint fails `daji launch`
 /// before anything starts.
 fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigError> {
