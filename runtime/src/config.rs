@@ -444,7 +444,10 @@ mod tests {
     fn load(text: &str) -> Result<Graph, ConfigError> {
         let dir = std::env::temp_dir().join(format!("daji-config-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let file = dir.join(format!("g{}.toml", text.len()));
+        // A file per call: tests run in parallel and some texts have the same length.
+        static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+        let n = N.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        let file = dir.join(format!("g{n}.toml"));
         std::fs::write(&file, text).unwrap();
         Graph::load(&file, &|_, _, _| Ok(()))
     }
