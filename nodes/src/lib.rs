@@ -19,6 +19,7 @@ use daji_runtime::config::{ConfigError, NodeConfig};
 use daji_runtime::node::NodeContext;
 
 pub mod controller;
+pub mod ddim;
 pub mod demo;
 pub mod eval;
 pub mod kinematics;
