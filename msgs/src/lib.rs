@@ -23,6 +23,7 @@ pub mod intent;
 pub mod ros;
 pub mod state;
 pub mod status;
+pub mod unitree;
 pub mod velocity;
 
 pub use command::{CommandMode, JointCommand, MotorCommand};
