@@ -5,6 +5,7 @@ use std::time::{Duration, Instant};
 
 use daji_msgs::{
     ExecutedIntent, Instruction, IntentChunk, JointCommand, Message, NodeStatus, RobotState,
+    VelocityCommand,
 };
 use daji_runtime::transport::{topics, Transport, TransportError};
 
@@ -76,6 +77,14 @@ impl Describe for Instruction {
         )
     }
 }
+impl Describe for VelocityCommand {
+    fn describe(&self) -> String {
+        format!(
+            "seq {} vx {} vy {} yaw rate {}",
+            self.header.seq, self.vx, self.vy, self.yaw_rate
+        )
+    }
+}
 impl Describe for NodeStatus {
     fn describe(&self) -> String {
         format!(
@@ -133,6 +142,7 @@ pub fn run(graph: &str, topic: &str, count: Option<u64>, timeout: Option<f64>) -
         topics::EXECUTED_INTENT => echo::<ExecutedIntent>(&t, topic, count, timeout),
         topics::INSTRUCTION => echo::<Instruction>(&t, topic, count, timeout),
         topics::DIAGNOSTICS => echo::<NodeStatus>(&t, topic, count, timeout),
+        topics::VELOCITY_COMMAND => echo::<VelocityCommand>(&t, topic, count, timeout),
         other => {
             eprintln!(
                 "daji: error: unknown topic {other:?}; expected one of: {}",
@@ -142,7 +152,8 @@ pub fn run(graph: &str, topic: &str, count: Option<u64>, timeout: Option<f64>) -
                     topics::INTENT_CHUNK,
                     topics::EXECUTED_INTENT,
                     topics::INSTRUCTION,
-                    topics::DIAGNOSTICS
+                    topics::DIAGNOSTICS,
+                    topics::VELOCITY_COMMAND
                 ]
                 .join(", ")
             );

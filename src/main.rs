@@ -49,7 +49,7 @@ enum Cmd {
         watch: bool,
     },
     /// Print the messages of one of a running graph's topics (robot_state, joint_command,
-    /// intent_chunk, executed_intent, instruction, diagnostics).
+    /// intent_chunk, executed_intent, instruction, diagnostics, velocity_command).
     Echo {
         topic: String,
         /// Graph name.
