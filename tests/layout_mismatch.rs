@@ -83,6 +83,7 @@ fn echo_stderr(graph: &str) -> (Option<i32>, String) {
 #[test]
 fn subscriber_refuses_a_publisher_of_a_changed_layout() {
     let graph = unique_graph("lay");
+    let _clean = CleanGraph(graph.clone());
     let t = Transport::new(&graph, "other-build").unwrap();
     let _p = t.publisher::<ChangedChunk>(topics::INTENT_CHUNK).unwrap();
     let (code, err) = echo_stderr(&graph);
@@ -110,6 +111,7 @@ fn subscriber_refuses_a_publisher_of_a_changed_layout() {
 #[test]
 fn subscriber_refuses_a_publisher_of_another_version() {
     let graph = unique_graph("ver");
+    let _clean = CleanGraph(graph.clone());
     let t = Transport::new(&graph, "other-build").unwrap();
     let _p = t
         .publisher::<NextVersionChunk>(topics::INTENT_CHUNK)
@@ -130,6 +132,7 @@ fn subscriber_refuses_a_publisher_of_another_version() {
 #[test]
 fn publisher_refuses_a_subscriber_of_another_layout() {
     let graph = unique_graph("rev");
+    let _clean = CleanGraph(graph.clone());
     // The real daji process creates the topic with this build's layout...
     let echo = daji()
         .args([
@@ -206,6 +209,7 @@ unsafe impl Message for MislabelledChunk {
 #[test]
 fn a_message_with_a_foreign_format_tag_is_refused_on_receive() {
     let graph = unique_graph("fmt");
+    let _clean = CleanGraph(graph.clone());
     let t = Transport::new(&graph, "foreign-writer").unwrap();
     let p = t
         .publisher::<MislabelledChunk>(topics::INTENT_CHUNK)

@@ -64,6 +64,7 @@ fn collect(
 
 fn lockstep_run(tag: &str, ticks: u64) -> Vec<RobotState> {
     let graph = unique_graph(tag);
+    let _clean = CleanGraph(graph.clone());
     let file = g1_graph(&graph, "lockstep", "respawn = \"never\"");
     let t = Transport::new(&graph, "test-observer").unwrap();
     let sub = t.subscriber::<RobotState>(topics::ROBOT_STATE).unwrap();
@@ -129,6 +130,7 @@ fn lockstep_graph_stands_10_s_and_two_runs_are_bit_identical() {
 #[test]
 fn realtime_graph_stands_10_s_then_damps_when_commands_stop() {
     let graph = unique_graph("rt");
+    let _clean = CleanGraph(graph.clone());
     let file = g1_graph(&graph, "realtime", "respawn = \"never\"\nrequired = false");
     let t = Transport::new(&graph, "test-observer").unwrap();
     let sub = t.subscriber::<RobotState>(topics::ROBOT_STATE).unwrap();
@@ -185,6 +187,7 @@ fn realtime_graph_stands_10_s_then_damps_when_commands_stop() {
 #[test]
 fn bad_sim_params_stop_the_launch_before_anything_starts() {
     let graph = unique_graph("badsim");
+    let _clean = CleanGraph(graph.clone());
     let file = write_graph(
         &graph,
         &format!("[graph]\nname = \"{graph}\"\n[[node]]\nname = \"sim\"\nkind = \"sim\"\nparams = {{ model = \"nowhere/g1.xml\" }}\n"),

@@ -51,6 +51,7 @@ params = {{ policy = "{}" }}
 #[test]
 fn lockstep_walker_follows_a_published_velocity_command_for_20_s() {
     let graph = unique_graph("walk");
+    let _clean = CleanGraph(graph.clone());
     let file = write_graph(&graph, &graph_text(&graph, "lockstep", &walk_policy()));
     let t = Transport::new(&graph, "test-observer").unwrap();
     let sub = t.subscriber::<RobotState>(topics::ROBOT_STATE).unwrap();

@@ -7,15 +7,31 @@ use std::time::{Duration, Instant};
 use daji_msgs::{Instruction, IntentChunk, Message, RobotState};
 use daji_runtime::transport::{self, event_loop, topics, Transport};
 
-fn graph(tag: &str) -> String {
-    format!("rt{tag}{}", std::process::id())
+/// A test graph's name; its shared-memory files are removed when it goes out of scope
+/// (declare it before the transports, so it drops after them).
+struct TestGraph(String);
+
+impl TestGraph {
+    fn name(&self) -> &str {
+        &self.0
+    }
+}
+
+impl Drop for TestGraph {
+    fn drop(&mut self) {
+        let _ = transport::remove_graph_files(&self.0);
+    }
+}
+
+fn graph(tag: &str) -> TestGraph {
+    TestGraph(format!("rt{tag}{}", std::process::id()))
 }
 
 #[test]
 fn publish_receive_sets_header_and_keeps_payload() {
     let g = graph("pr");
-    let a = Transport::new(&g, "a").unwrap();
-    let b = Transport::new(&g, "b").unwrap();
+    let a = Transport::new(g.name(), "a").unwrap();
+    let b = Transport::new(g.name(), "b").unwrap();
     let sub = b.subscriber::<IntentChunk>(topics::INTENT_CHUNK).unwrap();
     let publisher = a.publisher::<IntentChunk>(topics::INTENT_CHUNK).unwrap();
     for i in 0..3u64 {
@@ -42,7 +58,7 @@ fn publish_receive_sets_header_and_keeps_payload() {
 #[test]
 fn publish_copies_and_keeps_a_given_stamp() {
     let g = graph("cp");
-    let a = Transport::new(&g, "a").unwrap();
+    let a = Transport::new(g.name(), "a").unwrap();
     let sub = a.subscriber::<RobotState>(topics::ROBOT_STATE).unwrap();
     let publisher = a.publisher::<RobotState>(topics::ROBOT_STATE).unwrap();
     let mut s = RobotState::zeroed();
@@ -57,7 +73,7 @@ fn publish_copies_and_keeps_a_given_stamp() {
 #[test]
 fn latest_drains_to_the_newest() {
     let g = graph("lt");
-    let a = Transport::new(&g, "a").unwrap();
+    let a = Transport::new(g.name(), "a").unwrap();
     let sub = a.subscriber::<RobotState>(topics::ROBOT_STATE).unwrap();
     let publisher = a.publisher::<RobotState>(topics::ROBOT_STATE).unwrap();
     let n = RobotState::QUEUE_DEPTH as u64 + 10;
@@ -72,7 +88,7 @@ fn latest_drains_to_the_newest() {
 #[test]
 fn a_subscriber_sleeps_until_notified() {
     let g = graph("wk");
-    let a = Transport::new(&g, "a").unwrap();
+    let a = Transport::new(g.name(), "a").unwrap();
     let sub = a.subscriber::<IntentChunk>(topics::INTENT_CHUNK).unwrap();
     let publisher = a.publisher::<IntentChunk>(topics::INTENT_CHUNK).unwrap();
     let t0 = Instant::now();
@@ -89,7 +105,7 @@ fn a_subscriber_sleeps_until_notified() {
 #[test]
 fn event_loop_reports_which_topic_fired() {
     let g = graph("el");
-    let a = Transport::new(&g, "a").unwrap();
+    let a = Transport::new(g.name(), "a").unwrap();
     let s1 = a.subscriber::<IntentChunk>(topics::INTENT_CHUNK).unwrap();
     let s2 = a.subscriber::<Instruction>(topics::INSTRUCTION).unwrap();
     let p2 = a.publisher::<Instruction>(topics::INSTRUCTION).unwrap();
@@ -116,12 +132,12 @@ fn event_loop_reports_which_topic_fired() {
 #[test]
 fn late_subscriber_gets_history_after_update_connections() {
     let g = graph("hi");
-    let a = Transport::new(&g, "a").unwrap();
+    let a = Transport::new(g.name(), "a").unwrap();
     let publisher = a.publisher::<Instruction>(topics::INSTRUCTION).unwrap();
     publisher
         .publish(&Instruction::new(3, "walk forward", 0, 0).unwrap())
         .unwrap();
-    let b = Transport::new(&g, "b").unwrap();
+    let b = Transport::new(g.name(), "b").unwrap();
     let sub = b.subscriber::<Instruction>(topics::INSTRUCTION).unwrap();
     publisher.update_connections().unwrap();
     let m = sub.receive().unwrap().expect("history sample");

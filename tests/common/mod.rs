@@ -23,6 +23,16 @@ pub fn unique_graph(tag: &str) -> String {
     )
 }
 
+/// Removes a test graph's shared-memory files when dropped (declare it before any
+/// `Transport` of the test, so that it drops after them).
+pub struct CleanGraph(pub String);
+
+impl Drop for CleanGraph {
+    fn drop(&mut self) {
+        let _ = daji_runtime::transport::remove_graph_files(&self.0);
+    }
+}
+
 /// Writes `text` to a fresh graph file and returns its path.
 pub fn write_graph(name: &str, text: &str) -> PathBuf {
     let dir = std::env::temp_dir().join("daji-tests");
