@@ -13,6 +13,25 @@ use common::*;
 use daji_msgs::{Header, IntentChunk, Message, ZeroCopySend};
 use daji_runtime::transport::{topics, Transport, TransportError};
 
+/// `Message` for a test chunk type: type name, format kind and version as given, queueing as
+/// the real `IntentChunk`.
+macro_rules! chunk_message {
+    ($t:ty, $name:literal, $kind:literal, $ver:literal) => {
+        unsafe impl Message for $t {
+            const TYPE_NAME: &'static str = $name;
+            const FORMAT: u32 = daji_msgs::format($kind, $ver);
+            const QUEUE_DEPTH: usize = IntentChunk::QUEUE_DEPTH;
+            const HISTORY: usize = IntentChunk::HISTORY;
+            fn header(&self) -> &Header {
+                &self.header
+            }
+            fn header_mut(&mut self) -> &mut Header {
+                &mut self.header
+            }
+        }
+    };
+}
+
 /// A layout change without a version bump: one more latent row.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -24,18 +43,7 @@ struct ChangedChunk {
     instruction_id: u64,
     latents: [[f32; 64]; 16],
 }
-unsafe impl Message for ChangedChunk {
-    const TYPE_NAME: &'static str = "daji/IntentChunk/v1";
-    const FORMAT: u32 = daji_msgs::format(3, 1);
-    const QUEUE_DEPTH: usize = IntentChunk::QUEUE_DEPTH;
-    const HISTORY: usize = IntentChunk::HISTORY;
-    fn header(&self) -> &Header {
-        &self.header
-    }
-    fn header_mut(&mut self) -> &mut Header {
-        &mut self.header
-    }
-}
+chunk_message!(ChangedChunk, "daji/IntentChunk/v1", 3, 1);
 
 /// A version bump with the same size.
 #[repr(C)]
@@ -48,18 +56,7 @@ struct NextVersionChunk {
     instruction_id: u64,
     latents: [[f32; 64]; 15],
 }
-unsafe impl Message for NextVersionChunk {
-    const TYPE_NAME: &'static str = "daji/IntentChunk/v2";
-    const FORMAT: u32 = daji_msgs::format(3, 2);
-    const QUEUE_DEPTH: usize = IntentChunk::QUEUE_DEPTH;
-    const HISTORY: usize = IntentChunk::HISTORY;
-    fn header(&self) -> &Header {
-        &self.header
-    }
-    fn header_mut(&mut self) -> &mut Header {
-        &mut self.header
-    }
-}
+chunk_message!(NextVersionChunk, "daji/IntentChunk/v2", 3, 2);
 
 fn echo_stderr(graph: &str) -> (Option<i32>, String) {
     let out = daji()
@@ -193,18 +190,7 @@ struct MislabelledChunk {
     instruction_id: u64,
     latents: [[f32; 64]; 15],
 }
-unsafe impl Message for MislabelledChunk {
-    const TYPE_NAME: &'static str = "daji/IntentChunk/v1";
-    const FORMAT: u32 = daji_msgs::format(4, 1);
-    const QUEUE_DEPTH: usize = IntentChunk::QUEUE_DEPTH;
-    const HISTORY: usize = IntentChunk::HISTORY;
-    fn header(&self) -> &Header {
-        &self.header
-    }
-    fn header_mut(&mut self) -> &mut Header {
-        &mut self.header
-    }
-}
+chunk_message!(MislabelledChunk, "daji/IntentChunk/v1", 4, 1);
 
 #[test]
 fn a_message_with_a_foreign_format_tag_is_refused_on_receive() {
