@@ -131,21 +131,7 @@ fn publisher_refuses_a_subscriber_of_another_layout() {
     let graph = unique_graph("rev");
     let _clean = CleanGraph(graph.clone());
     // The real daji process creates the topic with this build's layout...
-    let echo = daji()
-        .args([
-            "echo",
-            topics::INTENT_CHUNK,
-            "--graph",
-            &graph,
-            "--count",
-            "1",
-            "--timeout",
-            "20",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let echo = spawn_echo(topics::INTENT_CHUNK, &graph, 1, 20);
     let t = Transport::new(&graph, "other-build").unwrap();
     let deadline = Instant::now() + Duration::from_secs(10);
     while !t.topic_exists(topics::INTENT_CHUNK).unwrap() {
@@ -200,21 +186,7 @@ fn a_message_with_a_foreign_format_tag_is_refused_on_receive() {
     let p = t
         .publisher::<MislabelledChunk>(topics::INTENT_CHUNK)
         .unwrap();
-    let mut echo = daji()
-        .args([
-            "echo",
-            topics::INTENT_CHUNK,
-            "--graph",
-            &graph,
-            "--count",
-            "1",
-            "--timeout",
-            "5",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut echo = spawn_echo(topics::INTENT_CHUNK, &graph, 1, 5);
     while echo.try_wait().unwrap().is_none() {
         p.publish_with(|c| c.chunk_index = 1).unwrap();
         std::thread::sleep(Duration::from_millis(20));

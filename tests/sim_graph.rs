@@ -10,36 +10,12 @@ use common::*;
 use daji_msgs::{NodeStatus, RobotState};
 use daji_runtime::transport::{topics, Transport};
 
-fn model() -> String {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/robots/g1/scene_29dof.xml")
-        .canonicalize()
-        .unwrap()
-        .display()
-        .to_string()
-}
-
 fn g1_graph(graph: &str, mode: &str, posture: &str) -> PathBuf {
-    write_graph(
-        graph,
-        &format!(
-            r#"
-[graph]
-name = "{graph}"
-[[node]]
-name = "sim"
-kind = "sim"
-respawn = "never"
-params = {{ model = "{}", mode = "{mode}" }}
-[[node]]
-name = "posture"
-kind = "posture"
-depends_on = ["sim"]
-{posture}
-"#,
-            model()
-        ),
-    )
+    let text = format!(
+        "{}[[node]]\nname = \"posture\"\nkind = \"posture\"\ndepends_on = [\"sim\"]\n{posture}\n",
+        sim_graph_head(graph, mode)
+    );
+    write_graph(graph, &text)
 }
 
 /// Collects robot states until tick `until` (or the timeout).
@@ -206,7 +182,7 @@ fn bad_sim_params_stop_the_launch_before_anything_starts() {
         &graph,
         &format!(
             "[graph]\nname = \"{graph}\"\n[[node]]\nname = \"sim\"\nkind = \"sim\"\nparams = {{ model = \"{}\", joints = {{ left_kne_joint = {{ armature = 0.01 }} }} }}\n",
-            model()
+            g1_model().display()
         ),
     );
     let out = daji().arg("launch").arg(&file).output().unwrap();

@@ -19,31 +19,10 @@ fn walk_policy() -> PathBuf {
     repo().join("configs/policies/holosoma_g1_walk.toml")
 }
 
-fn model() -> PathBuf {
-    repo()
-        .join("../shared/robots/g1/scene_29dof.xml")
-        .canonicalize()
-        .unwrap()
-}
-
 fn graph_text(graph: &str, mode: &str, policy: &std::path::Path) -> String {
     format!(
-        r#"
-[graph]
-name = "{graph}"
-[[node]]
-name = "sim"
-kind = "sim"
-respawn = "never"
-params = {{ model = "{}", mode = "{mode}" }}
-[[node]]
-name = "walker"
-kind = "onnx-policy"
-depends_on = ["sim"]
-respawn = "never"
-params = {{ policy = "{}" }}
-"#,
-        model().display(),
+        "{}[[node]]\nname = \"walker\"\nkind = \"onnx-policy\"\ndepends_on = [\"sim\"]\nrespawn = \"never\"\nparams = {{ policy = \"{}\" }}\n",
+        sim_graph_head(graph, mode),
         policy.display()
     )
 }

@@ -23,6 +23,42 @@ pub fn unique_graph(tag: &str) -> String {
     )
 }
 
+/// The G1 scene in ../shared, absolute.
+pub fn g1_model() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/robots/g1/scene_29dof.xml")
+        .canonicalize()
+        .unwrap()
+}
+
+/// A graph file's header and `sim` node (the G1 scene, `mode` = realtime or lockstep); the
+/// caller appends its controller node.
+pub fn sim_graph_head(graph: &str, mode: &str) -> String {
+    format!(
+        "[graph]\nname = \"{graph}\"\n[[node]]\nname = \"sim\"\nkind = \"sim\"\nrespawn = \"never\"\nparams = {{ model = \"{}\", mode = \"{mode}\" }}\n",
+        g1_model().display()
+    )
+}
+
+/// `daji echo TOPIC --graph GRAPH --count N --timeout S` with piped output.
+pub fn spawn_echo(topic: &str, graph: &str, count: u32, timeout_s: u32) -> Child {
+    daji()
+        .args([
+            "echo",
+            topic,
+            "--graph",
+            graph,
+            "--count",
+            &count.to_string(),
+            "--timeout",
+            &timeout_s.to_string(),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
 /// Removes a test graph's shared-memory files when dropped (declare it before any
 /// `Transport` of the test, so that it drops after them).
 pub struct CleanGraph(pub String);
