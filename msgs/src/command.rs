@@ -102,6 +102,27 @@ impl JointCommand {
     }
 }
 
+/// Emergency stop. Engaged latches: DAJI-Act sends only e-stop commands (damping) until it
+/// is restarted, and the robot latches damping too.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("daji/EStop/v1")]
+pub struct EStop {
+    pub header: Header,
+    /// 1 = engaged.
+    pub engaged: u32,
+    /// Who pulled it (0 = operator/CLI, 1 = ROS 2 `/daji/estop`, 2 = a node's watchdog).
+    pub source: u32,
+}
+impl_message!(
+    EStop,
+    "daji/EStop/v1",
+    kind = 8,
+    version = 1,
+    queue = 4,
+    history = 1
+);
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -17,7 +17,8 @@ pub struct IntentChunk {
     pub header: Header,
     /// 0, 1, 2 ... for successive chunks of one generator run.
     pub chunk_index: u64,
-    /// Time its first latent is due, ns since the epoch (same clock as [`Header::stamp_ns`]).
+    /// Robot time (`RobotState::robot_time_ns`, the clock Act reports in
+    /// [`ExecutedIntent::robot_time_ns`]) at which its first latent is due.
     pub first_frame_ns: u64,
     /// The [`crate::Instruction`] it was generated for.
     pub instruction_id: u64,
@@ -93,25 +94,29 @@ impl IntentChunk {
 /// these, so the history reflects what the robot did, not what was planned.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("daji/ExecutedIntent/v1")]
+#[type_name("daji/ExecutedIntent/v2")]
 pub struct ExecutedIntent {
     pub header: Header,
-    /// Act's control tick.
+    /// The tick of the state it answered (`RobotState::tick`).
     pub tick: u64,
+    /// That state's robot time: the clock intent chunks are scheduled on.
+    pub robot_time_ns: u64,
     /// The chunk the latent came from.
     pub chunk_index: u64,
     pub instruction_id: u64,
     /// Index inside that chunk (0..CHUNK_LEN).
     pub frame: u32,
-    /// 0 = taken from a chunk, 1 = last latent held because the buffer ran dry.
+    /// 0 = frame `frame` of chunk `chunk_index`; 1 = the last latent, held because nothing
+    /// was due (grace period); 2 = no latent (standing, damping or e-stop); 3 = (lockstep)
+    /// waiting for a chunk that covers this tick.
     pub source: u32,
     pub latent: [f32; LATENT_DIM],
 }
 impl_message!(
     ExecutedIntent,
-    "daji/ExecutedIntent/v1",
+    "daji/ExecutedIntent/v2",
     kind = 4,
-    version = 1,
+    version = 2,
     queue = 64,
     history = 0
 );
@@ -127,6 +132,7 @@ impl ExecutedIntent {
             format: self.header.format,
             seq: self.header.seq,
             tick: self.tick,
+            robot_time: Time::from_ns(self.robot_time_ns),
             chunk_index: self.chunk_index,
             frame: self.frame,
             source: self.source as u8,
@@ -155,6 +161,7 @@ impl ExecutedIntent {
         let mut e = Self::zeroed();
         e.header = header;
         e.tick = m.tick;
+        e.robot_time_ns = m.robot_time.to_ns();
         e.chunk_index = m.chunk_index;
         e.frame = m.frame;
         e.source = m.source as u32;
@@ -202,6 +209,7 @@ mod tests {
     fn executed_intent_roundtrips_through_ros() {
         let mut e = ExecutedIntent::zeroed();
         e.tick = 100;
+        e.robot_time_ns = 2_000_000_000;
         e.frame = 14;
         e.source = 1;
         e.latent[63] = -2.5;

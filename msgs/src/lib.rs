@@ -26,7 +26,7 @@ pub mod status;
 pub mod unitree;
 pub mod velocity;
 
-pub use command::{CommandMode, JointCommand, MotorCommand};
+pub use command::{CommandMode, EStop, JointCommand, MotorCommand};
 pub use instruction::{Instruction, InstructionError, MAX_INSTRUCTION_BYTES};
 pub use intent::{ExecutedIntent, IntentChunk, CHUNK_LEN, LATENT_DIM};
 pub use state::{ImuState, JointStateArrays, Privileged, RobotState, StateSource};
@@ -236,6 +236,7 @@ mod tests {
             Instruction::FORMAT,
             NodeStatus::FORMAT,
             VelocityCommand::FORMAT,
+            EStop::FORMAT,
         ];
         for (i, a) in all.iter().enumerate() {
             for b in &all[i + 1..] {
@@ -271,6 +272,7 @@ mod tests {
                 <NodeStatus as ZeroCopySend>::type_name(),
                 NodeStatus::TYPE_NAME
             );
+            assert_eq!(<EStop as ZeroCopySend>::type_name(), EStop::TYPE_NAME);
         }
     }
 

@@ -148,7 +148,7 @@ ros_type!(DiagnosticArray, "diagnostic_msgs/msg/DiagnosticArray");
 /// uint32 format               # daji layout tag (kind << 8 | version, magic "DJ" above)
 /// uint64 seq                  # publisher sequence number
 /// uint64 chunk_index          # 0, 1, 2 ... within the current instruction stream
-/// builtin_interfaces/Time first_frame_time   # when latent 0 is to be applied
+/// builtin_interfaces/Time first_frame_time   # robot time at which latent 0 is due
 /// uint64 instruction_id       # Instruction this chunk was generated for
 /// uint32 chunk_len            # latents per chunk (15)
 /// uint32 latent_dim           # size of each latent (64)
@@ -175,10 +175,11 @@ ros_type!(IntentChunkMsg, "daji_msgs/msg/IntentChunk");
 /// std_msgs/Header header      # stamp = time of the control tick
 /// uint32 format
 /// uint64 seq
-/// uint64 tick                 # Act's control tick counter
+/// uint64 tick                 # tick of the robot state it answered
+/// builtin_interfaces/Time robot_time  # that state's robot time (the intent clock)
 /// uint64 chunk_index          # chunk the latent came from
 /// uint32 frame                # index of the latent inside that chunk (0..14)
-/// uint8 source                # 0 = from chunk, 1 = held last latent (buffer ran dry)
+/// uint8 source                # 0 = chunk, 1 = held last latent, 2 = none, 3 = waiting
 /// uint64 instruction_id
 /// float32[] latent            # latent_dim values
 /// ```
@@ -188,6 +189,7 @@ pub struct ExecutedIntentMsg {
     pub format: u32,
     pub seq: u64,
     pub tick: u64,
+    pub robot_time: Time,
     pub chunk_index: u64,
     pub frame: u32,
     pub source: u8,

@@ -11,6 +11,7 @@
 //! | `sim` | `JointCommand` | `RobotState` | control rate (realtime) or per command (lockstep) |
 //! | `posture` | `RobotState` | `JointCommand` | per state |
 //! | `onnx-policy` | `RobotState`, `VelocityCommand` | `JointCommand` | per state |
+//! | `act` | `RobotState`, `IntentChunk`, `EStop` | `JointCommand`, `ExecutedIntent` | 50 Hz (periodic) or per state |
 //! | `renderer` | `RobotState` | PNG frames, GIF | `params.fps` of robot time |
 
 use std::path::Path;
@@ -18,11 +19,14 @@ use std::path::Path;
 use daji_runtime::config::{ConfigError, NodeConfig};
 use daji_runtime::node::NodeContext;
 
+pub mod act;
 pub mod controller;
 pub mod ddim;
 pub mod demo;
 pub mod eval;
+pub mod intent;
 pub mod kinematics;
+pub mod nn;
 pub mod obs;
 pub mod policy;
 pub mod posture;
@@ -47,6 +51,7 @@ pub const KINDS: &[NodeKind] = &[
     posture::POSTURE,
     renderer::RENDERER,
     policy::POLICY,
+    act::ACT,
 ];
 
 pub fn find(kind: &str) -> Option<&'static NodeKind> {

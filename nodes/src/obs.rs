@@ -173,7 +173,8 @@ const FRAME: usize = 3 + 3 + 2 * NUM_JOINTS;
 const RING: usize = 21;
 
 /// Per-block scales of the DAJI-Act observation (from the model's manifest).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ActObsScales {
     pub ang_vel: f32,
     pub gravity: f32,

@@ -51,6 +51,7 @@ pub mod topics {
     pub const INSTRUCTION: &str = "instruction";
     pub const DIAGNOSTICS: &str = "diagnostics";
     pub const VELOCITY_COMMAND: &str = "velocity_command";
+    pub const ESTOP: &str = "estop";
 }
 
 /// Ports per service: enough for every node of a graph plus tools (`daji status`, recorder).

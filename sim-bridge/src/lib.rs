@@ -21,6 +21,7 @@
 pub mod config;
 pub mod model;
 pub mod render;
+pub mod rng;
 pub mod sim;
 
 pub use config::{
@@ -28,4 +29,5 @@ pub use config::{
 };
 pub use model::{G1Model, JointMap, ModelError};
 pub use render::{GifWriter, RenderError, Renderer};
+pub use rng::Rng;
 pub use sim::{AppliedMode, G1Sim, LocalBodies};

@@ -1,6 +1,7 @@
 //! The simulated robot: Unitree MotorCmd PD at every physics step, modes, sensing, resets and
 //! perturbations. Deterministic: the same commands from the same reset give bit-identical states.
 
+use crate::Rng;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -23,24 +24,6 @@ pub enum AppliedMode {
     EStop,
     /// No valid command yet, or none within the timeout: damping.
     NoCommand,
-}
-
-/// SplitMix64: small, seedable, good enough for perturbations.
-#[derive(Debug, Clone)]
-struct Rng(u64);
-
-impl Rng {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in [-1, 1).
-    fn symmetric(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-    }
 }
 
 pub struct G1Sim {

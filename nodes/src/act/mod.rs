@@ -1,0 +1,667 @@
+//! `act`: DAJI-Act, the 50 Hz intent-decoding controller (paper Sec. 3.2).
+//!
+//! Each tick: newest `RobotState` → 812-D observation → E_prop; the latent due now from the
+//! intent buffer (chunks are scheduled on the robot clock); 2-step DDIM → action →
+//! q* = default + scale·clip(action) → [`SafetyLayer`] → `JointCommand`; the latent used is
+//! reported as an `ExecutedIntent` (DAJI-Flow's history and clock).
+//!
+//! Safety: nothing due → the last latent for `intent_grace_ms`, then a standing target
+//! (default pose, rate limited); state stale (`state_timeout_ms`) or non-finite → damping;
+//! `EStop` → e-stop commands at once and from then on; a chunk with NaN/Inf is refused with an
+//! error and never reaches a motor; every target is clamped to the URDF limits and rate
+//! limited.
+//!
+//! Triggers: `periodic` (default) runs on the runtime's periodic executor at the model's
+//! control rate and answers the newest state, as on hardware whose state stream is faster than
+//! the policy; `state` answers every state as it arrives (a lockstep sim), and with
+//! `wait_for_intent_ms` > 0 a state with no latent due waits for its chunk (deterministic
+//! lockstep with a generator in the loop).
+
+pub mod manifest;
+pub mod net;
+pub mod safety;
+
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use daji_msgs::{
+    EStop, ExecutedIntent, IntentChunk, JointCommand, NodeHealth, RobotState, LATENT_DIM,
+    NUM_JOINTS,
+};
+use daji_runtime::config::{parse_params, ConfigError};
+use daji_runtime::executor::{self, run_periodic, PeriodicOptions};
+use daji_runtime::node::NodeContext;
+use daji_runtime::transport::{event_loop, topics};
+use serde::Deserialize;
+
+use crate::controller::Controller;
+use crate::intent::{IntentBuffer, IntentSource};
+use crate::obs::{action_to_targets, ActObservation, ACT_OBS_DIM};
+use crate::NodeKind;
+pub use manifest::{ActManifest, ActModel, ModelError};
+pub use net::{ActArch, ActNet};
+pub use safety::SafetyLayer;
+
+pub const ACT: NodeKind = NodeKind {
+    name: "act",
+    about: "DAJI-Act: IntentChunk + RobotState → JointCommand at 50 Hz, with the safety layer",
+    check,
+    run,
+};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Trigger {
+    Periodic,
+    State,
+}
+
+fn default_urdf() -> PathBuf {
+    "../../shared/robots/g1/g1_29dof.urdf".into()
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActParams {
+    /// The model's manifest (or its folder), relative to the graph file.
+    pub model: PathBuf,
+    /// Joint limits come from this URDF, relative to the graph file.
+    #[serde(default = "default_urdf")]
+    pub urdf: PathBuf,
+    #[serde(default = "periodic")]
+    pub trigger: Trigger,
+    /// Rate limit of every target, rad/s.
+    #[serde(default = "ten")]
+    pub max_joint_speed: f32,
+    /// Kept inside the URDF limits, rad.
+    #[serde(default)]
+    pub limit_margin: f32,
+    #[serde(default = "hundred")]
+    pub state_timeout_ms: u64,
+    #[serde(default = "hundred")]
+    pub intent_grace_ms: u64,
+    #[serde(default)]
+    pub wait_for_intent_ms: u64,
+    /// kd of damping and e-stop commands.
+    #[serde(default = "two")]
+    pub damping_kd: f32,
+    /// Seed of the DDIM start noise x_T (drawn per tick from seed and state tick, so a
+    /// replay of the same states gives the same commands).
+    #[serde(default)]
+    pub noise_seed: u64,
+    /// The observation's compliance flags.
+    #[serde(default)]
+    pub compliance: [f32; 3],
+}
+
+fn periodic() -> Trigger {
+    Trigger::Periodic
+}
+fn ten() -> f32 {
+    10.0
+}
+fn hundred() -> u64 {
+    100
+}
+fn two() -> f32 {
+    2.0
+}
+
+impl ActParams {
+    pub fn check(&self) -> Result<(), (String, String)> {
+        if !(self.max_joint_speed.is_finite() && self.max_joint_speed > 0.0) {
+            return Err((
+                "max_joint_speed".into(),
+                format!("expected rad/s > 0, found {}", self.max_joint_speed),
+            ));
+        }
+        if !(self.limit_margin.is_finite() && (0.0..0.5).contains(&self.limit_margin)) {
+            return Err((
+                "limit_margin".into(),
+                format!("expected 0 ≤ rad < 0.5, found {}", self.limit_margin),
+            ));
+        }
+        if !(self.damping_kd.is_finite() && self.damping_kd >= 0.0) {
+            return Err((
+                "damping_kd".into(),
+                format!("expected ≥ 0, found {}", self.damping_kd),
+            ));
+        }
+        if self.state_timeout_ms == 0 {
+            return Err(("state_timeout_ms".into(), "expected > 0".into()));
+        }
+        if self.compliance.iter().any(|v| !v.is_finite()) {
+            return Err(("compliance".into(), "expected finite values".into()));
+        }
+        Ok(())
+    }
+}
+
+/// What one tick produced.
+#[derive(Debug, Clone, Copy)]
+pub struct ActTick {
+    pub command: JointCommand,
+    pub source: IntentSource,
+    pub chunk_index: u64,
+    pub instruction_id: u64,
+    pub frame: u32,
+    pub latent: [f32; LATENT_DIM],
+}
+
+impl ActTick {
+    /// The `ExecutedIntent` that reports this tick for `state`.
+    pub fn executed(&self, state: &RobotState) -> ExecutedIntent {
+        let mut e: ExecutedIntent = daji_msgs::Message::zeroed();
+        e.tick = state.tick;
+        e.robot_time_ns = state.robot_time_ns;
+        e.chunk_index = self.chunk_index;
+        e.instruction_id = self.instruction_id;
+        e.frame = self.frame;
+        e.source = self.source as u32;
+        e.latent = self.latent;
+        e
+    }
+}
+
+/// The last latent taken from a chunk, for the grace period.
+#[derive(Debug, Clone, Copy)]
+struct Held {
+    z: [f32; LATENT_DIM],
+    chunk_index: u64,
+    instruction_id: u64,
+    frame: u32,
+    at_ns: u64,
+}
+
+/// DAJI-Act with its observation history, intent buffer and safety layer, driven one state
+/// at a time (by the node, by evaluation and by training).
+pub struct ActController {
+    pub model: ActModel,
+    pub params: ActParams,
+    default_q: [f32; NUM_JOINTS],
+    scale: [f32; NUM_JOINTS],
+    clip: f32,
+    kp: [f32; NUM_JOINTS],
+    kd: [f32; NUM_JOINTS],
+    obs: ActObservation,
+    obs_buf: Vec<f32>,
+    feat: Vec<f32>,
+    noise: [f32; NUM_JOINTS],
+    pub safety: SafetyLayer,
+    pub intents: IntentBuffer,
+    held: Option<Held>,
+    estopped: bool,
+    damping: bool,
+    /// Chunks refused (NaN/Inf) and network outputs that were not finite.
+    pub rejected_chunks: u64,
+    pub bad_outputs: u64,
+}
+
+impl ActController {
+    pub fn new(model: ActModel, params: ActParams, limits: &[(f32, f32); NUM_JOINTS]) -> Self {
+        let m = &model.manifest;
+        let r = &m.robot;
+        let dt = 1.0 / r.control_hz;
+        let default_q = ActManifest::arr(&r.default_q);
+        Self {
+            default_q,
+            scale: ActManifest::arr(&r.action_scale),
+            clip: r.action_clip,
+            kp: ActManifest::arr(&r.kp),
+            kd: ActManifest::arr(&r.kd),
+            obs: ActObservation::new(default_q, m.obs),
+            obs_buf: vec![0.0; ACT_OBS_DIM],
+            feat: vec![0.0; m.arch.d_feat()],
+            noise: [0.0; NUM_JOINTS],
+            safety: SafetyLayer::new(
+                limits,
+                params.limit_margin,
+                params.max_joint_speed * dt as f32,
+            ),
+            intents: IntentBuffer::new((dt * 1e9).round() as u64),
+            held: None,
+            estopped: false,
+            damping: false,
+            rejected_chunks: 0,
+            bad_outputs: 0,
+            model,
+            params,
+        }
+    }
+
+    /// Loads the model and URDF named by `params` (paths relative to `base`).
+    pub fn load(params: ActParams, base: &Path) -> anyhow::Result<Self> {
+        let model = ActModel::load(&base.join(&params.model))?;
+        let urdf_path = base.join(&params.urdf);
+        let urdf = std::fs::read_to_string(&urdf_path)
+            .map_err(|e| anyhow::anyhow!("{}: cannot read the URDF: {e}", urdf_path.display()))?;
+        let limits = crate::kinematics::joint_limits(&urdf)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", urdf_path.display()))?;
+        Ok(Self::new(model, params, &limits))
+    }
+
+    pub fn dt_ns(&self) -> u64 {
+        self.intents.dt_ns()
+    }
+
+    /// Adds a chunk; a non-finite one is refused (the error says which value).
+    pub fn push_chunk(&mut self, c: &IntentChunk) -> Result<(), String> {
+        self.intents.push(c).inspect_err(|_| self.rejected_chunks += 1)
+    }
+
+    pub fn engage_estop(&mut self) {
+        self.estopped = true;
+    }
+
+    pub fn estopped(&self) -> bool {
+        self.estopped
+    }
+
+    /// Whether a latent is due at `t_ns` (a chunk covers it).
+    pub fn has_latent(&self, t_ns: u64) -> bool {
+        self.intents.at(t_ns).is_some()
+    }
+
+    fn no_latent(&self, command: JointCommand) -> ActTick {
+        ActTick {
+            command,
+            source: IntentSource::None,
+            chunk_index: 0,
+            instruction_id: 0,
+            frame: 0,
+            latent: [0.0; LATENT_DIM],
+        }
+    }
+
+    /// E-stop (if engaged) or damping for the state last seen (its tick), e.g. when the
+    /// state stream went stale.
+    pub fn fallback(&mut self, state_tick: u64) -> ActTick {
+        self.safety.reset();
+        self.damping = true;
+        let kd = self.params.damping_kd;
+        self.no_latent(if self.estopped {
+            safety::estop(state_tick, kd)
+        } else {
+            safety::damping(state_tick, kd)
+        })
+    }
+
+    /// DDIM start noise for a tick: a function of the seed and the state's tick only.
+    fn draw_noise(&mut self, tick: u64) {
+        let mut rng = daji_sim::Rng::new(
+            self.params.noise_seed ^ tick.wrapping_mul(0xD1B5_4A32_D192_ED03),
+        );
+        for v in &mut self.noise {
+            *v = rng.gaussian() as f32;
+        }
+    }
+
+    /// One control tick answering `state`.
+    pub fn tick(&mut self, state: &RobotState) -> ActTick {
+        if self.estopped || !safety::state_is_finite(state) {
+            return self.fallback(state.tick);
+        }
+        if self.damping {
+            // Back from damping: the robot is not where the last target was.
+            self.damping = false;
+            self.safety.reset();
+        }
+        let t = state.robot_time_ns;
+        self.obs.push_state(state);
+        self.intents.forget_before(t.saturating_sub(self.dt_ns()));
+        let latent = match self.intents.at(t) {
+            Some(l) => {
+                let h = Held {
+                    z: *l.z,
+                    chunk_index: l.chunk_index,
+                    instruction_id: l.instruction_id,
+                    frame: l.frame,
+                    at_ns: t,
+                };
+                self.held = Some(h);
+                Some((IntentSource::Chunk, h))
+            }
+            None => match self.held {
+                Some(h) if t.saturating_sub(h.at_ns) <= self.params.intent_grace_ms * 1_000_000 => {
+                    Some((IntentSource::Held, h))
+                }
+                _ => None,
+            },
+        };
+        let Some((source, h)) = latent else {
+            // Nothing to execute: stand (default pose through the rate limiter); the
+            // observation records a zero action.
+            let q = self.safety.apply(&self.default_q, &state.joints.q);
+            self.obs.push_action(&[0.0; NUM_JOINTS]);
+            return self.no_latent(safety::position(state.tick, &q, &self.kp, &self.kd));
+        };
+        let mut o = [0.0f32; ACT_OBS_DIM];
+        self.obs.build(self.params.compliance, &mut o);
+        self.obs_buf.copy_from_slice(&o);
+        self.model.net.e_prop(&self.obs_buf, &mut self.feat);
+        self.draw_noise(state.tick);
+        let mut action = [0.0f32; NUM_JOINTS];
+        let noise = self.noise;
+        self.model.net.decode(&self.feat, &h.z, &noise, &mut action);
+        let clipped: [f32; NUM_JOINTS];
+        let wanted = if action.iter().all(|v| v.is_finite()) {
+            clipped = std::array::from_fn(|i| action[i].clamp(-self.clip, self.clip));
+            action_to_targets(&clipped, self.clip, &self.scale, &self.default_q)
+        } else {
+            self.bad_outputs += 1;
+            clipped = [0.0; NUM_JOINTS];
+            self.default_q
+        };
+        self.obs.push_action(&clipped);
+        let q = self.safety.apply(&wanted, &state.joints.q);
+        ActTick {
+            command: safety::position(state.tick, &q, &self.kp, &self.kd),
+            source,
+            chunk_index: h.chunk_index,
+            instruction_id: h.instruction_id,
+            frame: h.frame,
+            latent: h.z,
+        }
+    }
+
+    /// A new episode: history, intents and the previous target are forgotten.
+    pub fn reset_episode(&mut self) {
+        self.obs.reset();
+        self.intents.clear();
+        self.held = None;
+        self.safety.reset();
+        self.damping = false;
+    }
+}
+
+impl Controller for ActController {
+    fn name(&self) -> String {
+        format!("DAJI-Act {}", self.model.describe())
+    }
+    fn reset(&mut self) {
+        self.reset_episode()
+    }
+    fn set_command(&mut self, _cmd: [f64; 3]) -> Result<(), String> {
+        Ok(())
+    }
+    fn step(&mut self, state: &RobotState) -> Result<JointCommand, String> {
+        Ok(self.tick(state).command)
+    }
+}
+
+fn base_dir(graph_file: &Path) -> &Path {
+    graph_file.parent().unwrap_or(Path::new("."))
+}
+
+/// Parses the params, loads the model (shape checks) and the URDF limits, so a bad model
+/// fails `daji launch` before anything starts.
+fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigError> {
+    let p: ActParams = parse_params(file, index, params)?;
+    let err = |key: &str, message: String| ConfigError {
+        file: file.to_path_buf(),
+        key: format!("node[{index}].params.{key}"),
+        position: None,
+        message,
+    };
+    p.check().map_err(|(k, m)| err(&k, m))?;
+    let base = base_dir(file);
+    ActModel::load(&base.join(&p.model)).map_err(|e| err("model", e.to_string()))?;
+    let urdf_path = base.join(&p.urdf);
+    let urdf = std::fs::read_to_string(&urdf_path)
+        .map_err(|e| err("urdf", format!("{}: {e}", urdf_path.display())))?;
+    crate::kinematics::joint_limits(&urdf)
+        .map_err(|e| err("urdf", format!("{}: {e}", urdf_path.display())))?;
+    Ok(())
+}
+
+fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
+    let params: ActParams = ctx.params()?;
+    let mut ctl = ActController::load(params.clone(), base_dir(&ctx.graph.file))?;
+    if ctl.model.manifest.trained {
+        log::info!("model {}", ctl.model.describe());
+    } else {
+        log::warn!("model {} — it has not been trained", ctl.model.describe());
+    }
+    log::info!(
+        "{} trigger, {} Hz, kernels {}, rate limit {:.3} rad/tick",
+        match params.trigger {
+            Trigger::Periodic => "periodic",
+            Trigger::State => "per-state",
+        },
+        ctl.model.manifest.robot.control_hz,
+        crate::nn::kernel_name(),
+        ctl.safety.max_step()
+    );
+    let states = ctx
+        .transport
+        .subscriber::<RobotState>(topics::ROBOT_STATE)?;
+    let chunks = ctx
+        .transport
+        .subscriber::<IntentChunk>(topics::INTENT_CHUNK)?;
+    let estop = ctx.transport.subscriber::<EStop>(topics::ESTOP)?;
+    let commands = ctx
+        .transport
+        .publisher::<JointCommand>(topics::JOINT_COMMAND)?;
+    let executed = ctx
+        .transport
+        .publisher::<ExecutedIntent>(topics::EXECUTED_INTENT)?;
+    ctx.ready();
+
+    let state_timeout = params.state_timeout_ms * 1_000_000;
+    let mut last_state: Option<(RobotState, u64)> = None;
+    let mut last_fallback = 0u64;
+    let mut pending: Option<(RobotState, u64)> = None;
+    let mut failure: Option<anyhow::Error> = None;
+    let health = std::cell::Cell::new(NodeHealth::Ok);
+
+    // Inputs other than states: e-stop first, then chunks. True when the e-stop was engaged now.
+    let drain_inputs = |ctl: &mut ActController| -> bool {
+        let mut engaged_now = false;
+        while let Ok(Some(e)) = estop.receive() {
+            if e.engaged != 0 && !ctl.estopped() {
+                log::error!("E-STOP engaged (source {}): e-stop commands until restart", e.source);
+                ctl.engage_estop();
+                engaged_now = true;
+            }
+        }
+        loop {
+            match chunks.receive() {
+                Ok(Some(c)) => {
+                    if let Err(e) = ctl.push_chunk(&c) {
+                        log::error!("{e}");
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => log::warn!("intent chunk: {e}"),
+            }
+        }
+        engaged_now
+    };
+
+    let answer = |ctl: &mut ActController,
+                      state: &RobotState,
+                      tel: &mut daji_runtime::telemetry::Telemetry|
+     -> anyhow::Result<()> {
+        let t0 = executor::monotonic_ns();
+        let tick = ctl.tick(state);
+        let cmd = tick.command;
+        commands.publish_with(|c| {
+            let h = c.header;
+            *c = cmd;
+            c.header = h;
+        })?;
+        let e = tick.executed(state);
+        executed.publish_with(|m| {
+            let h = m.header;
+            *m = e;
+            m.header = h;
+        })?;
+        tel.record_compute(executor::monotonic_ns() - t0);
+        let h = match tick.source {
+            _ if ctl.estopped() => (NodeHealth::Error, "E-STOP"),
+            IntentSource::Chunk => (NodeHealth::Ok, "executing intents"),
+            IntentSource::Held => (NodeHealth::Warn, "intent late: holding the last latent"),
+            IntentSource::None => (NodeHealth::Warn, "no intent: standing"),
+            IntentSource::Waiting => (NodeHealth::Ok, "waiting for intent"),
+        };
+        if h.0 != health.get() {
+            health.set(h.0);
+            tel.set_health(h.0, h.1);
+            log::info!("tick {}: {}", state.tick, h.1);
+        }
+        Ok(())
+    };
+
+    let send_fallback = |ctl: &mut ActController, tick: u64| -> anyhow::Result<()> {
+        let cmd = ctl.fallback(tick).command;
+        commands.publish_with(|c| {
+            let h = c.header;
+            *c = cmd;
+            c.header = h;
+        })?;
+        Ok(())
+    };
+
+    match params.trigger {
+        Trigger::State => {
+            let wait_ns = params.wait_for_intent_ms * 1_000_000;
+            event_loop(
+                &[states.listener(), chunks.listener(), estop.listener()],
+                Duration::from_millis(5),
+                |_| {
+                    let now = executor::monotonic_ns();
+                    if drain_inputs(&mut ctl) {
+                        let tick = last_state.map_or(0, |s| s.0.tick);
+                        if let Err(e) = send_fallback(&mut ctl, tick) {
+                            failure = Some(e);
+                            return ControlFlow::Break(());
+                        }
+                    }
+                    if let Some((s, since)) = pending {
+                        if ctl.has_latent(s.robot_time_ns) || now - since >= wait_ns || ctl.estopped() {
+                            pending = None;
+                            if let Err(e) = answer(&mut ctl, &s, &mut ctx.telemetry) {
+                                failure = Some(e);
+                                return ControlFlow::Break(());
+                            }
+                        }
+                    }
+                    while pending.is_none() {
+                        let s = match states.receive() {
+                            Ok(Some(s)) => *s,
+                            Ok(None) => break,
+                            Err(e) => {
+                                log::warn!("robot state: {e}");
+                                continue;
+                            }
+                        };
+                        last_state = Some((s, now));
+                        if wait_ns > 0 && !ctl.estopped() && !ctl.has_latent(s.robot_time_ns) {
+                            let mut e: ExecutedIntent = daji_msgs::Message::zeroed();
+                            e.tick = s.tick;
+                            e.robot_time_ns = s.robot_time_ns;
+                            e.source = IntentSource::Waiting as u32;
+                            if let Err(e) = executed.publish_with(|m| {
+                                let h = m.header;
+                                *m = e;
+                                m.header = h;
+                            }) {
+                                failure = Some(e.into());
+                                return ControlFlow::Break(());
+                            }
+                            pending = Some((s, now));
+                            break;
+                        }
+                        if let Err(e) = answer(&mut ctl, &s, &mut ctx.telemetry) {
+                            failure = Some(e);
+                            return ControlFlow::Break(());
+                        }
+                    }
+                    if let Some((s, at)) = last_state {
+                        let quiet = now.saturating_sub(at);
+                        if pending.is_none()
+                            && quiet > state_timeout
+                            && now - last_fallback >= ctl.dt_ns()
+                        {
+                            if last_fallback < at {
+                                log::warn!(
+                                    "no robot state for {} ms: damping",
+                                    quiet / 1_000_000
+                                );
+                                ctx.telemetry.set_health(NodeHealth::Warn, "state stale: damping");
+                                health.set(NodeHealth::Warn);
+                            }
+                            last_fallback = now;
+                            if let Err(e) = send_fallback(&mut ctl, s.tick) {
+                                failure = Some(e);
+                                return ControlFlow::Break(());
+                            }
+                        }
+                    }
+                    ctx.keep_running()
+                },
+            )?;
+        }
+        Trigger::Periodic => {
+            let opts = PeriodicOptions {
+                period_ns: ctl.dt_ns(),
+                spin_max_ns: ctx.config.rt.spin_max_us as u64 * 1000,
+            };
+            run_periodic(opts, &mut ctx.telemetry, |_, tel| {
+                let now = executor::monotonic_ns();
+                drain_inputs(&mut ctl);
+                match states.latest() {
+                    Ok(Some(s)) => last_state = Some((s, now)),
+                    Ok(None) => {}
+                    Err(e) => log::warn!("robot state: {e}"),
+                }
+                let Some((s, at)) = last_state else {
+                    return ControlFlow::Continue(());
+                };
+                let r = if now - at > state_timeout || ctl.estopped() {
+                    if last_fallback < at && !ctl.estopped() {
+                        log::warn!("no robot state for {} ms: damping", (now - at) / 1_000_000);
+                        tel.set_health(NodeHealth::Warn, "state stale: damping");
+                        health.set(NodeHealth::Warn);
+                    }
+                    last_fallback = now;
+                    send_fallback(&mut ctl, s.tick)
+                } else {
+                    answer(&mut ctl, &s, tel)
+                };
+                if let Err(e) = r {
+                    failure = Some(e);
+                    return ControlFlow::Break(());
+                }
+                ControlFlow::Continue(())
+            });
+        }
+    }
+    log::info!(
+        "stopped: {} chunks refused, {} non-finite network outputs, {} safety interventions",
+        ctl.rejected_chunks,
+        ctl.bad_outputs,
+        ctl.safety.interventions
+    );
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
+}
+
+/// Parameters of a graph's `act` node, for in-process tools (eval, bench).
+pub fn graph_act_params(
+    graph: &daji_runtime::config::Graph,
+    name: Option<&str>,
+) -> anyhow::Result<(ActParams, PathBuf)> {
+    let (index, node) = graph
+        .config
+        .nodes
+        .iter()
+        .enumerate()
+        .find(|(_, n)| name.map_or(n.kind == "act", |x| n.name == x))
+        .ok_or_else(|| anyhow::anyhow!("{}: no act node", graph.file.display()))?;
+    let p: ActParams = parse_params(&graph.file, index, &node.params)?;
+    Ok((p, base_dir(&graph.file).to_path_buf()))
+}

@@ -1,0 +1,428 @@
+//! Dense-network kernels for batch-1, real-time inference on the robot's CPU.
+//!
+//! DAJI-Act runs ~3 M multiply-adds per control tick; framework engines spend more than that
+//! in per-operator overhead at batch 1 (see `daji bench act`). These kernels keep weights
+//! input-major (`wt[i][o]`), so y = b + Σᵢ xᵢ·wt[i] is a sequence of contiguous
+//! multiply-adds over the outputs that the compiler vectorises, with no horizontal sums; a
+//! two-input variant reads the weights once for two vectors. AVX-512 / AVX2+FMA code paths are
+//! chosen at run time, with a portable fallback.
+//!
+//! Files use PyTorch's conventions (`weight` is `[out, in]`, `bias` is `[out]`) in
+//! safetensors, so checkpoints move between this code, numpy and PyTorch unchanged.
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::OnceLock;
+
+use safetensors::tensor::{Dtype, TensorView};
+use safetensors::SafeTensors;
+
+/// Outputs computed together: 64 f32 accumulators per input vector stay in registers.
+const TILE: usize = 64;
+
+/// A fully connected layer y = W x + b.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Linear {
+    pub d_in: usize,
+    pub d_out: usize,
+    /// `[d_in][d_out]`.
+    wt: Vec<f32>,
+    b: Vec<f32>,
+}
+
+impl Linear {
+    /// From PyTorch layout: `w` is `[d_out][d_in]`.
+    pub fn from_torch(w: &[f32], b: &[f32], d_out: usize, d_in: usize) -> Self {
+        assert_eq!(w.len(), d_out * d_in);
+        assert_eq!(b.len(), d_out);
+        let mut wt = vec![0.0; d_in * d_out];
+        for o in 0..d_out {
+            for i in 0..d_in {
+                wt[i * d_out + o] = w[o * d_in + i];
+            }
+        }
+        Self {
+            d_in,
+            d_out,
+            wt,
+            b: b.to_vec(),
+        }
+    }
+
+    /// The weight in PyTorch layout `[d_out][d_in]`.
+    pub fn weight_torch(&self) -> Vec<f32> {
+        let mut w = vec![0.0; self.d_in * self.d_out];
+        for o in 0..self.d_out {
+            for i in 0..self.d_in {
+                w[o * self.d_in + i] = self.wt[i * self.d_out + o];
+            }
+        }
+        w
+    }
+
+    pub fn bias(&self) -> &[f32] {
+        &self.b
+    }
+
+    /// Xavier-uniform weight (bound √(6/(in+out))), zero bias; `gain` 0 gives a zero layer.
+    pub fn xavier(d_out: usize, d_in: usize, gain: f64, rng: &mut daji_sim::Rng) -> Self {
+        let bound = gain * (6.0 / (d_in + d_out) as f64).sqrt();
+        let w: Vec<f32> = (0..d_in * d_out)
+            .map(|_| (rng.symmetric() * bound) as f32)
+            .collect();
+        Self::from_torch(&w, &vec![0.0; d_out], d_out, d_in)
+    }
+
+    /// y = W x + b.
+    pub fn forward(&self, x: &[f32], y: &mut [f32]) {
+        assert!(x.len() >= self.d_in && y.len() >= self.d_out);
+        (kernels().matvec1)(self, x, y)
+    }
+
+    /// ya = W xa + b and yb = W xb + b, reading W once.
+    pub fn forward2(&self, xa: &[f32], xb: &[f32], ya: &mut [f32], yb: &mut [f32]) {
+        assert!(xa.len() >= self.d_in && xb.len() >= self.d_in);
+        assert!(ya.len() >= self.d_out && yb.len() >= self.d_out);
+        (kernels().matvec2)(self, [xa, xb], [ya, yb])
+    }
+}
+
+type Matvec1 = fn(&Linear, &[f32], &mut [f32]);
+type Matvec2 = fn(&Linear, [&[f32]; 2], [&mut [f32]; 2]);
+
+struct Kernels {
+    name: &'static str,
+    matvec1: Matvec1,
+    matvec2: Matvec2,
+}
+
+/// The widest instruction set this CPU has, picked once.
+fn kernels() -> &'static Kernels {
+    static K: OnceLock<Kernels> = OnceLock::new();
+    K.get_or_init(|| {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return Kernels {
+                    name: "avx512",
+                    matvec1: |l, x, y| unsafe { x86::mv1_avx512(l, x, y) },
+                    matvec2: |l, x, y| unsafe { x86::mv2_avx512(l, x, y) },
+                };
+            }
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                return Kernels {
+                    name: "avx2+fma",
+                    matvec1: |l, x, y| unsafe { x86::mv1_avx2(l, x, y) },
+                    matvec2: |l, x, y| unsafe { x86::mv2_avx2(l, x, y) },
+                };
+            }
+        }
+        Kernels {
+            name: "portable",
+            matvec1: |l, x, y| matvec::<1, false>(l, [x], [y]),
+            matvec2: |l, x, y| matvec::<2, false>(l, x, y),
+        }
+    })
+}
+
+/// Which kernel set runs here ("avx512", "avx2+fma" or "portable").
+pub fn kernel_name() -> &'static str {
+    kernels().name
+}
+
+#[inline(always)]
+fn madd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
+    if FMA {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
+    }
+}
+
+/// B vectors through one layer. `FMA` only where the instruction exists (else `mul_add` is a
+/// libm call).
+#[inline(always)]
+fn matvec<const B: usize, const FMA: bool>(l: &Linear, xs: [&[f32]; B], ys: [&mut [f32]; B]) {
+    let (d_in, d_out) = (l.d_in, l.d_out);
+    let mut o0 = 0;
+    while o0 + TILE <= d_out {
+        let mut acc = [[0.0f32; TILE]; B];
+        for a in acc.iter_mut() {
+            a.copy_from_slice(&l.b[o0..o0 + TILE]);
+        }
+        for i in 0..d_in {
+            let row: &[f32; TILE] = l.wt[i * d_out + o0..i * d_out + o0 + TILE]
+                .try_into()
+                .unwrap();
+            for b in 0..B {
+                let xv = xs[b][i];
+                for j in 0..TILE {
+                    acc[b][j] = madd::<FMA>(xv, row[j], acc[b][j]);
+                }
+            }
+        }
+        for b in 0..B {
+            ys[b][o0..o0 + TILE].copy_from_slice(&acc[b]);
+        }
+        o0 += TILE;
+    }
+    if o0 < d_out {
+        let n = d_out - o0;
+        let mut acc = [[0.0f32; TILE]; B];
+        for a in acc.iter_mut() {
+            a[..n].copy_from_slice(&l.b[o0..]);
+        }
+        for i in 0..d_in {
+            let row = &l.wt[i * d_out + o0..(i + 1) * d_out];
+            for b in 0..B {
+                let xv = xs[b][i];
+                for j in 0..n {
+                    acc[b][j] = madd::<FMA>(xv, row[j], acc[b][j]);
+                }
+            }
+        }
+        for b in 0..B {
+            ys[b][o0..d_out].copy_from_slice(&acc[b][..n]);
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::{matvec, Linear};
+
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    pub unsafe fn mv1_avx512(l: &Linear, x: &[f32], y: &mut [f32]) {
+        matvec::<1, true>(l, [x], [y])
+    }
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    pub unsafe fn mv2_avx512(l: &Linear, x: [&[f32]; 2], y: [&mut [f32]; 2]) {
+        matvec::<2, true>(l, x, y)
+    }
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn mv1_avx2(l: &Linear, x: &[f32], y: &mut [f32]) {
+        matvec::<1, true>(l, [x], [y])
+    }
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn mv2_avx2(l: &Linear, x: [&[f32]; 2], y: [&mut [f32]; 2]) {
+        matvec::<2, true>(l, x, y)
+    }
+}
+
+/// LayerNorm without affine parameters (AdaLN supplies scale and shift), in place.
+pub fn layer_norm(x: &mut [f32], eps: f32) {
+    let n = x.len() as f32;
+    let mean = x.iter().sum::<f32>() / n;
+    let var = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
+    let inv = 1.0 / (var + eps).sqrt();
+    x.iter_mut().for_each(|v| *v = (*v - mean) * inv);
+}
+
+pub fn elu(x: &mut [f32]) {
+    x.iter_mut()
+        .for_each(|v| *v = if *v > 0.0 { *v } else { v.exp_m1() });
+}
+
+pub fn silu(x: &mut [f32]) {
+    x.iter_mut().for_each(|v| *v /= 1.0 + (-*v).exp());
+}
+
+/// A weights file that does not match what the model expects.
+#[derive(Debug, thiserror::Error)]
+#[error("{file}: {message}")]
+pub struct WeightsError {
+    pub file: String,
+    pub message: String,
+}
+
+/// Named f32 tensors from a safetensors file, each taken (and shape-checked) once.
+pub struct Tensors {
+    file: String,
+    tensors: HashMap<String, (Vec<usize>, Vec<f32>)>,
+}
+
+impl Tensors {
+    pub fn load(path: &Path) -> Result<Self, WeightsError> {
+        let file = path.display().to_string();
+        let err = |m: String| WeightsError {
+            file: file.clone(),
+            message: m,
+        };
+        let bytes = std::fs::read(path).map_err(|e| err(format!("cannot read: {e}")))?;
+        let st = SafeTensors::deserialize(&bytes)
+            .map_err(|e| err(format!("not a valid safetensors file: {e}")))?;
+        let mut tensors = HashMap::new();
+        for (name, view) in st.tensors() {
+            if view.dtype() != Dtype::F32 {
+                return Err(err(format!(
+                    "tensor '{name}' is {:?}; only F32 is supported",
+                    view.dtype()
+                )));
+            }
+            let data: Vec<f32> = view
+                .data()
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect();
+            if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+                return Err(err(format!("tensor '{name}' has a non-finite value at {i}")));
+            }
+            tensors.insert(name, (view.shape().to_vec(), data));
+        }
+        Ok(Self { file, tensors })
+    }
+
+    fn err(&self, m: String) -> WeightsError {
+        WeightsError {
+            file: self.file.clone(),
+            message: m,
+        }
+    }
+
+    /// Removes tensor `name`, which must have exactly `shape`.
+    pub fn take(&mut self, name: &str, shape: &[usize]) -> Result<Vec<f32>, WeightsError> {
+        let (s, d) = self
+            .tensors
+            .remove(name)
+            .ok_or_else(|| self.err(format!("missing tensor '{name}' (shape {shape:?})")))?;
+        if s != shape {
+            return Err(self.err(format!(
+                "tensor '{name}' has shape {s:?}; the manifest's architecture needs {shape:?}"
+            )));
+        }
+        Ok(d)
+    }
+
+    /// `{prefix}.weight` `[d_out, d_in]` and `{prefix}.bias` `[d_out]`.
+    pub fn linear(&mut self, prefix: &str, d_out: usize, d_in: usize) -> Result<Linear, WeightsError> {
+        let w = self.take(&format!("{prefix}.weight"), &[d_out, d_in])?;
+        let b = self.take(&format!("{prefix}.bias"), &[d_out])?;
+        Ok(Linear::from_torch(&w, &b, d_out, d_in))
+    }
+
+    /// Fails if tensors are left that the model did not use (a file for another model).
+    pub fn finish(self) -> Result<(), WeightsError> {
+        if self.tensors.is_empty() {
+            return Ok(());
+        }
+        let mut left: Vec<_> = self.tensors.keys().cloned().collect();
+        left.sort();
+        Err(self.err(format!(
+            "{} tensor(s) the architecture does not have: {}",
+            left.len(),
+            left.join(", ")
+        )))
+    }
+}
+
+/// Collects named tensors and writes them as one safetensors file.
+#[derive(Default)]
+pub struct TensorWriter {
+    tensors: Vec<(String, Vec<usize>, Vec<u8>)>,
+}
+
+impl TensorWriter {
+    pub fn add(&mut self, name: &str, shape: &[usize], data: &[f32]) {
+        assert_eq!(shape.iter().product::<usize>(), data.len(), "{name}");
+        let bytes = data.iter().flat_map(|v| v.to_le_bytes()).collect();
+        self.tensors.push((name.to_string(), shape.to_vec(), bytes));
+    }
+
+    pub fn add_linear(&mut self, prefix: &str, l: &Linear) {
+        self.add(&format!("{prefix}.weight"), &[l.d_out, l.d_in], &l.weight_torch());
+        self.add(&format!("{prefix}.bias"), &[l.d_out], l.bias());
+    }
+
+    pub fn write(&self, path: &Path) -> anyhow::Result<()> {
+        let views: Vec<(String, TensorView)> = self
+            .tensors
+            .iter()
+            .map(|(n, s, d)| Ok((n.clone(), TensorView::new(Dtype::F32, s.clone(), d)?)))
+            .collect::<Result<_, safetensors::SafeTensorError>>()?;
+        safetensors::serialize_to_file(views, None, path)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn naive(w: &[f32], b: &[f32], x: &[f32], d_out: usize, d_in: usize) -> Vec<f32> {
+        (0..d_out)
+            .map(|o| b[o] + (0..d_in).map(|i| w[o * d_in + i] * x[i]).sum::<f32>())
+            .collect()
+    }
+
+    #[test]
+    fn kernels_match_a_naive_matvec_for_tiles_and_remainders() {
+        let mut rng = daji_sim::Rng::new(3);
+        for (d_out, d_in) in [(29, 256), (256, 29), (768, 256), (130, 7), (64, 1)] {
+            let w: Vec<f32> = (0..d_out * d_in).map(|_| rng.symmetric() as f32).collect();
+            let b: Vec<f32> = (0..d_out).map(|_| rng.symmetric() as f32).collect();
+            let xa: Vec<f32> = (0..d_in).map(|_| rng.symmetric() as f32).collect();
+            let xb: Vec<f32> = (0..d_in).map(|_| rng.symmetric() as f32).collect();
+            let l = Linear::from_torch(&w, &b, d_out, d_in);
+            assert_eq!(l.weight_torch(), w);
+            let (mut ya, mut yb) = (vec![0.0; d_out], vec![0.0; d_out]);
+            l.forward(&xa, &mut ya);
+            let want = naive(&w, &b, &xa, d_out, d_in);
+            for o in 0..d_out {
+                assert!((ya[o] - want[o]).abs() < 1e-4, "{d_out}x{d_in} [{o}]");
+            }
+            let mut ya2 = vec![0.0; d_out];
+            l.forward2(&xa, &xb, &mut ya2, &mut yb);
+            let want_b = naive(&w, &b, &xb, d_out, d_in);
+            for o in 0..d_out {
+                assert!((ya2[o] - want[o]).abs() < 1e-4);
+                assert!((yb[o] - want_b[o]).abs() < 1e-4);
+            }
+            // The portable path agrees too.
+            let mut yp = vec![0.0; d_out];
+            matvec::<1, false>(&l, [&xa], [&mut yp]);
+            for o in 0..d_out {
+                assert!((yp[o] - want[o]).abs() < 1e-4);
+            }
+        }
+    }
+
+    #[test]
+    fn activations_and_layer_norm() {
+        let mut x = [-1.0f32, 0.0, 2.0];
+        elu(&mut x);
+        assert!((x[0] - (-0.632_120_56)).abs() < 1e-6 && x[1] == 0.0 && x[2] == 2.0);
+        let mut x = [-1.0f32, 0.0, 2.0];
+        silu(&mut x);
+        assert!((x[0] - (-0.268_941_43)).abs() < 1e-6 && (x[2] - 1.761_594_2).abs() < 1e-6);
+        let mut x = [1.0f32, 2.0, 3.0, 4.0];
+        layer_norm(&mut x, 0.0);
+        let s = 1.0 / 1.25f32.sqrt();
+        assert!((x[0] + 1.5 * s).abs() < 1e-6 && (x[3] - 1.5 * s).abs() < 1e-6);
+    }
+
+    #[test]
+    fn weights_roundtrip_and_shape_errors_name_the_tensor() {
+        let dir = std::env::temp_dir().join(format!("daji-nn-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("w.safetensors");
+        let mut rng = daji_sim::Rng::new(1);
+        let l = Linear::xavier(5, 3, 1.0, &mut rng);
+        let mut w = TensorWriter::default();
+        w.add_linear("layer", &l);
+        w.add("extra", &[2], &[1.0, 2.0]);
+        w.write(&f).unwrap();
+        let mut t = Tensors::load(&f).unwrap();
+        let e = t.linear("layer", 5, 4).unwrap_err().to_string();
+        assert!(e.contains("'layer.weight' has shape [5, 3]") && e.contains("[5, 4]"), "{e}");
+        let mut t = Tensors::load(&f).unwrap();
+        assert_eq!(t.linear("layer", 5, 3).unwrap(), l);
+        let e = t.finish().unwrap_err().to_string();
+        assert!(e.contains("extra"), "{e}");
+        std::fs::write(&f, b"not a model").unwrap();
+        let e = Tensors::load(&f).err().unwrap().to_string();
+        assert!(e.contains("not a valid safetensors file"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
