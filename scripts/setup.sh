@@ -68,9 +68,31 @@ ln -sf "$(cd "$deps/onnxruntime/wheel/onnxruntime/capi" && ls libonnxruntime.so.
 # Pretrained G1 policies (walking, dance tracking) of holosoma-inference: the ONNX files only.
 fetch holosoma-inference==0.1.3 "$deps/holosoma" 'holosoma_inference/models/*'
 
+# numpy for the independent reference implementations (nodes/reference/*.py) that the golden-
+# vector tests and `daji bench act` run; a wheel for this machine's python3, never installed.
+fetch_py() {
+  local spec=$1 dest=$2
+  local stamp=$dest/.from-$(echo "$spec" | tr '=' '-')-py$(python3 -c 'import sys; print("%d%d" % sys.version_info[:2])')
+  [ -f "$stamp" ] && return 0
+  say "fetching $spec for $(python3 --version)"
+  local tmp; tmp=$(mktemp -d)
+  python3 -m pip download -q --no-deps --only-binary=:all: -d "$tmp" "$spec"
+  rm -rf "$dest" && mkdir -p "$dest"
+  unzip -q -o "$tmp"/*.whl -d "$dest/wheel"
+  rm -rf "$tmp"
+  touch "$stamp"
+}
+fetch_py numpy==2.4.6 "$deps/numpy"
+
 # --- build ----------------------------------------------------------------------------------
 if [ -z "${DAJI_SKIP_BUILD:-}" ]; then
   say "building (release)"
   cargo build --release --workspace --all-targets
+fi
+# A seeded, UNTRAINED DAJI-Act model (paper size) for the graphs and tests that exercise the Act
+# node before trained weights exist; its name and manifest say so.
+if [ -x target/release/daji ] && [ ! -f "$deps/models/daji-act-seeded/manifest.toml" ]; then
+  say "writing the seeded (untrained) DAJI-Act model"
+  target/release/daji act init --out "$deps/models/daji-act-seeded" --seed 1
 fi
 say "done: target/release/daji"

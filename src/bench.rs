@@ -58,6 +58,19 @@ pub enum BenchCmd {
         #[arg(long, default_value_t = 2000)]
         ticks: usize,
     },
+    /// One DAJI-Act tick (observation + E_prop + 2 DDIM calls + post-processing) with the
+    /// paper-size network, against the numpy reference on the same weights.
+    Act {
+        /// Model manifest (default: a seeded paper-size model written to a temp folder).
+        #[arg(long)]
+        model: Option<std::path::PathBuf>,
+        #[arg(long, default_value = "configs/g1_lockstep.toml")]
+        graph: std::path::PathBuf,
+        #[arg(long, default_value_t = 5000)]
+        ticks: usize,
+        #[arg(long, default_value_t = 500)]
+        reference_ticks: usize,
+    },
     /// (internal) subscriber side of the transport benchmark.
     #[command(hide = true)]
     TransportSub {
@@ -87,6 +100,12 @@ pub fn run(cmd: BenchCmd) -> ExitCode {
         } => bench_executor(duration, rate_hz, no_load, fifo),
         BenchCmd::Sim { ticks, graph } => crate::bench_sim::run(ticks, &graph),
         BenchCmd::Policy { graph, ticks } => crate::bench_policy::run(&graph, ticks),
+        BenchCmd::Act {
+            model,
+            graph,
+            ticks,
+            reference_ticks,
+        } => crate::bench_act::run(model, &graph, ticks, reference_ticks),
         BenchCmd::TransportSub {
             mode,
             graph,

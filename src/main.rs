@@ -9,7 +9,9 @@ use daji_runtime::config::Graph;
 use daji_runtime::node::NodeContext;
 use daji_runtime::supervisor::{exit, LaunchOptions, Supervisor};
 
+mod act_cmd;
 mod bench;
+mod bench_act;
 mod bench_policy;
 mod bench_sim;
 mod echo;
@@ -126,6 +128,9 @@ enum Cmd {
     /// Benchmarks (print p50/p99/max against a baseline measured in the same run).
     #[command(subcommand)]
     Bench(bench::BenchCmd),
+    /// DAJI-Act model files (seeded initialisation, inspection).
+    #[command(subcommand)]
+    Act(act_cmd::ActCmd),
 }
 
 #[derive(Subcommand)]
@@ -348,5 +353,6 @@ fn main() -> ExitCode {
             }
         }
         Cmd::Bench(b) => bench::run(b),
+        Cmd::Act(a) => exit_on(act_cmd::run(a)),
     }
 }

@@ -218,7 +218,10 @@ mod tests {
         let mut c = chunk(4, 0, 0.0);
         c.latents[7][3] = f32::NAN;
         let e = b.push(&c).unwrap_err();
-        assert!(e.contains("chunk 4") && e.contains("latent 7 value 3"), "{e}");
+        assert!(
+            e.contains("chunk 4") && e.contains("latent 7 value 3"),
+            "{e}"
+        );
         c.latents[7][3] = f32::INFINITY;
         assert!(b.push(&c).is_err());
         assert!(b.at(0).is_none());

@@ -17,51 +17,86 @@ use std::sync::OnceLock;
 use safetensors::tensor::{Dtype, TensorView};
 use safetensors::SafeTensors;
 
-/// Outputs computed together: 64 f32 accumulators per input vector stay in registers.
+/// Outputs computed together: 64 f32 accumulators per input vector (4 AVX-512 registers).
 const TILE: usize = 64;
 
 /// A fully connected layer y = W x + b.
+///
+/// Weights are packed tile-major: for each tile of 64 outputs, `d_in` rows of 64 weights,
+/// contiguous, so a matvec streams memory strictly sequentially (the layers of DAJI-Act do
+/// not fit in L2, and strided reads across pages halved the bandwidth). Outputs are padded
+/// to a whole tile with zero weights.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Linear {
     pub d_in: usize,
     pub d_out: usize,
-    /// `[d_in][d_out]`.
-    wt: Vec<f32>,
+    /// `[tiles][d_in][TILE]`.
+    packed: Vec<f32>,
+    /// `[tiles · TILE]`, zero-padded.
     b: Vec<f32>,
+    /// The same weights as IEEE half, when [`Linear::use_f16`] turned them on: half the
+    /// memory traffic; accumulation stays f32.
+    half: Option<Vec<u16>>,
 }
 
 impl Linear {
+    fn tiles(d_out: usize) -> usize {
+        d_out.div_ceil(TILE)
+    }
+
     /// From PyTorch layout: `w` is `[d_out][d_in]`.
     pub fn from_torch(w: &[f32], b: &[f32], d_out: usize, d_in: usize) -> Self {
         assert_eq!(w.len(), d_out * d_in);
         assert_eq!(b.len(), d_out);
-        let mut wt = vec![0.0; d_in * d_out];
+        let tiles = Self::tiles(d_out);
+        let mut packed = vec![0.0; tiles * d_in * TILE];
         for o in 0..d_out {
+            let (t, j) = (o / TILE, o % TILE);
             for i in 0..d_in {
-                wt[i * d_out + o] = w[o * d_in + i];
+                packed[(t * d_in + i) * TILE + j] = w[o * d_in + i];
             }
         }
+        let mut bias = vec![0.0; tiles * TILE];
+        bias[..d_out].copy_from_slice(b);
         Self {
             d_in,
             d_out,
-            wt,
-            b: b.to_vec(),
+            packed,
+            b: bias,
+            half: None,
         }
+    }
+
+    /// Runs this layer with half-precision weights (f32 activations and accumulation) where
+    /// the CPU has a kernel for it (AVX-512); returns whether it does.
+    pub fn use_f16(&mut self, on: bool) -> bool {
+        if on && kernels().matvec_f16.is_some() {
+            self.half = Some(self.packed.iter().map(|&v| f32_to_f16(v)).collect());
+            true
+        } else {
+            self.half = None;
+            false
+        }
+    }
+
+    pub fn is_f16(&self) -> bool {
+        self.half.is_some()
     }
 
     /// The weight in PyTorch layout `[d_out][d_in]`.
     pub fn weight_torch(&self) -> Vec<f32> {
         let mut w = vec![0.0; self.d_in * self.d_out];
         for o in 0..self.d_out {
+            let (t, j) = (o / TILE, o % TILE);
             for i in 0..self.d_in {
-                w[o * self.d_in + i] = self.wt[i * self.d_out + o];
+                w[o * self.d_in + i] = self.packed[(t * self.d_in + i) * TILE + j];
             }
         }
         w
     }
 
     pub fn bias(&self) -> &[f32] {
-        &self.b
+        &self.b[..self.d_out]
     }
 
     /// Xavier-uniform weight (bound √(6/(in+out))), zero bias; `gain` 0 gives a zero layer.
@@ -76,24 +111,36 @@ impl Linear {
     /// y = W x + b.
     pub fn forward(&self, x: &[f32], y: &mut [f32]) {
         assert!(x.len() >= self.d_in && y.len() >= self.d_out);
-        (kernels().matvec1)(self, x, y)
+        match (&self.half, kernels().matvec_f16) {
+            (Some(h), Some(k)) => k.0(self, h, x, y),
+            _ => (kernels().matvec1)(self, x, y),
+        }
     }
 
     /// ya = W xa + b and yb = W xb + b, reading W once.
     pub fn forward2(&self, xa: &[f32], xb: &[f32], ya: &mut [f32], yb: &mut [f32]) {
         assert!(xa.len() >= self.d_in && xb.len() >= self.d_in);
         assert!(ya.len() >= self.d_out && yb.len() >= self.d_out);
-        (kernels().matvec2)(self, [xa, xb], [ya, yb])
+        match (&self.half, kernels().matvec_f16) {
+            (Some(h), Some(k)) => k.1(self, h, [xa, xb], [ya, yb]),
+            _ => (kernels().matvec2)(self, [xa, xb], [ya, yb]),
+        }
     }
 }
 
 type Matvec1 = fn(&Linear, &[f32], &mut [f32]);
 type Matvec2 = fn(&Linear, [&[f32]; 2], [&mut [f32]; 2]);
 
+type MatvecF16 = (
+    fn(&Linear, &[u16], &[f32], &mut [f32]),
+    fn(&Linear, &[u16], [&[f32]; 2], [&mut [f32]; 2]),
+);
+
 struct Kernels {
     name: &'static str,
     matvec1: Matvec1,
     matvec2: Matvec2,
+    matvec_f16: Option<MatvecF16>,
 }
 
 /// The widest instruction set this CPU has, picked once.
@@ -105,8 +152,12 @@ fn kernels() -> &'static Kernels {
             if std::arch::is_x86_feature_detected!("avx512f") {
                 return Kernels {
                     name: "avx512",
-                    matvec1: |l, x, y| unsafe { x86::mv1_avx512(l, x, y) },
-                    matvec2: |l, x, y| unsafe { x86::mv2_avx512(l, x, y) },
+                    matvec1: |l, x, y| unsafe { x86::mv_avx512::<1>(l, [x], [y]) },
+                    matvec2: |l, x, y| unsafe { x86::mv_avx512::<2>(l, x, y) },
+                    matvec_f16: Some((
+                        |l, h, x, y| unsafe { x86::mv_avx512_f16::<1>(l, h, [x], [y]) },
+                        |l, h, x, y| unsafe { x86::mv_avx512_f16::<2>(l, h, x, y) },
+                    )),
                 };
             }
             if std::arch::is_x86_feature_detected!("avx2")
@@ -114,8 +165,9 @@ fn kernels() -> &'static Kernels {
             {
                 return Kernels {
                     name: "avx2+fma",
-                    matvec1: |l, x, y| unsafe { x86::mv1_avx2(l, x, y) },
-                    matvec2: |l, x, y| unsafe { x86::mv2_avx2(l, x, y) },
+                    matvec1: |l, x, y| unsafe { x86::mv_avx2(l, [x], [y]) },
+                    matvec2: |l, x, y| unsafe { x86::mv_avx2(l, x, y) },
+                    matvec_f16: None,
                 };
             }
         }
@@ -123,6 +175,7 @@ fn kernels() -> &'static Kernels {
             name: "portable",
             matvec1: |l, x, y| matvec::<1, false>(l, [x], [y]),
             matvec2: |l, x, y| matvec::<2, false>(l, x, y),
+            matvec_f16: None,
         }
     })
 }
@@ -141,21 +194,18 @@ fn madd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
     }
 }
 
-/// B vectors through one layer. `FMA` only where the instruction exists (else `mul_add` is a
-/// libm call).
+/// B vectors through one layer, on the packed layout. `FMA` only where the instruction
+/// exists (else `mul_add` is a libm call).
 #[inline(always)]
 fn matvec<const B: usize, const FMA: bool>(l: &Linear, xs: [&[f32]; B], ys: [&mut [f32]; B]) {
-    let (d_in, d_out) = (l.d_in, l.d_out);
-    let mut o0 = 0;
-    while o0 + TILE <= d_out {
+    let d_in = l.d_in;
+    for t in 0..Linear::tiles(l.d_out) {
         let mut acc = [[0.0f32; TILE]; B];
         for a in acc.iter_mut() {
-            a.copy_from_slice(&l.b[o0..o0 + TILE]);
+            a.copy_from_slice(&l.b[t * TILE..(t + 1) * TILE]);
         }
-        for i in 0..d_in {
-            let row: &[f32; TILE] = l.wt[i * d_out + o0..i * d_out + o0 + TILE]
-                .try_into()
-                .unwrap();
+        let block = &l.packed[t * d_in * TILE..(t + 1) * d_in * TILE];
+        for (i, row) in block.chunks_exact(TILE).enumerate() {
             for b in 0..B {
                 let xv = xs[b][i];
                 for j in 0..TILE {
@@ -163,52 +213,161 @@ fn matvec<const B: usize, const FMA: bool>(l: &Linear, xs: [&[f32]; B], ys: [&mu
                 }
             }
         }
+        let o0 = t * TILE;
+        let n = TILE.min(l.d_out - o0);
         for b in 0..B {
-            ys[b][o0..o0 + TILE].copy_from_slice(&acc[b]);
-        }
-        o0 += TILE;
-    }
-    if o0 < d_out {
-        let n = d_out - o0;
-        let mut acc = [[0.0f32; TILE]; B];
-        for a in acc.iter_mut() {
-            a[..n].copy_from_slice(&l.b[o0..]);
-        }
-        for i in 0..d_in {
-            let row = &l.wt[i * d_out + o0..(i + 1) * d_out];
-            for b in 0..B {
-                let xv = xs[b][i];
-                for j in 0..n {
-                    acc[b][j] = madd::<FMA>(xv, row[j], acc[b][j]);
-                }
-            }
-        }
-        for b in 0..B {
-            ys[b][o0..d_out].copy_from_slice(&acc[b][..n]);
+            ys[b][o0..o0 + n].copy_from_slice(&acc[b][..n]);
         }
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{matvec, Linear};
+    use super::{matvec, Linear, TILE};
+    use std::arch::x86_64::*;
 
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    pub unsafe fn mv1_avx512(l: &Linear, x: &[f32], y: &mut [f32]) {
-        matvec::<1, true>(l, [x], [y])
+    /// 4 zmm accumulators per vector; B = 2 gives 8 independent FMA chains.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn mv_avx512<const B: usize>(l: &Linear, xs: [&[f32]; B], ys: [&mut [f32]; B]) {
+        let d_in = l.d_in;
+        for t in 0..Linear::tiles(l.d_out) {
+            let bp = l.b.as_ptr().add(t * TILE);
+            let mut acc = [[_mm512_setzero_ps(); 4]; B];
+            for a in acc.iter_mut() {
+                for (k, r) in a.iter_mut().enumerate() {
+                    *r = _mm512_loadu_ps(bp.add(16 * k));
+                }
+            }
+            let mut w = l.packed.as_ptr().add(t * d_in * TILE);
+            for i in 0..d_in {
+                let r0 = _mm512_loadu_ps(w);
+                let r1 = _mm512_loadu_ps(w.add(16));
+                let r2 = _mm512_loadu_ps(w.add(32));
+                let r3 = _mm512_loadu_ps(w.add(48));
+                for b in 0..B {
+                    let xv = _mm512_set1_ps(*xs[b].get_unchecked(i));
+                    acc[b][0] = _mm512_fmadd_ps(xv, r0, acc[b][0]);
+                    acc[b][1] = _mm512_fmadd_ps(xv, r1, acc[b][1]);
+                    acc[b][2] = _mm512_fmadd_ps(xv, r2, acc[b][2]);
+                    acc[b][3] = _mm512_fmadd_ps(xv, r3, acc[b][3]);
+                }
+                w = w.add(TILE);
+            }
+            let o0 = t * TILE;
+            let n = TILE.min(l.d_out - o0);
+            for b in 0..B {
+                let mut tmp = [0.0f32; TILE];
+                for (k, r) in acc[b].iter().enumerate() {
+                    _mm512_storeu_ps(tmp.as_mut_ptr().add(16 * k), *r);
+                }
+                ys[b][o0..o0 + n].copy_from_slice(&tmp[..n]);
+            }
+        }
     }
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    pub unsafe fn mv2_avx512(l: &Linear, x: [&[f32]; 2], y: [&mut [f32]; 2]) {
-        matvec::<2, true>(l, x, y)
+
+    /// As [`mv_avx512`], weights converted from half precision on the fly.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn mv_avx512_f16<const B: usize>(
+        l: &Linear,
+        half: &[u16],
+        xs: [&[f32]; B],
+        ys: [&mut [f32]; B],
+    ) {
+        let d_in = l.d_in;
+        for t in 0..Linear::tiles(l.d_out) {
+            let bp = l.b.as_ptr().add(t * TILE);
+            let mut acc = [[_mm512_setzero_ps(); 4]; B];
+            for a in acc.iter_mut() {
+                for (k, r) in a.iter_mut().enumerate() {
+                    *r = _mm512_loadu_ps(bp.add(16 * k));
+                }
+            }
+            let mut w = half.as_ptr().add(t * d_in * TILE);
+            for i in 0..d_in {
+                let r0 = _mm512_cvtph_ps(_mm256_loadu_si256(w as *const __m256i));
+                let r1 = _mm512_cvtph_ps(_mm256_loadu_si256(w.add(16) as *const __m256i));
+                let r2 = _mm512_cvtph_ps(_mm256_loadu_si256(w.add(32) as *const __m256i));
+                let r3 = _mm512_cvtph_ps(_mm256_loadu_si256(w.add(48) as *const __m256i));
+                for b in 0..B {
+                    let xv = _mm512_set1_ps(*xs[b].get_unchecked(i));
+                    acc[b][0] = _mm512_fmadd_ps(xv, r0, acc[b][0]);
+                    acc[b][1] = _mm512_fmadd_ps(xv, r1, acc[b][1]);
+                    acc[b][2] = _mm512_fmadd_ps(xv, r2, acc[b][2]);
+                    acc[b][3] = _mm512_fmadd_ps(xv, r3, acc[b][3]);
+                }
+                w = w.add(TILE);
+            }
+            let o0 = t * TILE;
+            let n = TILE.min(l.d_out - o0);
+            for b in 0..B {
+                let mut tmp = [0.0f32; TILE];
+                for (k, r) in acc[b].iter().enumerate() {
+                    _mm512_storeu_ps(tmp.as_mut_ptr().add(16 * k), *r);
+                }
+                ys[b][o0..o0 + n].copy_from_slice(&tmp[..n]);
+            }
+        }
     }
+
     #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn mv1_avx2(l: &Linear, x: &[f32], y: &mut [f32]) {
-        matvec::<1, true>(l, [x], [y])
+    pub unsafe fn mv_avx2<const B: usize>(l: &Linear, xs: [&[f32]; B], ys: [&mut [f32]; B]) {
+        matvec::<B, true>(l, xs, ys)
     }
-    #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn mv2_avx2(l: &Linear, x: [&[f32]; 2], y: [&mut [f32]; 2]) {
-        matvec::<2, true>(l, x, y)
+}
+
+/// IEEE 754 binary16 bits of `v`, rounded to nearest even (overflow → ±inf).
+pub fn f32_to_f16(v: f32) -> u16 {
+    let x = v.to_bits();
+    let sign = ((x >> 16) & 0x8000) as u16;
+    let exp = ((x >> 23) & 0xff) as i32;
+    let man = x & 0x7f_ffff;
+    if exp == 0xff {
+        return sign | 0x7c00 | if man != 0 { 0x200 } else { 0 };
     }
+    let e = exp - 127 + 15;
+    if e >= 0x1f {
+        return sign | 0x7c00;
+    }
+    if e <= 0 {
+        // Subnormal half (or zero).
+        if e < -10 {
+            return sign;
+        }
+        let m = man | 0x80_0000;
+        let shift = (14 - e) as u32;
+        let half = m >> shift;
+        let rem = m & ((1 << shift) - 1);
+        let mid = 1 << (shift - 1);
+        let round = (rem > mid || (rem == mid && half & 1 == 1)) as u32;
+        return sign | (half + round) as u16;
+    }
+    let half = ((e as u32) << 10) | (man >> 13);
+    let rem = man & 0x1fff;
+    let round = (rem > 0x1000 || (rem == 0x1000 && half & 1 == 1)) as u32;
+    sign | (half + round) as u16
+}
+
+/// The f32 value of binary16 bits.
+pub fn f16_to_f32(h: u16) -> f32 {
+    let sign = ((h as u32) & 0x8000) << 16;
+    let exp = ((h >> 10) & 0x1f) as u32;
+    let man = (h & 0x3ff) as u32;
+    let bits = match (exp, man) {
+        (0, 0) => sign,
+        (0, m) => {
+            // Subnormal: normalise.
+            let mut e = 127 - 15 + 1;
+            let mut m = m;
+            while m & 0x400 == 0 {
+                m <<= 1;
+                e -= 1;
+            }
+            sign | ((e as u32) << 23) | ((m & 0x3ff) << 13)
+        }
+        (0x1f, m) => sign | 0x7f80_0000 | (m << 13),
+        (e, m) => sign | ((e + 127 - 15) << 23) | (m << 13),
+    };
+    f32::from_bits(bits)
 }
 
 /// LayerNorm without affine parameters (AdaLN supplies scale and shift), in place.
@@ -267,7 +426,9 @@ impl Tensors {
                 .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
                 .collect();
             if let Some(i) = data.iter().position(|v| !v.is_finite()) {
-                return Err(err(format!("tensor '{name}' has a non-finite value at {i}")));
+                return Err(err(format!(
+                    "tensor '{name}' has a non-finite value at {i}"
+                )));
             }
             tensors.insert(name, (view.shape().to_vec(), data));
         }
@@ -296,7 +457,12 @@ impl Tensors {
     }
 
     /// `{prefix}.weight` `[d_out, d_in]` and `{prefix}.bias` `[d_out]`.
-    pub fn linear(&mut self, prefix: &str, d_out: usize, d_in: usize) -> Result<Linear, WeightsError> {
+    pub fn linear(
+        &mut self,
+        prefix: &str,
+        d_out: usize,
+        d_in: usize,
+    ) -> Result<Linear, WeightsError> {
         let w = self.take(&format!("{prefix}.weight"), &[d_out, d_in])?;
         let b = self.take(&format!("{prefix}.bias"), &[d_out])?;
         Ok(Linear::from_torch(&w, &b, d_out, d_in))
@@ -331,7 +497,11 @@ impl TensorWriter {
     }
 
     pub fn add_linear(&mut self, prefix: &str, l: &Linear) {
-        self.add(&format!("{prefix}.weight"), &[l.d_out, l.d_in], &l.weight_torch());
+        self.add(
+            &format!("{prefix}.weight"),
+            &[l.d_out, l.d_in],
+            &l.weight_torch(),
+        );
         self.add(&format!("{prefix}.bias"), &[l.d_out], l.bias());
     }
 
@@ -379,11 +549,48 @@ mod tests {
                 assert!((ya2[o] - want[o]).abs() < 1e-4);
                 assert!((yb[o] - want_b[o]).abs() < 1e-4);
             }
-            // The portable path agrees too.
+            // The portable and AVX2 paths agree too.
             let mut yp = vec![0.0; d_out];
             matvec::<1, false>(&l, [&xa], [&mut yp]);
             for o in 0..d_out {
                 assert!((yp[o] - want[o]).abs() < 1e-4);
+            }
+        }
+    }
+
+    #[test]
+    fn half_precision_conversion_and_kernel() {
+        for (v, h) in [
+            (1.0f32, 0x3c00u16),
+            (-2.0, 0xc000),
+            (65504.0, 0x7bff),
+            (1e6, 0x7c00),
+            (6.0e-8, 0x0001),
+            (0.1, 0x2e66),
+            (0.0, 0),
+        ] {
+            assert_eq!(f32_to_f16(v), h, "{v}");
+        }
+        let mut rng = daji_sim::Rng::new(9);
+        for _ in 0..10_000 {
+            let v = rng.symmetric() as f32 * 4.0;
+            let r = f16_to_f32(f32_to_f16(v));
+            assert!((r - v).abs() <= v.abs() * 4.9e-4 + 1e-7, "{v} → {r}");
+        }
+        let (d_out, d_in) = (130, 77);
+        let w: Vec<f32> = (0..d_out * d_in).map(|_| rng.symmetric() as f32).collect();
+        let b: Vec<f32> = (0..d_out).map(|_| rng.symmetric() as f32).collect();
+        let x: Vec<f32> = (0..d_in).map(|_| rng.symmetric() as f32).collect();
+        let mut l = Linear::from_torch(&w, &b, d_out, d_in);
+        if l.use_f16(true) {
+            let wr: Vec<f32> = w.iter().map(|&v| f16_to_f32(f32_to_f16(v))).collect();
+            let want = naive(&wr, &b, &x, d_out, d_in);
+            let (mut y, mut y2) = (vec![0.0; d_out], vec![0.0; d_out]);
+            l.forward(&x, &mut y);
+            let mut y1 = vec![0.0; d_out];
+            l.forward2(&x, &x, &mut y1, &mut y2);
+            for o in 0..d_out {
+                assert!((y[o] - want[o]).abs() < 1e-4 && (y2[o] - want[o]).abs() < 1e-4);
             }
         }
     }
@@ -415,7 +622,10 @@ mod tests {
         w.write(&f).unwrap();
         let mut t = Tensors::load(&f).unwrap();
         let e = t.linear("layer", 5, 4).unwrap_err().to_string();
-        assert!(e.contains("'layer.weight' has shape [5, 3]") && e.contains("[5, 4]"), "{e}");
+        assert!(
+            e.contains("'layer.weight' has shape [5, 3]") && e.contains("[5, 4]"),
+            "{e}"
+        );
         let mut t = Tensors::load(&f).unwrap();
         assert_eq!(t.linear("layer", 5, 3).unwrap(), l);
         let e = t.finish().unwrap_err().to_string();
@@ -424,5 +634,41 @@ mod tests {
         let e = Tensors::load(&f).err().unwrap().to_string();
         assert!(e.contains("not a valid safetensors file"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
+#[cfg(test)]
+mod speed {
+    use super::*;
+    #[test]
+    #[ignore]
+    fn matvec_speed() {
+        let mut rng = daji_sim::Rng::new(1);
+        for (o, i, reps) in [
+            (256usize, 256usize, 2000usize),
+            (3584, 256, 200),
+            (128, 812, 2000),
+        ] {
+            let l = Linear::xavier(o, i, 1.0, &mut rng);
+            let x: Vec<f32> = (0..i).map(|_| rng.symmetric() as f32).collect();
+            let mut y = vec![0.0; o];
+            let mut y2 = vec![0.0; o];
+            let t = std::time::Instant::now();
+            for _ in 0..reps {
+                l.forward(&x, &mut y);
+            }
+            let dt = t.elapsed().as_secs_f64() / reps as f64;
+            let t = std::time::Instant::now();
+            for _ in 0..reps {
+                l.forward2(&x, &x, &mut y, &mut y2);
+            }
+            let dt2 = t.elapsed().as_secs_f64() / reps as f64;
+            println!(
+                "{o}x{i}: {:.1} µs ({:.1} GMAC/s, {:.1} GB/s); x2: {:.1} µs",
+                dt * 1e6,
+                (o * i) as f64 / dt / 1e9,
+                (o * i * 4) as f64 / dt / 1e9,
+                dt2 * 1e6
+            );
+        }
     }
 }

@@ -70,7 +70,10 @@ impl ActManifest {
             ));
         }
         if a.d_act != NUM_JOINTS {
-            return Err(format!("arch.d_act is {}; the G1 has {NUM_JOINTS}", a.d_act));
+            return Err(format!(
+                "arch.d_act is {}; the G1 has {NUM_JOINTS}",
+                a.d_act
+            ));
         }
         if a.d_z > LATENT_DIM {
             return Err(format!(
@@ -113,14 +116,23 @@ impl ActManifest {
                 .enumerate()
                 .find(|(_, x)| !x.is_finite() || (nonneg && **x < 0.0))
             {
-                return Err(format!("robot.{k}[{i}] is {x}; expected a finite number{}", if nonneg { " ≥ 0" } else { "" }));
+                return Err(format!(
+                    "robot.{k}[{i}] is {x}; expected a finite number{}",
+                    if nonneg { " ≥ 0" } else { "" }
+                ));
             }
         }
         if !(r.action_clip.is_finite() && r.action_clip > 0.0) {
-            return Err(format!("robot.action_clip must be > 0, found {}", r.action_clip));
+            return Err(format!(
+                "robot.action_clip must be > 0, found {}",
+                r.action_clip
+            ));
         }
         if !(r.control_hz.is_finite() && r.control_hz > 0.0) {
-            return Err(format!("robot.control_hz must be > 0, found {}", r.control_hz));
+            return Err(format!(
+                "robot.control_hz must be > 0, found {}",
+                r.control_hz
+            ));
         }
         let o = &self.obs;
         if [o.ang_vel, o.gravity, o.joint_pos, o.joint_vel, o.action]
@@ -174,7 +186,10 @@ impl ActModel {
                 ))
             })?;
         manifest.check().map_err(err)?;
-        let weights = file.parent().unwrap_or(Path::new(".")).join(&manifest.weights);
+        let weights = file
+            .parent()
+            .unwrap_or(Path::new("."))
+            .join(&manifest.weights);
         let tensors = crate::nn::Tensors::load(&weights).map_err(|e| ModelError {
             file: weights.clone(),
             message: e.message,

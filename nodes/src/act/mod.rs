@@ -61,6 +61,15 @@ fn default_urdf() -> PathBuf {
     "../../shared/robots/g1/g1_29dof.urdf".into()
 }
 
+/// Weight precision of the deployment network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Precision {
+    F32,
+    /// Half-precision weights, f32 arithmetic (AVX-512 CPUs; f32 elsewhere).
+    F16,
+}
+
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ActParams {
@@ -71,6 +80,8 @@ pub struct ActParams {
     pub urdf: PathBuf,
     #[serde(default = "periodic")]
     pub trigger: Trigger,
+    #[serde(default = "f16")]
+    pub precision: Precision,
     /// Rate limit of every target, rad/s.
     #[serde(default = "ten")]
     pub max_joint_speed: f32,
@@ -95,6 +106,9 @@ pub struct ActParams {
     pub compliance: [f32; 3],
 }
 
+fn f16() -> Precision {
+    Precision::F16
+}
 fn periodic() -> Trigger {
     Trigger::Periodic
 }
@@ -199,7 +213,8 @@ pub struct ActController {
 }
 
 impl ActController {
-    pub fn new(model: ActModel, params: ActParams, limits: &[(f32, f32); NUM_JOINTS]) -> Self {
+    pub fn new(mut model: ActModel, params: ActParams, limits: &[(f32, f32); NUM_JOINTS]) -> Self {
+        model.net.use_f16(params.precision == Precision::F16);
         let m = &model.manifest;
         let r = &m.robot;
         let dt = 1.0 / r.control_hz;
@@ -247,7 +262,9 @@ impl ActController {
 
     /// Adds a chunk; a non-finite one is refused (the error says which value).
     pub fn push_chunk(&mut self, c: &IntentChunk) -> Result<(), String> {
-        self.intents.push(c).inspect_err(|_| self.rejected_chunks += 1)
+        self.intents
+            .push(c)
+            .inspect_err(|_| self.rejected_chunks += 1)
     }
 
     pub fn engage_estop(&mut self) {
@@ -289,9 +306,8 @@ impl ActController {
 
     /// DDIM start noise for a tick: a function of the seed and the state's tick only.
     fn draw_noise(&mut self, tick: u64) {
-        let mut rng = daji_sim::Rng::new(
-            self.params.noise_seed ^ tick.wrapping_mul(0xD1B5_4A32_D192_ED03),
-        );
+        let mut rng =
+            daji_sim::Rng::new(self.params.noise_seed ^ tick.wrapping_mul(0xD1B5_4A32_D192_ED03));
         for v in &mut self.noise {
             *v = rng.gaussian() as f32;
         }
@@ -424,13 +440,14 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
         log::warn!("model {} — it has not been trained", ctl.model.describe());
     }
     log::info!(
-        "{} trigger, {} Hz, kernels {}, rate limit {:.3} rad/tick",
+        "{} trigger, {} Hz, kernels {}, {} weights, rate limit {:.3} rad/tick",
         match params.trigger {
             Trigger::Periodic => "periodic",
             Trigger::State => "per-state",
         },
         ctl.model.manifest.robot.control_hz,
         crate::nn::kernel_name(),
+        if ctl.model.net.is_f16() { "f16" } else { "f32" },
         ctl.safety.max_step()
     );
     let states = ctx
@@ -460,7 +477,10 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
         let mut engaged_now = false;
         while let Ok(Some(e)) = estop.receive() {
             if e.engaged != 0 && !ctl.estopped() {
-                log::error!("E-STOP engaged (source {}): e-stop commands until restart", e.source);
+                log::error!(
+                    "E-STOP engaged (source {}): e-stop commands until restart",
+                    e.source
+                );
                 ctl.engage_estop();
                 engaged_now = true;
             }
@@ -480,8 +500,8 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
     };
 
     let answer = |ctl: &mut ActController,
-                      state: &RobotState,
-                      tel: &mut daji_runtime::telemetry::Telemetry|
+                  state: &RobotState,
+                  tel: &mut daji_runtime::telemetry::Telemetry|
      -> anyhow::Result<()> {
         let t0 = executor::monotonic_ns();
         let tick = ctl.tick(state);
@@ -539,7 +559,10 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
                         }
                     }
                     if let Some((s, since)) = pending {
-                        if ctl.has_latent(s.robot_time_ns) || now - since >= wait_ns || ctl.estopped() {
+                        if ctl.has_latent(s.robot_time_ns)
+                            || now - since >= wait_ns
+                            || ctl.estopped()
+                        {
                             pending = None;
                             if let Err(e) = answer(&mut ctl, &s, &mut ctx.telemetry) {
                                 failure = Some(e);
@@ -585,11 +608,9 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
                             && now - last_fallback >= ctl.dt_ns()
                         {
                             if last_fallback < at {
-                                log::warn!(
-                                    "no robot state for {} ms: damping",
-                                    quiet / 1_000_000
-                                );
-                                ctx.telemetry.set_health(NodeHealth::Warn, "state stale: damping");
+                                log::warn!("no robot state for {} ms: damping", quiet / 1_000_000);
+                                ctx.telemetry
+                                    .set_health(NodeHealth::Warn, "state stale: damping");
                                 health.set(NodeHealth::Warn);
                             }
                             last_fallback = now;

@@ -94,11 +94,19 @@ impl ActArch {
         if self.prop_hidden.is_empty() || self.ref_hidden.is_empty() {
             return Err("arch.prop_hidden and arch.ref_hidden need at least one layer".into());
         }
-        if self.prop_hidden.iter().chain(&self.ref_hidden).any(|&h| h == 0) {
+        if self
+            .prop_hidden
+            .iter()
+            .chain(&self.ref_hidden)
+            .any(|&h| h == 0)
+        {
             return Err("arch hidden sizes must be positive".into());
         }
         if self.time_dim % 2 != 0 {
-            return Err(format!("arch.time_dim must be even, found {}", self.time_dim));
+            return Err(format!(
+                "arch.time_dim must be even, found {}",
+                self.time_dim
+            ));
         }
         if self.sampling_steps > self.diffusion_steps {
             return Err(format!(
@@ -200,14 +208,24 @@ impl ActNet {
     /// Every tensor `(name, [out, in])` with its bias `(name, [out])`, in file order.
     pub fn tensor_names(arch: &ActArch) -> Vec<(String, usize, usize)> {
         let mut v = Vec::new();
-        for (k, (o, i)) in mlp_dims(arch.d_prop, &arch.prop_hidden).into_iter().enumerate() {
+        for (k, (o, i)) in mlp_dims(arch.d_prop, &arch.prop_hidden)
+            .into_iter()
+            .enumerate()
+        {
             v.push((format!("e_prop.{k}"), o, i));
         }
-        for (k, (o, i)) in mlp_dims(arch.d_ref, &arch.ref_hidden).into_iter().enumerate() {
+        for (k, (o, i)) in mlp_dims(arch.d_ref, &arch.ref_hidden)
+            .into_iter()
+            .enumerate()
+        {
             v.push((format!("e_ref.{k}"), o, i));
         }
         let w = arch.width;
-        v.push(("e_ref.head".into(), 2 * arch.d_z, *arch.ref_hidden.last().unwrap()));
+        v.push((
+            "e_ref.head".into(),
+            2 * arch.d_z,
+            *arch.ref_hidden.last().unwrap(),
+        ));
         v.push(("den.x_in".into(), w, arch.d_act));
         v.push(("den.t_mlp.0".into(), w, arch.time_dim));
         v.push(("den.t_mlp.2".into(), w, w));
@@ -357,6 +375,33 @@ impl ActNet {
         w.add_linear("den.final_mod", &rows(3 * wd * self.arch.blocks, 2 * wd));
         w.add_linear("den.out", &self.out);
         w
+    }
+
+    /// Half-precision weights for the deployment path (E_prop and the denoiser; f32
+    /// activations and accumulation): half the memory traffic of a tick, at a relative weight
+    /// error ≤ 4.9e-4. Returns whether this CPU runs it (AVX-512); otherwise stays f32. The
+    /// time embeddings of the sampling steps keep their f32 values.
+    pub fn use_f16(&mut self, on: bool) -> bool {
+        let mut ok = true;
+        let layers = self
+            .e_prop
+            .layers
+            .iter_mut()
+            .chain([
+                &mut self.x_in,
+                &mut self.c_proj,
+                &mut self.modulation,
+                &mut self.out,
+            ])
+            .chain(self.fc.iter_mut().flatten());
+        for l in layers {
+            ok &= l.use_f16(on);
+        }
+        on && ok
+    }
+
+    pub fn is_f16(&self) -> bool {
+        self.modulation.is_f16()
     }
 
     pub fn schedule(&self) -> &CosineSchedule {

@@ -46,7 +46,11 @@ impl SafetyLayer {
     }
 
     /// The target that may be sent for `wanted`, given the measured positions.
-    pub fn apply(&mut self, wanted: &[f32; NUM_JOINTS], measured: &[f32; NUM_JOINTS]) -> [f32; NUM_JOINTS] {
+    pub fn apply(
+        &mut self,
+        wanted: &[f32; NUM_JOINTS],
+        measured: &[f32; NUM_JOINTS],
+    ) -> [f32; NUM_JOINTS] {
         let mut changed = false;
         let prev: [f32; NUM_JOINTS] = self.last.unwrap_or(std::array::from_fn(|i| {
             let m = measured[i];
@@ -78,7 +82,12 @@ impl SafetyLayer {
 }
 
 /// Position command with the given gains for `state`'s tick.
-pub fn position(state_tick: u64, q: &[f32; NUM_JOINTS], kp: &[f32; NUM_JOINTS], kd: &[f32; NUM_JOINTS]) -> JointCommand {
+pub fn position(
+    state_tick: u64,
+    q: &[f32; NUM_JOINTS],
+    kp: &[f32; NUM_JOINTS],
+    kd: &[f32; NUM_JOINTS],
+) -> JointCommand {
     let mut c = JointCommand::zeroed();
     c.state_tick = state_tick;
     c.mode = CommandMode::Normal as u32;
@@ -115,7 +124,11 @@ pub fn estop(state_tick: u64, kd: f32) -> JointCommand {
 /// A state the policy may use: everything it reads is finite.
 pub fn state_is_finite(s: &RobotState) -> bool {
     s.joints.q.iter().chain(&s.joints.dq).all(|v| v.is_finite())
-        && s.imu.quat_wxyz.iter().chain(&s.imu.gyro).all(|v| v.is_finite())
+        && s.imu
+            .quat_wxyz
+            .iter()
+            .chain(&s.imu.gyro)
+            .all(|v| v.is_finite())
         && s.imu.quat_wxyz.iter().map(|v| v * v).sum::<f32>() > 0.5
 }
 
@@ -153,7 +166,10 @@ mod tests {
     #[test]
     fn fallback_commands() {
         let d = damping(7, 2.0);
-        assert_eq!((d.state_tick, d.mode(), d.motors[5].kp, d.motors[5].kd), (7, Some(CommandMode::Damping), 0.0, 2.0));
+        assert_eq!(
+            (d.state_tick, d.mode(), d.motors[5].kp, d.motors[5].kd),
+            (7, Some(CommandMode::Damping), 0.0, 2.0)
+        );
         assert_eq!(estop(7, 2.0).mode(), Some(CommandMode::EStop));
         let mut st = RobotState::zeroed();
         assert!(!state_is_finite(&st), "a zero quaternion is not a state");

@@ -183,6 +183,19 @@ impl PolicyController {
         Ok(())
     }
 
+    /// (kp, kd) per joint, as resolved from the config and the model's metadata.
+    pub fn gains(&self) -> ([f32; NUM_JOINTS], [f32; NUM_JOINTS]) {
+        (self.kp, self.kd)
+    }
+
+    pub fn default_q(&self) -> [f32; NUM_JOINTS] {
+        self.default_q
+    }
+
+    pub fn action_scale(&self) -> [f32; NUM_JOINTS] {
+        self.scale
+    }
+
     pub fn command(&self) -> [f64; 3] {
         self.command
     }

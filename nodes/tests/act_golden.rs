@@ -1,0 +1,209 @@
+//! Golden-vector parity of DAJI-Act against the independent numpy reference
+//! (`nodes/reference/daji_act_ref.py`): E_prop, E_ref, one denoiser call and the full 2-step
+//! DDIM decode, on seeded paper-size weights written to a real model file.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use daji_msgs::JOINT_NAMES;
+use daji_nodes::act::manifest::{ActManifest, RobotSpec, MANIFEST_FORMAT};
+use daji_nodes::act::{ActArch, ActModel, ActNet};
+use daji_nodes::nn::{TensorWriter, Tensors};
+use daji_nodes::obs::ActObsScales;
+use daji_sim::Rng;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn manifest(arch: ActArch) -> ActManifest {
+    ActManifest {
+        format: MANIFEST_FORMAT.into(),
+        name: "golden-test (UNTRAINED)".into(),
+        trained: false,
+        weights: "weights.safetensors".into(),
+        provenance: "seeded for the golden-vector test".into(),
+        arch,
+        robot: RobotSpec {
+            joint_names: JOINT_NAMES.iter().map(|s| s.to_string()).collect(),
+            default_q: (0..29).map(|i| 0.01 * i as f32).collect(),
+            action_scale: vec![0.25; 29],
+            action_clip: 100.0,
+            kp: vec![40.0; 29],
+            kd: vec![2.0; 29],
+            control_hz: 50.0,
+        },
+        obs: ActObsScales::default(),
+    }
+}
+
+fn gaussian(rng: &mut Rng, n: usize, s: f64) -> Vec<f32> {
+    (0..n).map(|_| (rng.gaussian() * s) as f32).collect()
+}
+
+fn max_err(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+#[test]
+fn rust_matches_the_numpy_reference_within_1e_4() {
+    let dir = std::env::temp_dir().join(format!("daji-act-golden-{}", std::process::id()));
+    let arch = ActArch::default();
+    // Random final layers: with the paper's zero init the decode would be trivially zero.
+    let net = ActNet::seeded(arch.clone(), 42, false);
+    let file = ActModel::save(&manifest(arch.clone()), &net, &dir).unwrap();
+    let mut model = ActModel::load(&file).unwrap();
+    let net = &mut model.net;
+
+    let mut rng = Rng::new(7);
+    let obs = gaussian(&mut rng, arch.d_prop, 1.0);
+    let o_ref = gaussian(&mut rng, arch.d_ref, 1.0);
+    let z = gaussian(&mut rng, arch.d_z, 1.0);
+    let noise = gaussian(&mut rng, arch.d_act, 1.0);
+    let x_tau = gaussian(&mut rng, arch.d_act, 1.0);
+    let tau = 17.0f32;
+    let inputs = dir.join("inputs.safetensors");
+    let mut w = TensorWriter::default();
+    w.add("obs", &[arch.d_prop], &obs);
+    w.add("o_ref", &[arch.d_ref], &o_ref);
+    w.add("z", &[arch.d_z], &z);
+    w.add("noise", &[arch.d_act], &noise);
+    w.add("x_tau", &[arch.d_act], &x_tau);
+    w.add("tau", &[1], &[tau]);
+    w.write(&inputs).unwrap();
+
+    let out = dir.join("golden.safetensors");
+    let r = Command::new("python3")
+        .env("PYTHONPATH", root().join(".deps/numpy/wheel"))
+        .arg(root().join("nodes/reference/daji_act_ref.py"))
+        .arg("golden")
+        .arg(&file)
+        .arg(&inputs)
+        .arg(&out)
+        .output()
+        .expect("python3 runs");
+    assert!(
+        r.status.success(),
+        "numpy reference failed (scripts/setup.sh puts numpy in .deps/numpy): {}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    let mut g = Tensors::load(&out).unwrap();
+
+    let mut feat = vec![0.0; arch.d_feat()];
+    net.e_prop(&obs, &mut feat);
+    let e = max_err(&feat, &g.take("e_prop", &[arch.d_feat()]).unwrap());
+    assert!(e <= 1e-4, "E_prop: max error {e}");
+    eprintln!("E_prop: max |Rust − numpy| = {e:.2e}");
+    assert!(feat.iter().any(|v| v.abs() > 0.1), "non-trivial feature");
+
+    let (mut mu, mut logvar) = (vec![0.0; arch.d_z], vec![0.0; arch.d_z]);
+    net.e_ref(&o_ref, &mut mu, &mut logvar);
+    let e = max_err(&mu, &g.take("e_ref_mu", &[arch.d_z]).unwrap());
+    assert!(e <= 1e-4, "E_ref μ: max error {e}");
+    let e = max_err(&logvar, &g.take("e_ref_logvar", &[arch.d_z]).unwrap());
+    assert!(e <= 1e-4, "E_ref log σ²: max error {e}");
+
+    let mut cond = feat.clone();
+    cond.extend_from_slice(&z);
+    let mut x0 = vec![0.0; arch.d_act];
+    net.denoise(&x_tau, tau as f64, &cond, &mut x0);
+    let e = max_err(&x0, &g.take("denoise", &[arch.d_act]).unwrap());
+    assert!(e <= 1e-4, "one denoiser call: max error {e}");
+    eprintln!("one denoiser call: max |Rust − numpy| = {e:.2e}");
+    assert!(x0.iter().any(|v| v.abs() > 0.1), "non-trivial x̂₀: {x0:?}");
+
+    let mut action = vec![0.0; arch.d_act];
+    net.decode(&feat, &z, &noise, &mut action);
+    let want = g.take("decode", &[arch.d_act]).unwrap();
+    let e = max_err(&action, &want);
+    assert!(e <= 1e-4, "2-step DDIM decode: max error {e}");
+    eprintln!("2-step DDIM decode: max |Rust − numpy| = {e:.2e}");
+
+    let ab = g.take("alpha_bar", &[arch.diffusion_steps + 1]).unwrap();
+    for (t, v) in ab.iter().enumerate() {
+        assert!(
+            (net.schedule().alpha_bar(t) as f32 - v).abs() < 1e-6,
+            "ᾱ_{t}"
+        );
+    }
+
+    // The half-precision deployment path stays close to f32 (not bit-exact by design).
+    if net.use_f16(true) {
+        let mut a16 = vec![0.0; arch.d_act];
+        net.e_prop(&obs, &mut feat);
+        net.decode(&feat, &z, &noise, &mut a16);
+        let e = max_err(&a16, &want);
+        assert!(e <= 1e-2, "f16 weights: max error {e} in raw action units");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn model_files_with_wrong_shapes_or_manifests_are_refused_by_name() {
+    let dir = std::env::temp_dir().join(format!("daji-act-bad-{}", std::process::id()));
+    let arch = ActArch::default();
+    let net = ActNet::seeded(arch.clone(), 1, true);
+    let file = ActModel::save(&manifest(arch.clone()), &net, &dir).unwrap();
+    assert!(ActModel::load(&dir).is_ok(), "a folder works too");
+
+    // Manifest says width 128: every denoiser tensor is the wrong shape; the first is named.
+    let text = std::fs::read_to_string(&file).unwrap();
+    std::fs::write(&file, text.replace("width = 256", "width = 128")).unwrap();
+    let e = ActModel::load(&file).unwrap_err().to_string();
+    assert!(
+        e.contains("weights.safetensors")
+            && e.contains("den.x_in.weight")
+            && e.contains("[128, 29]"),
+        "{e}"
+    );
+    // Joint order from another robot.
+    std::fs::write(
+        &file,
+        text.replace("\"left_hip_pitch_joint\"", "\"hip_pitch\""),
+    )
+    .unwrap();
+    let e = ActModel::load(&file).unwrap_err().to_string();
+    assert!(
+        e.contains("joint_names[0]") && e.contains("hip_pitch"),
+        "{e}"
+    );
+    // An unknown key, with its line.
+    std::fs::write(&file, format!("{text}\nsurprise = 1\n")).unwrap();
+    let e = ActModel::load(&file).unwrap_err().to_string();
+    assert!(e.contains("surprise") && e.contains("line"), "{e}");
+    // Missing weights file.
+    std::fs::write(&file, &text).unwrap();
+    std::fs::remove_file(dir.join("weights.safetensors")).unwrap();
+    let e = ActModel::load(&file).unwrap_err().to_string();
+    assert!(e.contains("cannot read"), "{e}");
+    // A truncated weights file.
+    net.to_tensors()
+        .write(&dir.join("weights.safetensors"))
+        .unwrap();
+    let bytes = std::fs::read(dir.join("weights.safetensors")).unwrap();
+    std::fs::write(dir.join("weights.safetensors"), &bytes[..bytes.len() / 2]).unwrap();
+    let e = ActModel::load(&file).unwrap_err().to_string();
+    assert!(e.contains("not a valid safetensors file"), "{e}");
+    // NaN in a weight.
+    let mut w = TensorWriter::default();
+    let names = ActNet::tensor_names(&arch);
+    for (n, o, i) in &names {
+        let mut v = vec![0.0f32; o * i];
+        if n == "den.c_proj" {
+            v[5] = f32::NAN;
+        }
+        w.add(&format!("{n}.weight"), &[*o, *i], &v);
+        w.add(&format!("{n}.bias"), &[*o], &vec![0.0; *o]);
+    }
+    w.write(&dir.join("weights.safetensors")).unwrap();
+    let e = ActModel::load(&file).unwrap_err().to_string();
+    assert!(
+        e.contains("den.c_proj.weight") && e.contains("non-finite"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

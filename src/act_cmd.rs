@@ -1,0 +1,115 @@
+//! `daji act …`: DAJI-Act model files.
+
+use std::path::{Path, PathBuf};
+
+use clap::Subcommand;
+use daji_msgs::JOINT_NAMES;
+use daji_nodes::act::manifest::{ActManifest, RobotSpec, MANIFEST_FORMAT};
+use daji_nodes::act::{ActArch, ActModel, ActNet};
+use daji_nodes::obs::ActObsScales;
+use daji_nodes::policy::PolicyController;
+
+#[derive(Subcommand)]
+pub enum ActCmd {
+    /// Write a seeded, UNTRAINED paper-size DAJI-Act model (manifest + safetensors) whose
+    /// joint order, default pose, action scale and gains come from a teacher policy config.
+    /// For tests, benchmarks and as the starting point of training; never a trained model.
+    Init {
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long, default_value = "configs/policies/holosoma_g1_walk.toml")]
+        from_policy: PathBuf,
+        /// Random (non-zero) final layers instead of the paper's zero initialisation, so the
+        /// untrained network produces non-trivial actions (exercises the safety layer).
+        #[arg(long)]
+        random_output: bool,
+        /// Multiply the teacher's action scale (tests of the limit clamp use a large one).
+        #[arg(long, default_value_t = 1.0)]
+        scale_factor: f32,
+    },
+    /// Load a model and print its manifest summary (checks every tensor's shape).
+    Info { model: PathBuf },
+}
+
+pub fn run(cmd: ActCmd) -> anyhow::Result<()> {
+    match cmd {
+        ActCmd::Init {
+            out,
+            seed,
+            from_policy,
+            random_output,
+            scale_factor,
+        } => {
+            let file = init(&out, seed, &from_policy, random_output, scale_factor)?;
+            println!("wrote {} (seeded, untrained)", file.display());
+            Ok(())
+        }
+        ActCmd::Info { model } => {
+            let m = ActModel::load(&model)?;
+            let a = &m.manifest.arch;
+            println!("{}", m.describe());
+            println!(
+                "arch: d_prop {} d_ref {} d_z {} (c = {}), E_prop {:?}, E_ref {:?}, denoiser {}×{} AdaLN, T = {}, {} DDIM steps",
+                a.d_prop, a.d_ref, a.d_z, a.d_cond(), a.prop_hidden, a.ref_hidden, a.blocks, a.width,
+                a.diffusion_steps, a.sampling_steps
+            );
+            if !m.manifest.provenance.is_empty() {
+                println!("provenance: {}", m.manifest.provenance);
+            }
+            Ok(())
+        }
+    }
+}
+
+/// The seeded model of `daji act init`.
+pub fn init(
+    out: &Path,
+    seed: u64,
+    from_policy: &Path,
+    random_output: bool,
+    scale_factor: f32,
+) -> anyhow::Result<PathBuf> {
+    let teacher = PolicyController::load(from_policy)?;
+    let (kp, kd) = teacher.gains();
+    let scale = teacher.action_scale();
+    let arch = ActArch::default();
+    let net = ActNet::seeded(arch.clone(), seed, !random_output);
+    let manifest = ActManifest {
+        format: MANIFEST_FORMAT.into(),
+        name: format!(
+            "daji-act-seeded-{seed}{}",
+            if random_output { "-random-output" } else { "" }
+        ),
+        trained: false,
+        weights: "weights.safetensors".into(),
+        provenance: format!(
+            "UNTRAINED: `daji act init --seed {seed}{}` (Xavier-uniform{}); robot spec from {} ({})",
+            if random_output { " --random-output" } else { "" },
+            if random_output { ", random final layers" } else { ", zero final modulation and output as in the paper" },
+            from_policy.display(),
+            teacher.spec.name
+        ),
+        arch,
+        robot: RobotSpec {
+            joint_names: JOINT_NAMES.iter().map(|s| s.to_string()).collect(),
+            default_q: teacher.default_q().to_vec(),
+            action_scale: scale.iter().map(|s| s * scale_factor).collect(),
+            action_clip: teacher.spec.action_clip as f32,
+            kp: kp.to_vec(),
+            kd: kd.to_vec(),
+            control_hz: teacher.spec.control_hz,
+        },
+        // The teacher's scales for the same quantities (angular velocity 0.25, joint
+        // velocity 0.05).
+        obs: ActObsScales {
+            ang_vel: 0.25,
+            gravity: 1.0,
+            joint_pos: 1.0,
+            joint_vel: 0.05,
+            action: 1.0,
+        },
+    };
+    ActModel::save(&manifest, &net, out)
+}
