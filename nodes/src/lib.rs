@@ -12,6 +12,7 @@
 //! | `posture` | `RobotState` | `JointCommand` | per state |
 //! | `onnx-policy` | `RobotState`, `VelocityCommand` | `JointCommand` | per state |
 //! | `act` | `RobotState`, `IntentChunk`, `EStop` | `JointCommand`, `ExecutedIntent` | 50 Hz (periodic) or per state |
+//! | `intent-script` | `ExecutedIntent` | `IntentChunk` (scripted latents) | one chunk ahead of the robot clock |
 //! | `renderer` | `RobotState` | PNG frames, GIF | `params.fps` of robot time |
 
 use std::path::Path;
@@ -25,6 +26,7 @@ pub mod ddim;
 pub mod demo;
 pub mod eval;
 pub mod intent;
+pub mod intent_script;
 pub mod kinematics;
 pub mod nn;
 pub mod obs;
@@ -52,6 +54,7 @@ pub const KINDS: &[NodeKind] = &[
     renderer::RENDERER,
     policy::POLICY,
     act::ACT,
+    intent_script::INTENT_SCRIPT,
 ];
 
 pub fn find(kind: &str) -> Option<&'static NodeKind> {

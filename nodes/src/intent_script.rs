@@ -1,0 +1,182 @@
+//! `intent-script`: a scripted intent stream, the stand-in for DAJI-Flow where a test or
+//! benchmark needs latents without a generator. It speaks Flow's protocol exactly: it follows
+//! the robot clock in `ExecutedIntent` and keeps `lead_chunks` chunks ahead
+//! ([`ChunkSchedule`]), so Act's buffer never runs dry.
+//!
+//! Patterns: `gaussian` — a seeded AR(1) sequence z_t = ρ z_{t−1} + √(1−ρ²)·σ·ε (smooth,
+//! stationary with std σ); `zeros`.
+
+use std::ops::ControlFlow;
+use std::path::Path;
+use std::time::Duration;
+
+use daji_msgs::{ExecutedIntent, IntentChunk, Message, LATENT_DIM};
+use daji_runtime::config::{parse_params, ConfigError};
+use daji_runtime::node::NodeContext;
+use daji_runtime::transport::{event_loop, topics};
+use serde::Deserialize;
+
+use crate::intent::ChunkSchedule;
+use crate::NodeKind;
+
+pub const INTENT_SCRIPT: NodeKind = NodeKind {
+    name: "intent-script",
+    about: "scripted IntentChunk stream on the robot clock (a stand-in for DAJI-Flow)",
+    check,
+    run,
+};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Pattern {
+    Gaussian,
+    Zeros,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScriptParams {
+    #[serde(default = "gaussian")]
+    pub pattern: Pattern,
+    #[serde(default)]
+    pub seed: u64,
+    /// AR(1) coefficient ρ per frame, 0 ≤ ρ < 1.
+    #[serde(default = "rho")]
+    pub smoothing: f64,
+    /// Stationary standard deviation σ.
+    #[serde(default = "one")]
+    pub scale: f64,
+    #[serde(default = "lead")]
+    pub lead_chunks: u64,
+    #[serde(default = "rate")]
+    pub control_hz: f64,
+    /// Stamped into every chunk.
+    #[serde(default)]
+    pub instruction_id: u64,
+}
+
+fn gaussian() -> Pattern {
+    Pattern::Gaussian
+}
+fn rho() -> f64 {
+    0.9
+}
+fn one() -> f64 {
+    1.0
+}
+fn lead() -> u64 {
+    1
+}
+fn rate() -> f64 {
+    50.0
+}
+
+fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigError> {
+    let p: ScriptParams = parse_params(file, index, params)?;
+    let bad = |k: &str, m: String| ConfigError {
+        file: file.to_path_buf(),
+        key: format!("node[{index}].params.{k}"),
+        position: None,
+        message: m,
+    };
+    if !(0.0..1.0).contains(&p.smoothing) {
+        return Err(bad(
+            "smoothing",
+            format!("expected 0 ≤ ρ < 1, found {}", p.smoothing),
+        ));
+    }
+    if !(p.scale.is_finite() && p.scale >= 0.0) {
+        return Err(bad("scale", format!("expected ≥ 0, found {}", p.scale)));
+    }
+    if !(p.control_hz.is_finite() && p.control_hz > 0.0) {
+        return Err(bad(
+            "control_hz",
+            format!("expected > 0, found {}", p.control_hz),
+        ));
+    }
+    Ok(())
+}
+
+/// The latent sequence of a pattern.
+pub struct Script {
+    p: ScriptParams,
+    rng: daji_sim::Rng,
+    z: [f32; LATENT_DIM],
+}
+
+impl Script {
+    pub fn new(p: ScriptParams) -> Self {
+        let mut s = Self {
+            rng: daji_sim::Rng::new(p.seed),
+            z: [0.0; LATENT_DIM],
+            p,
+        };
+        if s.p.pattern == Pattern::Gaussian {
+            let sigma = s.p.scale;
+            for v in &mut s.z {
+                *v = (s.rng.gaussian() * sigma) as f32;
+            }
+        }
+        s
+    }
+
+    /// The next latent.
+    pub fn next_latent(&mut self) -> [f32; LATENT_DIM] {
+        if self.p.pattern == Pattern::Gaussian {
+            let (rho, sigma) = (self.p.smoothing, self.p.scale);
+            let k = (1.0 - rho * rho).sqrt() * sigma;
+            for v in &mut self.z {
+                *v = (rho * *v as f64 + k * self.rng.gaussian()) as f32;
+            }
+        }
+        self.z
+    }
+}
+
+fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
+    let p: ScriptParams = ctx.params()?;
+    let dt_ns = (1e9 / p.control_hz).round() as u64;
+    let mut schedule = ChunkSchedule::new(dt_ns, p.lead_chunks);
+    let instruction_id = p.instruction_id;
+    let mut script = Script::new(p);
+    let executed = ctx
+        .transport
+        .subscriber::<ExecutedIntent>(topics::EXECUTED_INTENT)?;
+    let out = ctx
+        .transport
+        .publisher::<IntentChunk>(topics::INTENT_CHUNK)?;
+    ctx.ready();
+    let mut last_t: Option<u64> = None;
+    let mut published = 0u64;
+    let mut failure = None;
+    event_loop(&[executed.listener()], Duration::from_millis(100), |_| {
+        while let Ok(Some(e)) = executed.receive() {
+            let t = e.robot_time_ns;
+            if last_t.is_some_and(|l| t < l) {
+                log::info!("robot clock went back: new timeline");
+                schedule.reset();
+            }
+            last_t = Some(t);
+            while let Some(due) = schedule.due(t) {
+                let mut c = IntentChunk::zeroed();
+                c.chunk_index = due.chunk_index;
+                c.first_frame_ns = due.first_frame_ns;
+                c.instruction_id = instruction_id;
+                for row in &mut c.latents {
+                    *row = script.next_latent();
+                }
+                if let Err(e) = out.publish(&c) {
+                    failure = Some(e);
+                    return ControlFlow::Break(());
+                }
+                published += 1;
+            }
+        }
+        ctx.keep_running()
+    })?;
+    log::info!("published {published} chunks");
+    match failure {
+        Some(e) => Err(e.into()),
+        None => Ok(()),
+    }
+}
