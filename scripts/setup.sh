@@ -91,8 +91,8 @@ if [ -z "${DAJI_SKIP_BUILD:-}" ]; then
 fi
 # A seeded, UNTRAINED DAJI-Act model (paper size) for the graphs and tests that exercise the Act
 # node before trained weights exist; its name and manifest say so.
-if [ -x target/release/daji ] && [ ! -f "$deps/models/daji-act-seeded/manifest.toml" ]; then
+if [ -x target/release/daji ] && [ ! -f "$deps/models/daji-act-seeded-untrained/manifest.toml" ]; then
   say "writing the seeded (untrained) DAJI-Act model"
-  target/release/daji act init --out "$deps/models/daji-act-seeded" --seed 1
+  target/release/daji act init --out "$deps/models/daji-act-seeded-untrained" --seed 1
 fi
 say "done: target/release/daji"

@@ -4,7 +4,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use daji_msgs::{
-    ExecutedIntent, Instruction, IntentChunk, JointCommand, Message, NodeStatus, RobotState,
+    EStop, ExecutedIntent, Instruction, IntentChunk, JointCommand, Message, NodeStatus, RobotState,
     VelocityCommand,
 };
 use daji_runtime::transport::{topics, Transport, TransportError};
@@ -57,9 +57,10 @@ impl Describe for IntentChunk {
 impl Describe for ExecutedIntent {
     fn describe(&self) -> String {
         format!(
-            "seq {} tick {} chunk {} frame {} source {} z[0..4] {:?}",
+            "seq {} tick {} t {:.2} s chunk {} frame {} source {} z[0..4] {:?}",
             self.header.seq,
             self.tick,
+            self.robot_time_ns as f64 / 1e9,
             self.chunk_index,
             self.frame,
             self.source,
@@ -74,6 +75,14 @@ impl Describe for Instruction {
             self.header.seq,
             self.id,
             self.text().unwrap_or("<invalid>")
+        )
+    }
+}
+impl Describe for EStop {
+    fn describe(&self) -> String {
+        format!(
+            "seq {} engaged {} source {}",
+            self.header.seq, self.engaged, self.source
         )
     }
 }
@@ -143,6 +152,7 @@ pub fn run(graph: &str, topic: &str, count: Option<u64>, timeout: Option<f64>) -
         topics::INSTRUCTION => echo::<Instruction>(&t, topic, count, timeout),
         topics::DIAGNOSTICS => echo::<NodeStatus>(&t, topic, count, timeout),
         topics::VELOCITY_COMMAND => echo::<VelocityCommand>(&t, topic, count, timeout),
+        topics::ESTOP => echo::<EStop>(&t, topic, count, timeout),
         other => {
             eprintln!(
                 "daji: error: unknown topic {other:?}; expected one of: {}",
@@ -153,7 +163,8 @@ pub fn run(graph: &str, topic: &str, count: Option<u64>, timeout: Option<f64>) -
                     topics::EXECUTED_INTENT,
                     topics::INSTRUCTION,
                     topics::DIAGNOSTICS,
-                    topics::VELOCITY_COMMAND
+                    topics::VELOCITY_COMMAND,
+                    topics::ESTOP
                 ]
                 .join(", ")
             );

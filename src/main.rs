@@ -51,7 +51,7 @@ enum Cmd {
         watch: bool,
     },
     /// Print the messages of one of a running graph's topics (robot_state, joint_command,
-    /// intent_chunk, executed_intent, instruction, diagnostics, velocity_command).
+    /// intent_chunk, executed_intent, instruction, diagnostics, velocity_command, estop).
     Echo {
         topic: String,
         /// Graph name.
@@ -152,16 +152,59 @@ enum SendCmd {
         #[arg(long, default_value_t = 0.5)]
         repeat_for: f64,
     },
+    /// Engage the emergency stop (estop topic): DAJI-Act sends only damping e-stop commands
+    /// until restarted, and the robot latches damping.
+    Estop {
+        #[arg(long)]
+        graph: String,
+        /// Keep re-sending for this long, s.
+        #[arg(long, default_value_t = 0.5)]
+        repeat_for: f64,
+    },
+}
+
+fn send_estop(graph: &str, repeat_for: f64) -> ExitCode {
+    let run = || -> Result<(), daji_runtime::transport::TransportError> {
+        let t = daji_runtime::transport::Transport::new(
+            graph,
+            &format!("daji-send-{}", std::process::id()),
+        )?;
+        let p = t.publisher::<daji_msgs::EStop>(daji_runtime::transport::topics::ESTOP)?;
+        let until = std::time::Instant::now() + Duration::from_secs_f64(repeat_for.max(0.0));
+        loop {
+            p.publish_with(|e| {
+                e.engaged = 1;
+                e.source = 0;
+            })?;
+            if std::time::Instant::now() >= until {
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    };
+    match run() {
+        Ok(()) => {
+            println!("e-stop engaged on graph {graph}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("daji: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
 }
 
 fn send(cmd: SendCmd) -> ExitCode {
-    let SendCmd::Velocity {
-        vx,
-        vy,
-        yaw_rate,
-        graph,
-        repeat_for,
-    } = cmd;
+    let (vx, vy, yaw_rate, graph, repeat_for) = match cmd {
+        SendCmd::Estop { graph, repeat_for } => return send_estop(&graph, repeat_for),
+        SendCmd::Velocity {
+            vx,
+            vy,
+            yaw_rate,
+            graph,
+            repeat_for,
+        } => (vx, vy, yaw_rate, graph, repeat_for),
+    };
     if ![vx, vy, yaw_rate].iter().all(|v| v.is_finite()) {
         eprintln!("daji: error: velocity components must be finite numbers");
         return ExitCode::from(2);

@@ -406,3 +406,55 @@ fn lockstep_60_s_with_a_scripted_intent_stream_every_command_finite_and_in_limit
         "logs say the weights are untrained: {out}"
     );
 }
+
+#[test]
+fn realtime_graph_sim_act_periodic_and_scripted_intents() {
+    let m = model("rt", &[]);
+    let graph = unique_graph("actrt");
+    let _clean = CleanGraph(graph.clone());
+    let text = format!(
+        "{}[[node]]\nname = \"act\"\nkind = \"act\"\ndepends_on = [\"sim\"]\nrespawn = \"never\"\nparams = {{ model = \"{}\", urdf = \"{}\", trigger = \"periodic\" }}\n[[node]]\nname = \"intents\"\nkind = \"intent-script\"\ndepends_on = [\"act\"]\nrespawn = \"never\"\n",
+        sim_graph_head(&graph, "realtime"),
+        m.display(),
+        urdf().display()
+    );
+    let file = write_graph(&graph, &text);
+    let t = Transport::new(&graph, "test-observer").unwrap();
+    let executed = t
+        .subscriber::<ExecutedIntent>(topics::EXECUTED_INTENT)
+        .unwrap();
+    let mut run = Launched::start(&file, &[]);
+    assert!(
+        run.wait_for("intents is ready", Duration::from_secs(30))
+            .is_some(),
+        "{}",
+        run.output()
+    );
+    let start = Instant::now();
+    let mut seen: Vec<ExecutedIntent> = Vec::new();
+    while start.elapsed() < Duration::from_secs(3) {
+        executed.wait(Duration::from_millis(50));
+        while let Ok(Some(e)) = executed.receive() {
+            seen.push(*e);
+        }
+    }
+    run.signal(libc::SIGINT);
+    assert_eq!(
+        run.wait_exit(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        run.output()
+    );
+    // ~50 ticks a second, each answering a newer state, on one robot timeline.
+    assert!(seen.len() >= 100, "{} ticks in 3 s", seen.len());
+    assert!(seen
+        .windows(2)
+        .all(|w| w[1].tick > w[0].tick && w[1].robot_time_ns > w[0].robot_time_ns));
+    // Once the first chunk is in, the buffer does not run dry.
+    let first = seen
+        .iter()
+        .position(|e| e.source == 0)
+        .expect("chunks executed");
+    let dry = seen[first..].iter().filter(|e| e.source != 0).count();
+    assert_eq!(dry, 0, "ticks without a due latent after the first chunk");
+}

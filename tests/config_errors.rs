@@ -187,3 +187,41 @@ fn bad_duration_flag() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
 }
+
+#[test]
+fn act_node_with_a_missing_or_broken_model() {
+    let act = |params: &str| {
+        format!("[graph]\nname = \"GRAPH\"\n[[node]]\nname = \"act\"\nkind = \"act\"\nparams = {{ {params} }}\n")
+    };
+    let e = launch_fails("actm", Some(&act("model = \"/nonexistent/daji-act\"")));
+    assert!(
+        e.contains("node[0].params.model") && e.contains("cannot read the DAJI-Act manifest"),
+        "{e}"
+    );
+    // A manifest whose weights file is not safetensors.
+    let dir = std::env::temp_dir()
+        .join("daji-tests")
+        .join(format!("badmodel-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let seeded = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join(".deps/models/daji-act-seeded-untrained/manifest.toml");
+    std::fs::copy(&seeded, dir.join("manifest.toml")).unwrap();
+    std::fs::write(dir.join("weights.safetensors"), b"garbage").unwrap();
+    let e = launch_fails(
+        "actw",
+        Some(&act(&format!("model = \"{}\"", dir.display()))),
+    );
+    assert!(
+        e.contains("weights.safetensors") && e.contains("not a valid safetensors file"),
+        "{e}"
+    );
+    let e = launch_fails(
+        "actp",
+        Some(&act(&format!(
+            "model = \"{}\", max_joint_speed = -1.0",
+            seeded.display()
+        ))),
+    );
+    assert!(e.contains("node[0].params.max_joint_speed"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -73,6 +73,28 @@ impl Chain {
     }
 }
 
+/// Position limits (lower, upper) of daji's 29 motors from a URDF, in motor order.
+pub fn joint_limits(urdf: &str) -> Result<[(f32, f32); NUM_JOINTS], String> {
+    let robot =
+        urdf_rs::read_from_string(urdf).map_err(|e| format!("cannot parse the URDF: {e}"))?;
+    let mut out = [(0.0f32, 0.0f32); NUM_JOINTS];
+    for (i, name) in JOINT_NAMES.iter().enumerate() {
+        let j = robot
+            .joints
+            .iter()
+            .find(|j| j.name == *name)
+            .ok_or_else(|| format!("URDF has no joint '{name}' (daji motor {i})"))?;
+        let (lo, hi) = (j.limit.lower, j.limit.upper);
+        if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+            return Err(format!(
+                "URDF joint '{name}' has no usable position limits ({lo}, {hi})"
+            ));
+        }
+        out[i] = (lo as f32, hi as f32);
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -94,26 +116,4 @@ mod tests {
         assert!((r.euler_angles().2 - 0.5).abs() < 1e-6);
         assert!(Chain::from_urdf(&urdf, "pelvis", "no_such_link").is_err());
     }
-}
-
-/// Position limits (lower, upper) of daji's 29 motors from a URDF, in motor order.
-pub fn joint_limits(urdf: &str) -> Result<[(f32, f32); NUM_JOINTS], String> {
-    let robot =
-        urdf_rs::read_from_string(urdf).map_err(|e| format!("cannot parse the URDF: {e}"))?;
-    let mut out = [(0.0f32, 0.0f32); NUM_JOINTS];
-    for (i, name) in JOINT_NAMES.iter().enumerate() {
-        let j = robot
-            .joints
-            .iter()
-            .find(|j| j.name == *name)
-            .ok_or_else(|| format!("URDF has no joint '{name}' (daji motor {i})"))?;
-        let (lo, hi) = (j.limit.lower, j.limit.upper);
-        if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-            return Err(format!(
-                "URDF joint '{name}' has no usable position limits ({lo}, {hi})"
-            ));
-        }
-        out[i] = (lo as f32, hi as f32);
-    }
-    Ok(out)
 }

@@ -629,6 +629,7 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
                 period_ns: ctl.dt_ns(),
                 spin_max_ns: ctx.config.rt.spin_max_us as u64 * 1000,
             };
+            let mut answered: Option<u64> = None;
             run_periodic(opts, &mut ctx.telemetry, |_, tel| {
                 let now = executor::monotonic_ns();
                 drain_inputs(&mut ctl);
@@ -640,7 +641,14 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
                 let Some((s, at)) = last_state else {
                     return ControlFlow::Continue(());
                 };
-                let r = if now - at > state_timeout || ctl.estopped() {
+                let stale = now - at > state_timeout;
+                if !stale && !ctl.estopped() && answered == Some(s.tick) {
+                    // No new state this period: the robot keeps the last command, and the
+                    // history gets no duplicate frame.
+                    return ControlFlow::Continue(());
+                }
+                answered = Some(s.tick);
+                let r = if stale || ctl.estopped() {
                     if last_fallback < at && !ctl.estopped() {
                         log::warn!("no robot state for {} ms: damping", (now - at) / 1_000_000);
                         tel.set_health(NodeHealth::Warn, "state stale: damping");

@@ -102,7 +102,7 @@ impl ActArch {
         {
             return Err("arch hidden sizes must be positive".into());
         }
-        if self.time_dim % 2 != 0 {
+        if !self.time_dim.is_multiple_of(2) {
             return Err(format!(
                 "arch.time_dim must be even, found {}",
                 self.time_dim
@@ -192,6 +192,13 @@ fn mlp_dims(d_in: usize, hidden: &[usize]) -> Vec<(usize, usize)> {
         d = h;
     }
     dims
+}
+
+/// AdaLN: x ← x·(1 + scale) + shift.
+fn modulate(x: &mut [f32], scale: &[f32], shift: &[f32]) {
+    for ((v, sc), sh) in x.iter_mut().zip(scale).zip(shift) {
+        *v = *v * (1.0 + sc) + sh;
+    }
 }
 
 /// DiT's sinusoidal timestep features: [cos(τ fₖ)…, sin(τ fₖ)…], fₖ = exp(−ln(10⁴)·k/half).
@@ -449,23 +456,19 @@ impl ActNet {
             let (scale, gate) = rest.split_at(w);
             s.n.copy_from_slice(&s.h);
             layer_norm(&mut s.n, eps);
-            for j in 0..w {
-                s.n[j] = s.n[j] * (1.0 + scale[j]) + shift[j];
-            }
+            modulate(&mut s.n, scale, shift);
             fc1.forward(&s.n, &mut s.u);
             silu(&mut s.u);
             fc2.forward(&s.u, &mut s.v);
-            for j in 0..w {
-                s.h[j] += gate[j] * s.v[j];
+            for ((h, g), v) in s.h.iter_mut().zip(gate).zip(&s.v) {
+                *h += g * v;
             }
         }
         let m = &s.modv[m_idx][3 * w * self.arch.blocks..];
         let (shift, scale) = m.split_at(w);
         s.n.copy_from_slice(&s.h);
         layer_norm(&mut s.n, eps);
-        for j in 0..w {
-            s.n[j] = s.n[j] * (1.0 + scale[j]) + shift[j];
-        }
+        modulate(&mut s.n, scale, shift);
         self.out.forward(&s.n, x0);
     }
 
@@ -476,8 +479,8 @@ impl ActNet {
         self.time_embedding(tau, &mut e);
         let s = &mut self.scratch;
         self.c_proj.forward(cond, &mut s.cproj);
-        for j in 0..e.len() {
-            s.emb[0][j] = e[j] + s.cproj[j];
+        for ((o, a), b) in s.emb[0].iter_mut().zip(&e).zip(&s.cproj) {
+            *o = a + b;
         }
         silu(&mut s.emb[0]);
         self.modulation.forward(&s.emb[0], &mut s.modv[0]);
