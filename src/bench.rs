@@ -105,7 +105,12 @@ pub fn run(cmd: BenchCmd) -> ExitCode {
             graph,
             ticks,
             reference_ticks,
-        } => crate::bench_act::run(model, &graph, ticks, reference_ticks),
+        } => {
+            // candle sizes its thread pool from this on first use: one thread, like the
+            // native path and the reference.
+            std::env::set_var("RAYON_NUM_THREADS", "1");
+            crate::bench_act::run(model, &graph, ticks, reference_ticks)
+        }
         BenchCmd::TransportSub {
             mode,
             graph,

@@ -120,6 +120,7 @@ pub fn run(
         ));
     }
     let (obs, z, noise) = results[0].5.clone();
+    let results_f32_action = results[0].4.clone();
     let m = results[0].6.clone();
     let arch = m.manifest.arch.clone();
     let f16_err = results[0]
@@ -128,6 +129,34 @@ pub fn run(
         .zip(&results[1].4)
         .map(|(a, b)| (a - b).abs())
         .fold(0.0f32, f32::max);
+
+    // Framework engine: candle (CPU, one thread) on the same weights and inputs.
+    let candle_times = {
+        use candle_core::{Device, Tensor};
+        let dev = Device::Cpu;
+        let weights = m.file.parent().unwrap().join(&m.manifest.weights);
+        let cn = daji_nodes::act::candle_net::ActNetCandle::load(arch.clone(), &weights, &dev)?;
+        let mut v = Vec::new();
+        let mut out = Vec::new();
+        for _ in 0..reference_ticks.max(100) {
+            let t0 = Instant::now();
+            let o = Tensor::from_slice(&obs, (1, obs.len()), &dev)?;
+            let zt = Tensor::from_slice(&z[..arch.d_z], (1, arch.d_z), &dev)?;
+            let nt = Tensor::from_slice(&noise, (1, noise.len()), &dev)?;
+            let feat = cn.e_prop(&o)?;
+            out = cn
+                .decode(&feat, &zt, &nt)?
+                .flatten_all()?
+                .to_vec1::<f32>()?;
+            v.push(t0.elapsed().as_nanos() as u64);
+        }
+        let err = out
+            .iter()
+            .zip(&results_f32_action)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        (v, err)
+    };
 
     // The numpy reference on the same weights and inputs.
     std::fs::create_dir_all(&tmp)?;
@@ -208,7 +237,15 @@ pub fn run(
     println!(
         "f16 vs f32 weights: max |Δ action| = {f16_err:.2e} (raw action units) on the fixed input"
     );
-    for (w, p50) in p50s {
+    let candle_p50 = row(
+        "engine candle 0.11 (CPU, 1 thread): E_prop + decode",
+        candle_times.0,
+    );
+    println!(
+        "candle vs native f32: max |Δ action| = {:.2e}",
+        candle_times.1
+    );
+    for (w, p50) in p50s.iter().copied() {
         let speedup = ref_p50 as f64 / p50.max(1) as f64;
         println!(
             "{w}: {speedup:.1}× the reference; goal p50 ≤ 250 µs and ≥ 4×: {}",
@@ -219,6 +256,12 @@ pub fn run(
             }
         );
     }
+    println!(
+        "engines, p50: native {:.0} µs (full tick, f16 weights) / candle {:.0} µs / numpy {:.0} µs (E_prop + decode only) → native kernels",
+        p50s.last().map_or(0, |p| p.1) as f64 / 1e3,
+        candle_p50 as f64 / 1e3,
+        ref_p50 as f64 / 1e3
+    );
     println!("paper: 4.71 ms per DAJI-Act step on CPU");
     Ok(())
 }

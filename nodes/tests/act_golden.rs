@@ -131,6 +131,29 @@ fn rust_matches_the_numpy_reference_within_1e_4() {
         );
     }
 
+    // The candle implementation (training, framework engine) agrees too.
+    let dev = candle_core::Device::Cpu;
+    let cn = daji_nodes::act::candle_net::ActNetCandle::load(
+        arch.clone(),
+        &dir.join("weights.safetensors"),
+        &dev,
+    )
+    .unwrap();
+    let t = |v: &[f32]| candle_core::Tensor::from_slice(v, (1, v.len()), &dev).unwrap();
+    let row = |x: candle_core::Tensor| x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let cf = cn.e_prop(&t(&obs)).unwrap();
+    assert!(max_err(&row(cf.clone()), &feat) <= 1e-4, "candle E_prop");
+    let tau_t = candle_core::Tensor::from_slice(&[tau], 1, &dev).unwrap();
+    let e = max_err(
+        &row(cn.denoise(&t(&x_tau), &tau_t, &t(&cond)).unwrap()),
+        &x0,
+    );
+    assert!(e <= 1e-4, "candle denoiser: {e}");
+    let e = max_err(&row(cn.decode(&cf, &t(&z), &t(&noise)).unwrap()), &want);
+    assert!(e <= 1e-4, "candle decode: {e}");
+    let (cmu, clv) = cn.e_ref(&t(&o_ref)).unwrap();
+    assert!(max_err(&row(cmu), &mu) <= 1e-4 && max_err(&row(clv), &logvar) <= 1e-4);
+
     // The half-precision deployment path stays close to f32 (not bit-exact by design).
     if net.use_f16(true) {
         let mut a16 = vec![0.0; arch.d_act];

@@ -17,6 +17,7 @@
 //! `wait_for_intent_ms` > 0 a state with no latent due waits for its chunk (deterministic
 //! lockstep with a generator in the loop).
 
+pub mod candle_net;
 pub mod manifest;
 pub mod net;
 pub mod safety;
