@@ -55,6 +55,14 @@ pub fn run(cmd: ActCmd) -> anyhow::Result<()> {
                 a.d_prop, a.d_ref, a.d_z, a.d_cond(), a.prop_hidden, a.ref_hidden, a.blocks, a.width,
                 a.diffusion_steps, a.sampling_steps
             );
+            println!(
+                "observation normalisation: {}",
+                if m.net.obs_norm().is_some() {
+                    "mean/std from the weights file"
+                } else {
+                    "none (manifest scales only)"
+                }
+            );
             if !m.manifest.provenance.is_empty() {
                 println!("provenance: {}", m.manifest.provenance);
             }

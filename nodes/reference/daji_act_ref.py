@@ -4,7 +4,8 @@
 Written from the paper's formulas and the tensor-name contract in the manifest, not from the
 Rust code, so the golden-vector tests compare two implementations:
 
-  E_prop: Linear-ELU stack over the 812-D observation.
+  E_prop: Linear-ELU stack over the 812-D observation, normalised first as
+          (o - obs_norm.mean) / obs_norm.std when the weights file has those tensors.
   E_ref:  Linear-ELU stack over o_ref, then a head to (mu, log sigma^2).
   Denoiser (x0-parameterised, AdaLN): emb = t_mlp(sinusoid(tau)) + c_proj(c); s = SiLU(emb);
     h = x_in(x); per block: shift, scale, gate = mod(s);
@@ -100,6 +101,8 @@ class Net:
 
     def e_prop(self, obs):
         h = obs
+        if "obs_norm.mean" in self.w:
+            h = (obs - self.w["obs_norm.mean"]) / self.w["obs_norm.std"]
         for k in range(len(self.a["prop_hidden"])):
             h = self.elu(self.lin(f"e_prop.{k}", h))
         return h

@@ -54,7 +54,13 @@ fn rust_matches_the_numpy_reference_within_1e_4() {
     let dir = std::env::temp_dir().join(format!("daji-act-golden-{}", std::process::id()));
     let arch = ActArch::default();
     // Random final layers: with the paper's zero init the decode would be trivially zero.
-    let net = ActNet::seeded(arch.clone(), 42, false);
+    let mut net = ActNet::seeded(arch.clone(), 42, false);
+    let mut nrng = Rng::new(11);
+    let mean = gaussian(&mut nrng, arch.d_prop, 0.3);
+    let std: Vec<f32> = (0..arch.d_prop)
+        .map(|_| 0.5 + nrng.uniform() as f32)
+        .collect();
+    net.set_obs_norm(mean, std).unwrap();
     let file = ActModel::save(&manifest(arch.clone()), &net, &dir).unwrap();
     let mut model = ActModel::load(&file).unwrap();
     let net = &mut model.net;

@@ -21,6 +21,8 @@ pub struct ActNetCandle {
     out: Linear,
     freqs: Tensor,
     schedule: CosineSchedule,
+    /// (mean, std) as [1, d_prop], when the model normalises its observation.
+    obs_norm: Option<(Tensor, Tensor)>,
 }
 
 fn elu_stack(layers: &[Linear], x: &Tensor) -> Result<Tensor> {
@@ -78,7 +80,16 @@ impl ActNetCandle {
             .map(|k| (-(10000f64.ln()) * k as f64 / half as f64).exp() as f32)
             .collect();
         let freqs = Tensor::from_vec(freqs, (1, half), vb.device())?;
+        let obs_norm = if vb.contains_tensor("obs_norm.mean") {
+            Some((
+                vb.get(arch.d_prop, "obs_norm.mean")?.unsqueeze(0)?,
+                vb.get(arch.d_prop, "obs_norm.std")?.unsqueeze(0)?,
+            ))
+        } else {
+            None
+        };
         Ok(Self {
+            obs_norm,
             schedule: CosineSchedule::new(arch.diffusion_steps),
             arch,
             e_prop,
@@ -102,7 +113,10 @@ impl ActNetCandle {
 
     /// E_prop: [B, d_prop] → [B, d_feat].
     pub fn e_prop(&self, obs: &Tensor) -> Result<Tensor> {
-        elu_stack(&self.e_prop, obs)
+        match &self.obs_norm {
+            Some((m, s)) => elu_stack(&self.e_prop, &obs.broadcast_sub(m)?.broadcast_div(s)?),
+            None => elu_stack(&self.e_prop, obs),
+        }
     }
 
     /// E_ref: [B, d_ref] → (μ, log σ²), each [B, d_z].

@@ -150,6 +150,7 @@ impl EluMlp {
 /// Reusable buffers, so a control tick never allocates.
 #[derive(Debug, Clone)]
 struct Scratch {
+    normed: Vec<f32>,
     mlp: [Vec<f32>; 2],
     cond: Vec<f32>,
     cproj: Vec<f32>,
@@ -181,6 +182,9 @@ pub struct ActNet {
     schedule: CosineSchedule,
     /// τ of each sampling step, and t_mlp(sinusoid(τ)) for it.
     steps: Vec<(usize, Vec<f32>)>,
+    /// Optional observation normalisation o' = (o − mean) / std (tensors `obs_norm.mean`,
+    /// `obs_norm.std`, shape [d_prop]), applied before E_prop.
+    obs_norm: Option<(Vec<f32>, Vec<f32>)>,
     scratch: Scratch,
 }
 
@@ -291,6 +295,7 @@ impl ActNet {
         let schedule = CosineSchedule::new(arch.diffusion_steps);
         let big = arch.d_prop.max(arch.d_ref).max(w);
         let scratch = Scratch {
+            normed: vec![0.0; arch.d_prop],
             mlp: [vec![0.0; big], vec![0.0; big]],
             cond: vec![0.0; arch.d_cond()],
             cproj: vec![0.0; w],
@@ -316,6 +321,7 @@ impl ActNet {
             out,
             schedule,
             steps: Vec::new(),
+            obs_norm: None,
             scratch,
             arch,
         };
@@ -334,9 +340,33 @@ impl ActNet {
 
     /// Loads and shape-checks weights against `arch`; extra tensors are an error too.
     pub fn from_tensors(arch: ActArch, mut t: Tensors) -> Result<Self, WeightsError> {
-        let net = Self::from_layers(arch, |n, o, i| t.linear(n, o, i))?;
+        let d = arch.d_prop;
+        let mut net = Self::from_layers(arch, |n, o, i| t.linear(n, o, i))?;
+        if t.has("obs_norm.mean") || t.has("obs_norm.std") {
+            let mean = t.take("obs_norm.mean", &[d])?;
+            let std = t.take("obs_norm.std", &[d])?;
+            net.set_obs_norm(mean, std).map_err(|m| WeightsError {
+                file: String::new(),
+                message: m,
+            })?;
+        }
         t.finish()?;
         Ok(net)
+    }
+
+    /// Sets the observation normalisation; every std must be > 0.
+    pub fn set_obs_norm(&mut self, mean: Vec<f32>, std: Vec<f32>) -> Result<(), String> {
+        assert_eq!(mean.len(), self.arch.d_prop);
+        assert_eq!(std.len(), self.arch.d_prop);
+        if let Some(i) = std.iter().position(|v| *v <= 0.0) {
+            return Err(format!("obs_norm.std[{i}] is {}; expected > 0", std[i]));
+        }
+        self.obs_norm = Some((mean, std));
+        Ok(())
+    }
+
+    pub fn obs_norm(&self) -> Option<&(Vec<f32>, Vec<f32>)> {
+        self.obs_norm.as_ref()
     }
 
     /// Xavier-uniform weights and zero biases from `seed`. With `zero_final` (the paper's
@@ -357,6 +387,10 @@ impl ActNet {
     /// All weights, PyTorch layout, for a safetensors file.
     pub fn to_tensors(&self) -> TensorWriter {
         let mut w = TensorWriter::default();
+        if let Some((m, sd)) = &self.obs_norm {
+            w.add("obs_norm.mean", &[m.len()], m);
+            w.add("obs_norm.std", &[sd.len()], sd);
+        }
         for (k, l) in self.e_prop.layers.iter().enumerate() {
             w.add_linear(&format!("e_prop.{k}"), l);
         }
@@ -428,7 +462,18 @@ impl ActNet {
     /// E_prop(obs) into `feat` (d_feat).
     pub fn e_prop(&mut self, obs: &[f32], feat: &mut [f32]) {
         assert_eq!(obs.len(), self.arch.d_prop);
-        let i = self.e_prop.forward(obs, &mut self.scratch.mlp);
+        let i = match &self.obs_norm {
+            Some((mean, std)) => {
+                let mut o = std::mem::take(&mut self.scratch.normed);
+                for (k, v) in o.iter_mut().enumerate() {
+                    *v = (obs[k] - mean[k]) / std[k];
+                }
+                let i = self.e_prop.forward(&o, &mut self.scratch.mlp);
+                self.scratch.normed = o;
+                i
+            }
+            None => self.e_prop.forward(obs, &mut self.scratch.mlp),
+        };
         let d = self.arch.d_feat();
         feat[..d].copy_from_slice(&self.scratch.mlp[i][..d]);
     }
