@@ -25,6 +25,7 @@ pub mod controller;
 pub mod ddim;
 pub mod demo;
 pub mod eval;
+pub mod flow;
 pub mod intent;
 pub mod intent_script;
 pub mod kinematics;

@@ -487,6 +487,89 @@ impl Tensors {
     }
 }
 
+/// Dtype and shape of every tensor of a safetensors file, from its header alone (multi-GB
+/// files are checked without reading their data).
+pub fn read_shapes(path: &Path) -> Result<HashMap<String, (String, Vec<usize>)>, WeightsError> {
+    use std::io::Read;
+    let file = path.display().to_string();
+    let err = |m: String| WeightsError {
+        file: file.clone(),
+        message: m,
+    };
+    let mut f = std::fs::File::open(path).map_err(|e| err(format!("cannot read: {e}")))?;
+    let size = f.metadata().map(|m| m.len()).unwrap_or(0);
+    let mut n = [0u8; 8];
+    f.read_exact(&mut n)
+        .map_err(|_| err("not a valid safetensors file: shorter than its header".into()))?;
+    let n = u64::from_le_bytes(n);
+    if n > 100_000_000 || 8 + n > size {
+        return Err(err(format!(
+            "not a valid safetensors file: header of {n} bytes in a {size}-byte file"
+        )));
+    }
+    let mut h = vec![0u8; n as usize];
+    f.read_exact(&mut h)
+        .map_err(|e| err(format!("not a valid safetensors file: {e}")))?;
+    let v: serde_json::Value = serde_json::from_slice(&h)
+        .map_err(|e| err(format!("not a valid safetensors file: header: {e}")))?;
+    let obj = v
+        .as_object()
+        .ok_or_else(|| err("not a valid safetensors file: header is not an object".into()))?;
+    let mut out = HashMap::new();
+    for (name, meta) in obj {
+        if name == "__metadata__" {
+            continue;
+        }
+        let dtype = meta["dtype"].as_str().unwrap_or("?").to_string();
+        let shape = meta["shape"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .filter_map(|d| d.as_u64().map(|d| d as usize))
+                    .collect()
+            })
+            .unwrap_or_default();
+        out.insert(name.clone(), (dtype, shape));
+    }
+    Ok(out)
+}
+
+/// Checks a file's tensors against `expected` (name, shape): all present, F32, right shape,
+/// nothing else.
+pub fn check_shapes(path: &Path, expected: &[(String, Vec<usize>)]) -> Result<(), WeightsError> {
+    let mut have = read_shapes(path)?;
+    let err = |m: String| WeightsError {
+        file: path.display().to_string(),
+        message: m,
+    };
+    for (name, shape) in expected {
+        match have.remove(name) {
+            None => return Err(err(format!("missing tensor '{name}' (shape {shape:?})"))),
+            Some((d, _)) if d != "F32" => {
+                return Err(err(format!(
+                    "tensor '{name}' is {d}; only F32 is supported"
+                )))
+            }
+            Some((_, s)) if &s != shape => {
+                return Err(err(format!(
+                    "tensor '{name}' has shape {s:?}; the manifest's architecture needs {shape:?}"
+                )))
+            }
+            Some(_) => {}
+        }
+    }
+    if !have.is_empty() {
+        let mut left: Vec<_> = have.keys().cloned().collect();
+        left.sort();
+        return Err(err(format!(
+            "{} tensor(s) the architecture does not have: {}",
+            left.len(),
+            left.join(", ")
+        )));
+    }
+    Ok(())
+}
+
 /// Collects named tensors and writes them as one safetensors file.
 #[derive(Default)]
 pub struct TensorWriter {

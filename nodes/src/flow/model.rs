@@ -1,0 +1,187 @@
+//! DAJI-Flow model files: `manifest.toml` (format, provenance, architecture, text encoder) and
+//! `weights.safetensors`. Every tensor's shape is checked against the architecture before the
+//! network is built; a tensor too many or too few is an error naming it.
+
+use std::path::{Path, PathBuf};
+
+use candle_core::Device;
+use serde::{Deserialize, Serialize};
+
+use super::net::{FlowArch, FlowNet};
+use crate::nn::TensorWriter;
+
+pub const MANIFEST_FORMAT: &str = "daji-flow/1";
+
+/// Which text encoder produces H_text (its token width must equal `arch.d_text`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, tag = "kind", rename_all = "snake_case")]
+pub enum TextSpec {
+    /// all-MiniLM-L6-v2 (BERT, 384-d tokens): `dir` holds model.safetensors, config.json
+    /// and tokenizer.json (relative to the manifest).
+    Minilm { dir: PathBuf, max_tokens: usize },
+    /// Deterministic features from hashed words, for timing presets whose real encoder is not
+    /// installed (the paper's 2560-d Qwen3-VL tower). Carries no meaning.
+    HashedWords { d_text: usize },
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FlowManifest {
+    pub format: String,
+    pub name: String,
+    pub trained: bool,
+    pub weights: String,
+    #[serde(default)]
+    pub provenance: String,
+    pub arch: FlowArch,
+    pub text: TextSpec,
+}
+
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {message}", file.display())]
+pub struct FlowModelError {
+    pub file: PathBuf,
+    pub message: String,
+}
+
+pub struct FlowModel {
+    pub file: PathBuf,
+    pub manifest: FlowManifest,
+    pub net: FlowNet,
+}
+
+impl FlowModel {
+    pub fn load(path: &Path) -> Result<Self, FlowModelError> {
+        let file = if path.is_dir() {
+            path.join("manifest.toml")
+        } else {
+            path.to_path_buf()
+        };
+        let err = |m: String| FlowModelError {
+            file: file.clone(),
+            message: m,
+        };
+        let text = std::fs::read_to_string(&file)
+            .map_err(|e| err(format!("cannot read the DAJI-Flow manifest: {e}")))?;
+        let manifest: FlowManifest =
+            daji_runtime::config::parse_toml(&file, &text, "").map_err(|e| err(e.to_string()))?;
+        if manifest.format != MANIFEST_FORMAT {
+            return Err(err(format!(
+                "format is {:?}; this build reads {MANIFEST_FORMAT:?}",
+                manifest.format
+            )));
+        }
+        manifest.arch.check().map_err(&err)?;
+        if manifest.arch.d_z != daji_msgs::LATENT_DIM
+            || manifest.arch.chunk_len != daji_msgs::CHUNK_LEN
+        {
+            return Err(err(format!(
+                "arch has chunks of {}×{}; intent chunks are {}×{}",
+                manifest.arch.chunk_len,
+                manifest.arch.d_z,
+                daji_msgs::CHUNK_LEN,
+                daji_msgs::LATENT_DIM
+            )));
+        }
+        if let TextSpec::HashedWords { d_text } = manifest.text {
+            if d_text != manifest.arch.d_text {
+                return Err(err(format!(
+                    "text.d_text {d_text} differs from arch.d_text {}",
+                    manifest.arch.d_text
+                )));
+            }
+        }
+        let weights = file
+            .parent()
+            .unwrap_or(Path::new("."))
+            .join(&manifest.weights);
+        let werr = |m: String| FlowModelError {
+            file: weights.clone(),
+            message: m,
+        };
+        // Shapes first, with our own reader: one clear error per wrong or missing tensor.
+        crate::nn::check_shapes(&weights, &FlowNet::tensor_shapes(&manifest.arch))
+            .map_err(|e| werr(e.message))?;
+        let net = FlowNet::load(manifest.arch.clone(), &weights, &Device::Cpu)
+            .map_err(|e| werr(e.to_string()))?;
+        Ok(Self {
+            file,
+            manifest,
+            net,
+        })
+    }
+
+    /// "trained" or "UNTRAINED (seeded)", for every log line about the model.
+    pub fn describe(&self) -> String {
+        format!(
+            "{} [{}] from {}",
+            self.manifest.name,
+            if self.manifest.trained {
+                "trained"
+            } else {
+                "UNTRAINED, seeded weights"
+            },
+            self.file.display()
+        )
+    }
+}
+
+/// Seeded weights for `arch`: Xavier-uniform matrices, zero biases, N(0, 0.02²) embeddings,
+/// unit LayerNorm. `random_output` also randomises biases, LayerNorm and the final layers
+/// (the paper-style init zeroes the final modulation and output projection, so an untrained
+/// model outputs zero velocity): golden-vector tests use it to exercise every weight.
+pub fn seeded_weights(arch: &FlowArch, seed: u64, random_output: bool) -> TensorWriter {
+    let mut rng = daji_sim::Rng::new(seed);
+    let mut w = TensorWriter::default();
+    let last_out = format!("dit.out.{}", arch.out_hidden.len());
+    for (name, shape) in FlowNet::tensor_shapes(arch) {
+        let n: usize = shape.iter().product();
+        let zero_final = !random_output
+            && (name.starts_with("dit.final_mod.") || name.starts_with(&format!("{last_out}.")));
+        let data: Vec<f32> = if zero_final {
+            vec![0.0; n]
+        } else if name.ends_with(".weight") && shape.len() == 2 {
+            let bound = (6.0 / (shape[0] + shape[1]) as f64).sqrt();
+            (0..n).map(|_| (rng.symmetric() * bound) as f32).collect()
+        } else if name == "e_obs.ln.weight" {
+            (0..n)
+                .map(|_| {
+                    1.0 + if random_output {
+                        0.1 * rng.symmetric() as f32
+                    } else {
+                        0.0
+                    }
+                })
+                .collect()
+        } else if name.ends_with(".bias") {
+            (0..n)
+                .map(|_| {
+                    if random_output {
+                        0.05 * rng.symmetric() as f32
+                    } else {
+                        0.0
+                    }
+                })
+                .collect()
+        } else {
+            (0..n).map(|_| (0.02 * rng.gaussian()) as f32).collect()
+        };
+        w.add(&name, &shape, &data);
+    }
+    w
+}
+
+/// Writes `dir/manifest.toml` and `dir/weights.safetensors`.
+pub fn save(
+    manifest: &FlowManifest,
+    weights: &TensorWriter,
+    dir: &Path,
+) -> anyhow::Result<PathBuf> {
+    std::fs::create_dir_all(dir)?;
+    let mut m = manifest.clone();
+    m.weights = "weights.safetensors".into();
+    weights.write(&dir.join(&m.weights))?;
+    let file = dir.join("manifest.toml");
+    std::fs::write(&file, toml::to_string(&m)?)?;
+    Ok(file)
+}

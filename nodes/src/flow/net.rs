@@ -1,0 +1,389 @@
+//! The DAJI-Flow generator (paper Sec. 3.3, Appendix B "DAJI-Flow"), in candle: the same code
+//! runs inference, training and the golden-vector tests.
+//!
+//! - E_obs: history Z [L ≤ 120, d_z] → Linear(d_z→obs_hidden) → GELU → Linear(→d_text),
+//!   plus learned positions (the newest frame always at position 119), then LayerNorm:
+//!   H_obs [L, d_text]. Conditioning C = [H_text; H_obs].
+//! - DiT head: tokens = [32 learned queries; x_in(X_s) + learned latent positions (15)];
+//!   t = t_mlp(sinusoid(1000·s)); per block, (shift, scale, gate) × 3 = mod(SiLU(t)):
+//!   `h += g₁ ⊙ SelfAttn(AdaLN₁(h))`, `h += g₂ ⊙ CrossAttn(AdaLN₂(h), C)`,
+//!   `h += g₃ ⊙ MLP(AdaLN₃(h))` (MLP w → 4w → w, GELU), AdaLN(h) = LN(h)(1+scale)+shift
+//!   (LN without affine). Final AdaLN on the 15 latent tokens, then the output MLP
+//!   (`out_hidden`, GELU) → d_z: the velocity v(X_s, s, C).
+//! - Sampling: X ← ε; X ← X + v(X, k/M, C)/M for k = 0..M (M = 4 Euler steps), giving X₀.
+//!   The path is X_s = (1 − s)ε + sX₀, so v = X₀ − ε.
+//!
+//! Cross-attention keys and values depend only on C: [`FlowNet::prepare`] computes them once
+//! per chunk and the 4 Euler steps reuse them. GELU is the exact (erf) form.
+
+use candle_core::{DType, Device, Module, Result, Tensor, D};
+use candle_nn::{layer_norm, linear, LayerNorm, LayerNormConfig, Linear, VarBuilder};
+use serde::{Deserialize, Serialize};
+
+/// Architecture sizes, from the manifest.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FlowArch {
+    pub d_z: usize,
+    pub chunk_len: usize,
+    pub max_obs: usize,
+    pub n_query: usize,
+    pub d_text: usize,
+    pub obs_hidden: usize,
+    pub width: usize,
+    pub heads: usize,
+    pub blocks: usize,
+    pub mlp_ratio: usize,
+    pub out_hidden: Vec<usize>,
+    pub time_dim: usize,
+    /// Flow time s ∈ [0, 1] is embedded as sinusoid(time_scale · s) ("timestep buckets").
+    pub time_scale: f64,
+    pub euler_steps: usize,
+    pub ln_eps: f64,
+}
+
+impl FlowArch {
+    /// The paper's preset: DiT-B (16 blocks, width 768, 12 heads), Qwen3-VL-4B text (2560).
+    pub fn paper() -> Self {
+        Self {
+            d_z: 64,
+            chunk_len: 15,
+            max_obs: 120,
+            n_query: 32,
+            d_text: 2560,
+            obs_hidden: 768,
+            width: 768,
+            heads: 12,
+            blocks: 16,
+            mlp_ratio: 4,
+            out_hidden: vec![1024, 1024],
+            time_dim: 256,
+            time_scale: 1000.0,
+            euler_steps: 4,
+            ln_eps: 1e-6,
+        }
+    }
+
+    /// Sized to run in real time on 2 CPU cores, with all-MiniLM-L6-v2 text (384).
+    pub fn small() -> Self {
+        Self {
+            d_text: 384,
+            obs_hidden: 384,
+            width: 256,
+            heads: 4,
+            blocks: 4,
+            out_hidden: vec![256],
+            ..Self::paper()
+        }
+    }
+
+    pub fn preset(name: &str) -> Option<Self> {
+        match name {
+            "paper" => Some(Self::paper()),
+            "small" => Some(Self::small()),
+            _ => None,
+        }
+    }
+
+    pub fn check(&self) -> std::result::Result<(), String> {
+        for (k, v) in [
+            ("d_z", self.d_z),
+            ("chunk_len", self.chunk_len),
+            ("max_obs", self.max_obs),
+            ("d_text", self.d_text),
+            ("obs_hidden", self.obs_hidden),
+            ("width", self.width),
+            ("heads", self.heads),
+            ("blocks", self.blocks),
+            ("mlp_ratio", self.mlp_ratio),
+            ("time_dim", self.time_dim),
+            ("euler_steps", self.euler_steps),
+        ] {
+            if v == 0 {
+                return Err(format!("arch.{k} must be positive"));
+            }
+        }
+        if !self.width.is_multiple_of(self.heads) {
+            return Err(format!(
+                "arch.width ({}) must be a multiple of arch.heads ({})",
+                self.width, self.heads
+            ));
+        }
+        if !self.time_dim.is_multiple_of(2) {
+            return Err("arch.time_dim must be even".into());
+        }
+        if self.out_hidden.contains(&0) {
+            return Err("arch.out_hidden sizes must be positive".into());
+        }
+        Ok(())
+    }
+}
+
+fn gelu(x: &Tensor) -> Result<Tensor> {
+    x.gelu_erf()
+}
+
+/// LayerNorm over the last dimension without affine parameters.
+fn plain_ln(x: &Tensor, eps: f64) -> Result<Tensor> {
+    let mean = x.mean_keepdim(D::Minus1)?;
+    let xc = x.broadcast_sub(&mean)?;
+    let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
+    xc.broadcast_div(&(var + eps)?.sqrt()?)
+}
+
+/// x [N, w] modulated by shift, scale [1, w].
+fn adaln(x: &Tensor, shift: &Tensor, scale: &Tensor, eps: f64) -> Result<Tensor> {
+    plain_ln(x, eps)?
+        .broadcast_mul(&(scale + 1.0)?)?
+        .broadcast_add(shift)
+}
+
+struct Attention {
+    q: Linear,
+    k: Linear,
+    v: Linear,
+    o: Linear,
+    heads: usize,
+}
+
+impl Attention {
+    fn new(width: usize, d_kv: usize, heads: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(Self {
+            q: linear(width, width, vb.pp("q"))?,
+            k: linear(d_kv, width, vb.pp("k"))?,
+            v: linear(d_kv, width, vb.pp("v"))?,
+            o: linear(width, width, vb.pp("o"))?,
+            heads,
+        })
+    }
+
+    /// [N, w] → [heads, N, w/heads].
+    fn split(&self, x: &Tensor) -> Result<Tensor> {
+        let (n, w) = x.dims2()?;
+        x.reshape((n, self.heads, w / self.heads))?
+            .transpose(0, 1)?
+            .contiguous()
+    }
+
+    fn kv(&self, src: &Tensor) -> Result<(Tensor, Tensor)> {
+        Ok((
+            self.split(&self.k.forward(src)?)?,
+            self.split(&self.v.forward(src)?)?,
+        ))
+    }
+
+    /// Multi-head attention of x [N, w] over prepared (K, V) [heads, M, dh].
+    fn attend(&self, x: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor> {
+        let (n, w) = x.dims2()?;
+        let dh = w / self.heads;
+        let q = (self.split(&self.q.forward(x)?)? * (1.0 / (dh as f64).sqrt()))?;
+        let att = candle_nn::ops::softmax_last_dim(&q.matmul(&k.t()?)?)?;
+        let y = att.matmul(v)?.transpose(0, 1)?.reshape((n, w))?;
+        self.o.forward(&y)
+    }
+}
+
+struct Block {
+    modulation: Linear,
+    self_attn: Attention,
+    cross_attn: Attention,
+    fc1: Linear,
+    fc2: Linear,
+}
+
+pub struct FlowNet {
+    pub arch: FlowArch,
+    obs_fc1: Linear,
+    obs_fc2: Linear,
+    obs_pos: Tensor,
+    obs_ln: LayerNorm,
+    queries: Tensor,
+    lat_pos: Tensor,
+    x_in: Linear,
+    t_mlp: [Linear; 2],
+    blocks: Vec<Block>,
+    final_mod: Linear,
+    out: Vec<Linear>,
+    device: Device,
+}
+
+/// Cross-attention keys/values of one conditioning sequence, per block.
+pub struct Prepared {
+    kv: Vec<(Tensor, Tensor)>,
+}
+
+impl FlowNet {
+    /// Every tensor name with its shape, in file order (the manifest's contract).
+    pub fn tensor_shapes(a: &FlowArch) -> Vec<(String, Vec<usize>)> {
+        let mut v: Vec<(String, Vec<usize>)> = Vec::new();
+        let mut lin = |n: &str, o: usize, i: usize| {
+            v.push((format!("{n}.weight"), vec![o, i]));
+            v.push((format!("{n}.bias"), vec![o]));
+        };
+        let w = a.width;
+        lin("e_obs.fc1", a.obs_hidden, a.d_z);
+        lin("e_obs.fc2", a.d_text, a.obs_hidden);
+        lin("dit.x_in", w, a.d_z);
+        lin("dit.t_mlp.0", w, a.time_dim);
+        lin("dit.t_mlp.2", w, w);
+        for b in 0..a.blocks {
+            let p = format!("dit.blocks.{b}");
+            lin(&format!("{p}.mod"), 9 * w, w);
+            for (att, kv) in [("self_attn", w), ("cross_attn", a.d_text)] {
+                lin(&format!("{p}.{att}.q"), w, w);
+                lin(&format!("{p}.{att}.k"), w, kv);
+                lin(&format!("{p}.{att}.v"), w, kv);
+                lin(&format!("{p}.{att}.o"), w, w);
+            }
+            lin(&format!("{p}.fc1"), a.mlp_ratio * w, w);
+            lin(&format!("{p}.fc2"), w, a.mlp_ratio * w);
+        }
+        lin("dit.final_mod", 2 * w, w);
+        let mut d = w;
+        for (k, &h) in a.out_hidden.iter().enumerate() {
+            lin(&format!("dit.out.{k}"), h, d);
+            d = h;
+        }
+        lin(&format!("dit.out.{}", a.out_hidden.len()), a.d_z, d);
+        v.push(("e_obs.pos".into(), vec![a.max_obs, a.d_text]));
+        v.push(("e_obs.ln.weight".into(), vec![a.d_text]));
+        v.push(("e_obs.ln.bias".into(), vec![a.d_text]));
+        v.push(("dit.queries".into(), vec![a.n_query, w]));
+        v.push(("dit.lat_pos".into(), vec![a.chunk_len, w]));
+        v
+    }
+
+    pub fn new(arch: FlowArch, vb: VarBuilder) -> Result<Self> {
+        let a = &arch;
+        let w = a.width;
+        let mut blocks = Vec::new();
+        for b in 0..a.blocks {
+            let p = vb.pp(format!("dit.blocks.{b}"));
+            blocks.push(Block {
+                modulation: linear(w, 9 * w, p.pp("mod"))?,
+                self_attn: Attention::new(w, w, a.heads, p.pp("self_attn"))?,
+                cross_attn: Attention::new(w, a.d_text, a.heads, p.pp("cross_attn"))?,
+                fc1: linear(w, a.mlp_ratio * w, p.pp("fc1"))?,
+                fc2: linear(a.mlp_ratio * w, w, p.pp("fc2"))?,
+            });
+        }
+        let mut out = Vec::new();
+        let mut d = w;
+        for (k, &h) in a.out_hidden.iter().enumerate() {
+            out.push(linear(d, h, vb.pp(format!("dit.out.{k}")))?);
+            d = h;
+        }
+        out.push(linear(
+            d,
+            a.d_z,
+            vb.pp(format!("dit.out.{}", a.out_hidden.len())),
+        )?);
+        let ln_cfg = LayerNormConfig {
+            eps: a.ln_eps,
+            ..Default::default()
+        };
+        Ok(Self {
+            obs_fc1: linear(a.d_z, a.obs_hidden, vb.pp("e_obs.fc1"))?,
+            obs_fc2: linear(a.obs_hidden, a.d_text, vb.pp("e_obs.fc2"))?,
+            obs_pos: vb.get((a.max_obs, a.d_text), "e_obs.pos")?,
+            obs_ln: layer_norm(a.d_text, ln_cfg, vb.pp("e_obs.ln"))?,
+            queries: vb.get((a.n_query, w), "dit.queries")?,
+            lat_pos: vb.get((a.chunk_len, w), "dit.lat_pos")?,
+            x_in: linear(a.d_z, w, vb.pp("dit.x_in"))?,
+            t_mlp: [
+                linear(a.time_dim, w, vb.pp("dit.t_mlp.0"))?,
+                linear(w, w, vb.pp("dit.t_mlp.2"))?,
+            ],
+            blocks,
+            final_mod: linear(w, 2 * w, vb.pp("dit.final_mod"))?,
+            out,
+            device: vb.device().clone(),
+            arch,
+        })
+    }
+
+    /// Loads weights (safetensors) onto `device`.
+    pub fn load(arch: FlowArch, weights: &std::path::Path, device: &Device) -> Result<Self> {
+        let vb = unsafe { VarBuilder::from_mmaped_safetensors(&[weights], DType::F32, device)? };
+        Self::new(arch, vb)
+    }
+
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// E_obs: history [L, d_z] (oldest first, L ≤ max_obs) → H_obs [L, d_text].
+    pub fn e_obs(&self, hist: &Tensor) -> Result<Tensor> {
+        let (l, _) = hist.dims2()?;
+        let l = l.min(self.arch.max_obs);
+        let hist = hist.narrow(0, hist.dim(0)? - l, l)?;
+        let h = self
+            .obs_fc2
+            .forward(&gelu(&self.obs_fc1.forward(&hist)?)?)?;
+        let pos = self.obs_pos.narrow(0, self.arch.max_obs - l, l)?;
+        self.obs_ln.forward(&(h + pos)?)
+    }
+
+    /// C = [H_text; H_obs], with the cross-attention keys and values of every block.
+    pub fn prepare(&self, h_text: &Tensor, hist: Option<&Tensor>) -> Result<Prepared> {
+        let c = match hist {
+            Some(z) if z.dim(0)? > 0 => Tensor::cat(&[h_text, &self.e_obs(z)?], 0)?,
+            _ => h_text.clone(),
+        };
+        let kv = self
+            .blocks
+            .iter()
+            .map(|b| b.cross_attn.kv(&c))
+            .collect::<Result<_>>()?;
+        Ok(Prepared { kv })
+    }
+
+    /// v(X_s, s, C): x [chunk_len, d_z] → velocity [chunk_len, d_z].
+    pub fn velocity(&self, x: &Tensor, s: f64, c: &Prepared) -> Result<Tensor> {
+        let a = &self.arch;
+        let w = a.width;
+        let eps = a.ln_eps;
+        // Time features in f64 on the host (angles reach 1000 rad: f32 would lose 1e-4).
+        let mut f = vec![0.0f32; a.time_dim];
+        crate::act::net::timestep_features(a.time_scale * s, a.time_dim, &mut f);
+        let feats = Tensor::from_vec(f, (1, a.time_dim), &self.device)?;
+        let t = self.t_mlp[1].forward(&self.t_mlp[0].forward(&feats)?.silu()?)?;
+        let st = t.silu()?;
+        let lat = (self.x_in.forward(x)? + &self.lat_pos)?;
+        let mut h = Tensor::cat(&[&self.queries, &lat], 0)?;
+        for (b, (k, v)) in self.blocks.iter().zip(&c.kv) {
+            let m = b.modulation.forward(&st)?;
+            let part = |i: usize| m.narrow(1, i * w, w);
+            let n = adaln(&h, &part(0)?, &part(1)?, eps)?;
+            let (sk, sv) = b.self_attn.kv(&n)?;
+            h = (&h + part(2)?.broadcast_mul(&b.self_attn.attend(&n, &sk, &sv)?)?)?;
+            let n = adaln(&h, &part(3)?, &part(4)?, eps)?;
+            h = (&h + part(5)?.broadcast_mul(&b.cross_attn.attend(&n, k, v)?)?)?;
+            let n = adaln(&h, &part(6)?, &part(7)?, eps)?;
+            let y = b.fc2.forward(&gelu(&b.fc1.forward(&n)?)?)?;
+            h = (&h + part(8)?.broadcast_mul(&y)?)?;
+        }
+        let m = self.final_mod.forward(&st)?;
+        let lat = h.narrow(0, a.n_query, a.chunk_len)?;
+        let mut y = adaln(&lat, &m.narrow(1, 0, w)?, &m.narrow(1, w, w)?, eps)?;
+        let last = self.out.len() - 1;
+        for (k, l) in self.out.iter().enumerate() {
+            y = l.forward(&y)?;
+            if k < last {
+                y = gelu(&y)?;
+            }
+        }
+        Ok(y)
+    }
+
+    /// A chunk X₀ [chunk_len, d_z] by Euler integration from `noise`.
+    pub fn sample(&self, noise: &Tensor, c: &Prepared) -> Result<Tensor> {
+        let m = self.arch.euler_steps;
+        let mut x = noise.clone();
+        for k in 0..m {
+            let v = self.velocity(&x, k as f64 / m as f64, c)?;
+            x = (x + (v * (1.0 / m as f64))?)?;
+        }
+        Ok(x)
+    }
+}

@@ -1,0 +1,149 @@
+//! Golden-vector parity of DAJI-Flow (candle) against the independent numpy reference
+//! (`nodes/reference/daji_flow_ref.py`): E_obs, one DiT velocity call and a full 4-step Euler
+//! chunk with fixed noise, on seeded `small`-preset weights in a real model file.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use candle_core::{Device, Tensor};
+use daji_nodes::flow::model::{
+    save, seeded_weights, FlowManifest, FlowModel, TextSpec, MANIFEST_FORMAT,
+};
+use daji_nodes::flow::net::FlowArch;
+use daji_nodes::nn::{TensorWriter, Tensors};
+use daji_sim::Rng;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn gaussian(rng: &mut Rng, n: usize) -> Vec<f32> {
+    (0..n).map(|_| rng.gaussian() as f32).collect()
+}
+
+fn max_err(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+fn manifest(arch: FlowArch) -> FlowManifest {
+    FlowManifest {
+        format: MANIFEST_FORMAT.into(),
+        name: "golden-test (UNTRAINED)".into(),
+        trained: false,
+        weights: "weights.safetensors".into(),
+        provenance: "seeded for the golden-vector test".into(),
+        text: TextSpec::HashedWords {
+            d_text: arch.d_text,
+        },
+        arch,
+    }
+}
+
+#[test]
+fn candle_flow_matches_the_numpy_reference_within_1e_4() {
+    let dir = std::env::temp_dir().join(format!("daji-flow-golden-{}", std::process::id()));
+    let arch = FlowArch::small();
+    let file = save(
+        &manifest(arch.clone()),
+        &seeded_weights(&arch, 3, true),
+        &dir,
+    )
+    .unwrap();
+    let model = FlowModel::load(&file).unwrap();
+    let dev = Device::Cpu;
+
+    let mut rng = Rng::new(8);
+    let (lt, lh) = (9, 100); // 9 text tokens, 100 history frames (< 120: positions 20..120)
+    let h_text = gaussian(&mut rng, lt * arch.d_text);
+    let hist = gaussian(&mut rng, lh * arch.d_z);
+    let x = gaussian(&mut rng, arch.chunk_len * arch.d_z);
+    let noise = gaussian(&mut rng, arch.chunk_len * arch.d_z);
+    let s = 0.75f32;
+    let inputs = dir.join("inputs.safetensors");
+    let mut w = TensorWriter::default();
+    w.add("h_text", &[lt, arch.d_text], &h_text);
+    w.add("hist", &[lh, arch.d_z], &hist);
+    w.add("x", &[arch.chunk_len, arch.d_z], &x);
+    w.add("noise", &[arch.chunk_len, arch.d_z], &noise);
+    w.add("s", &[1], &[s]);
+    w.write(&inputs).unwrap();
+    let out = dir.join("golden.safetensors");
+    let r = Command::new("python3")
+        .env("PYTHONPATH", root().join(".deps/numpy/wheel"))
+        .arg(root().join("nodes/reference/daji_flow_ref.py"))
+        .args(["golden"])
+        .arg(&file)
+        .arg(&inputs)
+        .arg(&out)
+        .output()
+        .expect("python3 runs");
+    assert!(
+        r.status.success(),
+        "numpy reference failed: {}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    let mut g = Tensors::load(&out).unwrap();
+
+    let t = |v: &[f32], rows: usize| Tensor::from_slice(v, (rows, v.len() / rows), &dev).unwrap();
+    let flat = |x: Tensor| x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let net = &model.net;
+    let e_obs = flat(net.e_obs(&t(&hist, lh)).unwrap());
+    let e = max_err(&e_obs, &g.take("e_obs", &[lh, arch.d_text]).unwrap());
+    eprintln!("E_obs: max |candle − numpy| = {e:.2e}");
+    assert!(e <= 1e-4, "E_obs {e}");
+    let prep = net.prepare(&t(&h_text, lt), Some(&t(&hist, lh))).unwrap();
+    let v = flat(
+        net.velocity(&t(&x, arch.chunk_len), s as f64, &prep)
+            .unwrap(),
+    );
+    let e = max_err(
+        &v,
+        &g.take("velocity", &[arch.chunk_len, arch.d_z]).unwrap(),
+    );
+    eprintln!("one DiT forward: max |candle − numpy| = {e:.2e}");
+    assert!(e <= 1e-4, "velocity {e}");
+    assert!(v.iter().any(|x| x.abs() > 0.1), "non-trivial velocity");
+    let x0 = flat(net.sample(&t(&noise, arch.chunk_len), &prep).unwrap());
+    let e = max_err(&x0, &g.take("sample", &[arch.chunk_len, arch.d_z]).unwrap());
+    eprintln!("4-step chunk: max |candle − numpy| = {e:.2e}");
+    assert!(e <= 1e-4, "sample {e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn flow_model_files_with_wrong_shapes_are_refused_by_name() {
+    let dir = std::env::temp_dir().join(format!("daji-flow-bad-{}", std::process::id()));
+    let arch = FlowArch::small();
+    let file = save(
+        &manifest(arch.clone()),
+        &seeded_weights(&arch, 1, false),
+        &dir,
+    )
+    .unwrap();
+    assert!(FlowModel::load(&dir).is_ok());
+    let text = std::fs::read_to_string(&file).unwrap();
+    std::fs::write(&file, text.replace("blocks = 4", "blocks = 5")).unwrap();
+    let e = FlowModel::load(&file).err().unwrap().to_string();
+    assert!(
+        e.contains("missing tensor 'dit.blocks.4.mod.weight'"),
+        "{e}"
+    );
+    std::fs::write(&file, text.replace("d_text = 384", "d_text = 380")).unwrap();
+    let e = FlowModel::load(&file).err().unwrap().to_string();
+    assert!(
+        e.contains("e_obs.fc2.weight") && e.contains("[380, 384]"),
+        "{e}"
+    );
+    std::fs::write(&file, text.replace("heads = 4", "heads = 3")).unwrap();
+    let e = FlowModel::load(&file).err().unwrap().to_string();
+    assert!(e.contains("multiple of arch.heads"), "{e}");
+    std::fs::write(&file, &text).unwrap();
+    std::fs::write(dir.join("weights.safetensors"), b"\x10\0\0\0\0\0\0\0{}").unwrap();
+    let e = FlowModel::load(&file).err().unwrap().to_string();
+    assert!(e.contains("not a valid safetensors file"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
