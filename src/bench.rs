@@ -71,6 +71,14 @@ pub enum BenchCmd {
         #[arg(long, default_value_t = 500)]
         reference_ticks: usize,
     },
+    /// DAJI-Flow chunk latency (small and paper presets), text encoding and instruction-switch
+    /// latency.
+    Flow {
+        #[arg(long, default_value_t = 50)]
+        chunks: usize,
+        #[arg(long, default_value_t = 5)]
+        paper_chunks: usize,
+    },
     /// (internal) subscriber side of the transport benchmark.
     #[command(hide = true)]
     TransportSub {
@@ -110,6 +118,15 @@ pub fn run(cmd: BenchCmd) -> ExitCode {
             // native path and the reference.
             std::env::set_var("RAYON_NUM_THREADS", "1");
             crate::bench_act::run(model, &graph, ticks, reference_ticks)
+        }
+        BenchCmd::Flow {
+            chunks,
+            paper_chunks,
+        } => {
+            if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+                std::env::set_var("RAYON_NUM_THREADS", "1");
+            }
+            crate::bench_flow::run(chunks, paper_chunks)
         }
         BenchCmd::TransportSub {
             mode,

@@ -12,9 +12,11 @@ use daji_runtime::supervisor::{exit, LaunchOptions, Supervisor};
 mod act_cmd;
 mod bench;
 mod bench_act;
+mod bench_flow;
 mod bench_policy;
 mod bench_sim;
 mod echo;
+mod flow_cmd;
 mod eval_cmd;
 mod render_cmd;
 mod status;
@@ -131,6 +133,18 @@ enum Cmd {
     /// DAJI-Act model files (seeded initialisation, inspection).
     #[command(subcommand)]
     Act(act_cmd::ActCmd),
+    /// DAJI-Flow model files (seeded initialisation, inspection).
+    #[command(subcommand)]
+    Flow(flow_cmd::FlowCmd),
+    /// Publish an instruction for DAJI-Flow (iceoryx2 `instruction` topic).
+    Say {
+        text: String,
+        #[arg(long)]
+        graph: String,
+        /// Keep re-sending for this long, s (a Flow node that starts later still gets it).
+        #[arg(long, default_value_t = 0.3)]
+        repeat_for: f64,
+    },
 }
 
 #[derive(Subcommand)]
@@ -397,5 +411,20 @@ fn main() -> ExitCode {
         }
         Cmd::Bench(b) => bench::run(b),
         Cmd::Act(a) => exit_on(act_cmd::run(a)),
+        Cmd::Flow(f) => exit_on(flow_cmd::run(f)),
+        Cmd::Say {
+            text,
+            graph,
+            repeat_for,
+        } => match flow_cmd::say(&text, &graph, repeat_for) {
+            Ok(id) => {
+                println!("instruction {id} sent to graph {graph}");
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("daji say: error: {e}");
+                ExitCode::from(2)
+            }
+        },
     }
 }

@@ -27,11 +27,9 @@ from daji_act_ref import read_safetensors, write_safetensors  # noqa: E402  (fil
 import numpy as np  # noqa: E402
 import tomllib  # noqa: E402
 
-_erf = np.frompyfunc(math.erf, 1, 1)
-
-
 def gelu(x):
-    return (0.5 * x * (1.0 + _erf(x / math.sqrt(2.0)).astype(np.float64))).astype(np.float32)
+    # tanh approximation, as DiT's MLP
+    return 0.5 * x * (1.0 + np.tanh(math.sqrt(2.0 / math.pi) * (x + 0.044715 * x**3)))
 
 
 def silu(x):

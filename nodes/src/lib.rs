@@ -12,6 +12,7 @@
 //! | `posture` | `RobotState` | `JointCommand` | per state |
 //! | `onnx-policy` | `RobotState`, `VelocityCommand` | `JointCommand` | per state |
 //! | `act` | `RobotState`, `IntentChunk`, `EStop` | `JointCommand`, `ExecutedIntent` | 50 Hz (periodic) or per state |
+//! | `flow` | `Instruction`, `ExecutedIntent` | `IntentChunk` | one chunk ahead of the robot clock |
 //! | `intent-script` | `ExecutedIntent` | `IntentChunk` (scripted latents) | one chunk ahead of the robot clock |
 //! | `renderer` | `RobotState` | PNG frames, GIF | `params.fps` of robot time |
 
@@ -56,6 +57,7 @@ pub const KINDS: &[NodeKind] = &[
     policy::POLICY,
     act::ACT,
     intent_script::INTENT_SCRIPT,
+    flow::FLOW,
 ];
 
 pub fn find(kind: &str) -> Option<&'static NodeKind> {

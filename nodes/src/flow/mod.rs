@@ -3,3 +3,332 @@
 
 pub mod model;
 pub mod net;
+pub mod text;
+
+use std::collections::BTreeMap;
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use candle_core::Tensor;
+use daji_msgs::{
+    ExecutedIntent, Instruction, IntentChunk, Message, NodeHealth, CHUNK_LEN, LATENT_DIM,
+};
+use daji_runtime::config::{parse_params, ConfigError};
+use daji_runtime::executor::monotonic_ns;
+use daji_runtime::node::NodeContext;
+use daji_runtime::transport::{event_loop, topics};
+use serde::Deserialize;
+
+use crate::intent::{ChunkDue, ChunkSchedule, IntentSource};
+use crate::NodeKind;
+use model::FlowModel;
+use text::TextEncoder;
+
+pub const FLOW: NodeKind = NodeKind {
+    name: "flow",
+    about: "DAJI-Flow: Instruction + ExecutedIntent → IntentChunk, one chunk ahead of the robot",
+    check,
+    run,
+};
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FlowParams {
+    /// The model's manifest (or its folder), relative to the graph file.
+    pub model: PathBuf,
+    /// Generated for until the first instruction arrives.
+    #[serde(default = "stand_still")]
+    pub default_instruction: String,
+    /// Seed of the flow's start noise (drawn per chunk from the seed and the chunk's robot
+    /// time, so a lockstep run is reproducible).
+    #[serde(default)]
+    pub seed: u64,
+    #[serde(default = "one")]
+    pub lead_chunks: u64,
+    #[serde(default = "fifty")]
+    pub control_hz: f64,
+}
+
+fn stand_still() -> String {
+    "stand still".into()
+}
+fn one() -> u64 {
+    1
+}
+fn fifty() -> f64 {
+    50.0
+}
+
+/// Instruction text as DAJI-Flow accepts it: valid UTF-8, trimmed, non-empty, at most
+/// [`daji_msgs::MAX_INSTRUCTION_BYTES`], no control characters except newline and tab.
+/// Anything else is refused whole (never cut or repaired) and the current instruction stays.
+pub fn accept_instruction(i: &Instruction) -> Result<String, daji_msgs::InstructionError> {
+    let t = i.text()?;
+    Instruction::new(i.id, t, 0, 0).map(|v| v.text().unwrap_or_default().to_string())
+}
+
+/// The generator with its text cache and latent timeline; one per node, also driven in
+/// process by benchmarks and tests.
+pub struct FlowGenerator {
+    pub model: FlowModel,
+    pub text: Box<dyn TextEncoder>,
+    seed: u64,
+    dt_ns: u64,
+    instruction: (u64, String, Tensor),
+    /// Frame index (robot time / dt) → latent; executed latents overwrite planned ones.
+    frames: BTreeMap<u64, [f32; LATENT_DIM]>,
+}
+
+impl FlowGenerator {
+    pub fn new(
+        model: FlowModel,
+        mut text: Box<dyn TextEncoder>,
+        default_instruction: &str,
+        seed: u64,
+        control_hz: f64,
+    ) -> anyhow::Result<Self> {
+        anyhow::ensure!(
+            text.d_text() == model.manifest.arch.d_text,
+            "text encoder {} gives {}-d tokens; the model needs {}",
+            text.name(),
+            text.d_text(),
+            model.manifest.arch.d_text
+        );
+        let h = text.encode(default_instruction)?;
+        Ok(Self {
+            model,
+            text,
+            seed,
+            dt_ns: (1e9 / control_hz).round() as u64,
+            instruction: (0, default_instruction.to_string(), h),
+            frames: BTreeMap::new(),
+        })
+    }
+
+    pub fn load(p: &FlowParams, base: &Path) -> anyhow::Result<Self> {
+        let model = FlowModel::load(&base.join(&p.model))?;
+        let dir = model.file.parent().unwrap_or(Path::new(".")).to_path_buf();
+        let text = text::load(&model.manifest.text, &dir)?;
+        Self::new(model, text, &p.default_instruction, p.seed, p.control_hz)
+    }
+
+    pub fn dt_ns(&self) -> u64 {
+        self.dt_ns
+    }
+
+    pub fn instruction(&self) -> (u64, &str) {
+        (self.instruction.0, &self.instruction.1)
+    }
+
+    /// Encodes and caches a new instruction.
+    pub fn set_instruction(&mut self, id: u64, text: &str) -> anyhow::Result<()> {
+        let h = self.text.encode(text)?;
+        self.instruction = (id, text.to_string(), h);
+        Ok(())
+    }
+
+    /// Records what Act executed (chunk or held latents; nothing for the other sources).
+    pub fn observe(&mut self, e: &ExecutedIntent) {
+        if matches!(
+            IntentSource::from_u32(e.source),
+            Some(IntentSource::Chunk | IntentSource::Held)
+        ) {
+            self.frames.insert(e.robot_time_ns / self.dt_ns, e.latent);
+        }
+    }
+
+    /// Forgets the timeline (the robot was reset).
+    pub fn clear_history(&mut self) {
+        self.frames.clear();
+    }
+
+    /// Generates the chunk `due` with the current instruction and the history before it.
+    pub fn generate(&mut self, due: ChunkDue) -> anyhow::Result<IntentChunk> {
+        let a = &self.model.manifest.arch;
+        let first = due.first_frame_ns / self.dt_ns;
+        let lo = first.saturating_sub(a.max_obs as u64);
+        let hist: Vec<f32> = self
+            .frames
+            .range(lo..first)
+            .flat_map(|(_, z)| z.iter().copied())
+            .collect();
+        let dev = self.model.net.device().clone();
+        let hist_t = (!hist.is_empty())
+            .then(|| Tensor::from_vec(hist.clone(), (hist.len() / a.d_z, a.d_z), &dev))
+            .transpose()?;
+        let prep = self.model.net.prepare(&self.instruction.2, hist_t.as_ref())?;
+        let mut rng = daji_sim::Rng::new(self.seed ^ first.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        let noise: Vec<f32> = (0..a.chunk_len * a.d_z).map(|_| rng.gaussian() as f32).collect();
+        let noise = Tensor::from_vec(noise, (a.chunk_len, a.d_z), &dev)?;
+        let x0 = self.model.net.sample(&noise, &prep)?.to_vec2::<f32>()?;
+        let mut c = IntentChunk::zeroed();
+        c.chunk_index = due.chunk_index;
+        c.first_frame_ns = due.first_frame_ns;
+        c.instruction_id = self.instruction.0;
+        for (k, row) in x0.iter().enumerate().take(CHUNK_LEN) {
+            c.latents[k].copy_from_slice(&row[..LATENT_DIM]);
+            // Planned until Act reports them executed.
+            self.frames.entry(first + k as u64).or_insert(c.latents[k]);
+        }
+        anyhow::ensure!(c.is_finite(), "generated a non-finite chunk");
+        // Keep what a future history can use.
+        let keep_from = first.saturating_sub(2 * a.max_obs as u64);
+        self.frames = self.frames.split_off(&keep_from);
+        Ok(c)
+    }
+
+    /// Drops planned frames from `first` on (a chunk about to be regenerated).
+    pub fn forget_planned_from(&mut self, first_frame_ns: u64) {
+        let _ = self.frames.split_off(&(first_frame_ns / self.dt_ns));
+    }
+}
+
+fn base_dir(graph_file: &Path) -> &Path {
+    graph_file.parent().unwrap_or(Path::new("."))
+}
+
+fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigError> {
+    let p: FlowParams = parse_params(file, index, params)?;
+    let err = |key: &str, message: String| ConfigError {
+        file: file.to_path_buf(),
+        key: format!("node[{index}].params.{key}"),
+        position: None,
+        message,
+    };
+    if let Err(e) = Instruction::new(0, &p.default_instruction, 0, 0) {
+        return Err(err("default_instruction", e.to_string()));
+    }
+    if !(p.control_hz.is_finite() && p.control_hz > 0.0) {
+        return Err(err("control_hz", format!("expected > 0, found {}", p.control_hz)));
+    }
+    FlowModel::load(&base_dir(file).join(&p.model)).map_err(|e| err("model", e.to_string()))?;
+    Ok(())
+}
+
+fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
+    let p: FlowParams = ctx.params()?;
+    let mut gen = FlowGenerator::load(&p, base_dir(&ctx.graph.file))?;
+    if gen.model.manifest.trained {
+        log::info!("model {}", gen.model.describe());
+    } else {
+        log::warn!("model {} — it has not been trained", gen.model.describe());
+    }
+    log::info!(
+        "text encoder {}; default instruction {:?}",
+        gen.text.name(),
+        p.default_instruction
+    );
+    let instructions = ctx
+        .transport
+        .subscriber::<Instruction>(topics::INSTRUCTION)?;
+    let executed = ctx
+        .transport
+        .subscriber::<ExecutedIntent>(topics::EXECUTED_INTENT)?;
+    let out = ctx
+        .transport
+        .publisher::<IntentChunk>(topics::INTENT_CHUNK)?;
+    ctx.ready();
+    let mut schedule = ChunkSchedule::new(gen.dt_ns(), p.lead_chunks);
+    let mut last_t: Option<u64> = None;
+    // Published chunks that have not started yet (regenerated on an instruction switch).
+    let mut unstarted: Vec<ChunkDue> = Vec::new();
+    let mut switch_at: Option<u64> = None;
+    let mut failure = None;
+    let publish = |gen: &mut FlowGenerator,
+                       due: ChunkDue,
+                       tel: &mut daji_runtime::telemetry::Telemetry|
+     -> anyhow::Result<()> {
+        let t0 = monotonic_ns();
+        let c = gen.generate(due)?;
+        out.publish(&c)?;
+        tel.record_compute(monotonic_ns() - t0);
+        Ok(())
+    };
+    event_loop(
+        &[instructions.listener(), executed.listener()],
+        Duration::from_millis(50),
+        |_| {
+            while let Ok(Some(i)) = instructions.receive() {
+                match accept_instruction(&i) {
+                    Ok(text) if i.id != gen.instruction().0 || text != gen.instruction().1 => {
+                        let t0 = monotonic_ns();
+                        match gen.set_instruction(i.id, &text) {
+                            Ok(()) => {
+                                log::info!(
+                                    "instruction {} {:?} (encoded in {:.1} ms)",
+                                    i.id,
+                                    text,
+                                    (monotonic_ns() - t0) as f64 / 1e6
+                                );
+                                switch_at = Some(t0);
+                            }
+                            Err(e) => log::error!("instruction {}: cannot encode: {e}", i.id),
+                        }
+                    }
+                    Ok(_) => {}
+                    Err(e) => log::error!(
+                        "instruction {} rejected: {e}; still generating for {:?}",
+                        i.id,
+                        gen.instruction().1
+                    ),
+                }
+            }
+            while let Ok(Some(e)) = executed.receive() {
+                if last_t.is_some_and(|l| e.robot_time_ns < l) {
+                    log::info!("robot clock went back: new timeline");
+                    schedule.reset();
+                    gen.clear_history();
+                    unstarted.clear();
+                }
+                last_t = Some(e.robot_time_ns);
+                gen.observe(&e);
+            }
+            let Some(t) = last_t else {
+                return ctx.keep_running();
+            };
+            unstarted.retain(|d| d.first_frame_ns > t);
+            if let Some(at) = switch_at.take() {
+                // The new text goes into every chunk that has not started, at once.
+                if let Some(first) = unstarted.first().map(|d| d.first_frame_ns) {
+                    gen.forget_planned_from(first);
+                }
+                for d in unstarted.clone() {
+                    if let Err(e) = publish(&mut gen, d, &mut ctx.telemetry) {
+                        failure = Some(e);
+                        return ControlFlow::Break(());
+                    }
+                }
+                if !unstarted.is_empty() {
+                    log::info!(
+                        "switched: first chunk with the new instruction {:.1} ms after it arrived",
+                        (monotonic_ns() - at) as f64 / 1e6
+                    );
+                } else {
+                    switch_at = Some(at);
+                }
+            }
+            while let Some(due) = schedule.due(t) {
+                if let Err(e) = publish(&mut gen, due, &mut ctx.telemetry) {
+                    failure = Some(e);
+                    return ControlFlow::Break(());
+                }
+                if due.first_frame_ns > t {
+                    unstarted.push(due);
+                }
+                if let Some(at) = switch_at.take() {
+                    log::info!(
+                        "switched: first chunk with the new instruction {:.1} ms after it arrived",
+                        (monotonic_ns() - at) as f64 / 1e6
+                    );
+                }
+            }
+            ctx.telemetry.set_health(NodeHealth::Ok, "generating");
+            ctx.keep_running()
+        },
+    )?;
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
+}

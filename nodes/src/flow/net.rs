@@ -14,7 +14,7 @@
 //!   The path is X_s = (1 − s)ε + sX₀, so v = X₀ − ε.
 //!
 //! Cross-attention keys and values depend only on C: [`FlowNet::prepare`] computes them once
-//! per chunk and the 4 Euler steps reuse them. GELU is the exact (erf) form.
+//! per chunk and the 4 Euler steps reuse them. GELU is the tanh form (as DiT's MLP).
 
 use candle_core::{DType, Device, Module, Result, Tensor, D};
 use candle_nn::{layer_norm, linear, LayerNorm, LayerNormConfig, Linear, VarBuilder};
@@ -71,7 +71,7 @@ impl FlowArch {
             obs_hidden: 384,
             width: 256,
             heads: 4,
-            blocks: 4,
+            blocks: 3,
             out_hidden: vec![256],
             ..Self::paper()
         }
@@ -119,8 +119,29 @@ impl FlowArch {
     }
 }
 
+/// GELU, tanh approximation (as DiT's MLP).
 fn gelu(x: &Tensor) -> Result<Tensor> {
-    x.gelu_erf()
+    if fast_path(x) {
+        x.contiguous()?.apply_op1_no_bwd(&fast::Op::Gelu)
+    } else {
+        x.gelu()
+    }
+}
+
+fn silu(x: &Tensor) -> Result<Tensor> {
+    if fast_path(x) {
+        x.contiguous()?.apply_op1_no_bwd(&fast::Op::Silu)
+    } else {
+        x.silu()
+    }
+}
+
+fn softmax(x: &Tensor) -> Result<Tensor> {
+    if fast_path(x) {
+        x.contiguous()?.apply_op1_no_bwd(&fast::Op::Softmax)
+    } else {
+        candle_nn::ops::softmax_last_dim(x)
+    }
 }
 
 /// LayerNorm over the last dimension without affine parameters.
@@ -131,11 +152,32 @@ fn plain_ln(x: &Tensor, eps: f64) -> Result<Tensor> {
     xc.broadcast_div(&(var + eps)?.sqrt()?)
 }
 
+fn fast_path(x: &Tensor) -> bool {
+    x.device().is_cpu() && !x.track_op()
+}
+
 /// x [N, w] modulated by shift, scale [1, w].
 fn adaln(x: &Tensor, shift: &Tensor, scale: &Tensor, eps: f64) -> Result<Tensor> {
+    if fast_path(x) && !shift.track_op() {
+        return x.contiguous()?.apply_op3_no_bwd(
+            &shift.contiguous()?,
+            &scale.contiguous()?,
+            &fast::RowOp::AdaLn(eps as f32),
+        );
+    }
     plain_ln(x, eps)?
         .broadcast_mul(&(scale + 1.0)?)?
         .broadcast_add(shift)
+}
+
+/// x + gate ⊙ y, gate [1, w].
+fn gated_add(x: &Tensor, gate: &Tensor, y: &Tensor) -> Result<Tensor> {
+    if fast_path(x) && !y.track_op() && !gate.track_op() {
+        return x
+            .contiguous()?
+            .apply_op3_no_bwd(&gate.contiguous()?, &y.contiguous()?, &fast::RowOp::GatedAdd);
+    }
+    x + gate.broadcast_mul(y)?
 }
 
 struct Attention {
@@ -174,10 +216,15 @@ impl Attention {
 
     /// Multi-head attention of x [N, w] over prepared (K, V) [heads, M, dh].
     fn attend(&self, x: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor> {
-        let (n, w) = x.dims2()?;
+        self.attend_qkv(&self.q.forward(x)?, k, v)
+    }
+
+    /// As [`Self::attend`] with the projected queries q [N, w].
+    fn attend_qkv(&self, q: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor> {
+        let (n, w) = q.dims2()?;
         let dh = w / self.heads;
-        let q = (self.split(&self.q.forward(x)?)? * (1.0 / (dh as f64).sqrt()))?;
-        let att = candle_nn::ops::softmax_last_dim(&q.matmul(&k.t()?)?)?;
+        let q = (self.split(q)? * (1.0 / (dh as f64).sqrt()))?;
+        let att = softmax(&q.matmul(&k.t()?)?)?;
         let y = att.matmul(v)?.transpose(0, 1)?.reshape((n, w))?;
         self.o.forward(&y)
     }
@@ -186,6 +233,8 @@ impl Attention {
 struct Block {
     modulation: Linear,
     self_attn: Attention,
+    /// q, k, v of the self-attention as one layer (w → 3w): one matmul instead of three.
+    self_qkv: Linear,
     cross_attn: Attention,
     fc1: Linear,
     fc2: Linear,
@@ -205,6 +254,9 @@ pub struct FlowNet {
     final_mod: Linear,
     out: Vec<Linear>,
     device: Device,
+    /// Per Euler step k (s = k/M): every block's modulation and the final one. They depend
+    /// on s only, so they are computed once at load.
+    step_mods: Vec<(Vec<Tensor>, Tensor)>,
 }
 
 /// Cross-attention keys/values of one conditioning sequence, per block.
@@ -259,9 +311,16 @@ impl FlowNet {
         let mut blocks = Vec::new();
         for b in 0..a.blocks {
             let p = vb.pp(format!("dit.blocks.{b}"));
+            let self_attn = Attention::new(w, w, a.heads, p.pp("self_attn"))?;
+            let (ws, bs): (Vec<Tensor>, Vec<Tensor>) = [&self_attn.q, &self_attn.k, &self_attn.v]
+                .iter()
+                .map(|l| (l.weight().clone(), l.bias().unwrap().clone()))
+                .unzip();
+            let self_qkv = Linear::new(Tensor::cat(&ws, 0)?, Some(Tensor::cat(&bs, 0)?));
             blocks.push(Block {
                 modulation: linear(w, 9 * w, p.pp("mod"))?,
-                self_attn: Attention::new(w, w, a.heads, p.pp("self_attn"))?,
+                self_attn,
+                self_qkv,
                 cross_attn: Attention::new(w, a.d_text, a.heads, p.pp("cross_attn"))?,
                 fc1: linear(w, a.mlp_ratio * w, p.pp("fc1"))?,
                 fc2: linear(a.mlp_ratio * w, w, p.pp("fc2"))?,
@@ -298,8 +357,33 @@ impl FlowNet {
             final_mod: linear(w, 2 * w, vb.pp("dit.final_mod"))?,
             out,
             device: vb.device().clone(),
+            step_mods: Vec::new(),
             arch,
         })
+        .and_then(|mut net: Self| {
+            let m = net.arch.euler_steps;
+            net.step_mods = (0..m)
+                .map(|k| net.modulations(k as f64 / m as f64))
+                .collect::<Result<_>>()?;
+            Ok(net)
+        })
+    }
+
+    /// The modulation vectors of every block and of the final AdaLN at flow time s.
+    fn modulations(&self, s: f64) -> Result<(Vec<Tensor>, Tensor)> {
+        let a = &self.arch;
+        // Time features in f64 on the host (angles reach 1000 rad: f32 would lose 1e-4).
+        let mut f = vec![0.0f32; a.time_dim];
+        crate::act::net::timestep_features(a.time_scale * s, a.time_dim, &mut f);
+        let feats = Tensor::from_vec(f, (1, a.time_dim), &self.device)?;
+        let t = self.t_mlp[1].forward(&silu(&self.t_mlp[0].forward(&feats)?)?)?;
+        let st = silu(&t)?;
+        let blocks = self
+            .blocks
+            .iter()
+            .map(|b| b.modulation.forward(&st))
+            .collect::<Result<_>>()?;
+        Ok((blocks, self.final_mod.forward(&st)?))
     }
 
     /// Loads weights (safetensors) onto `device`.
@@ -343,27 +427,34 @@ impl FlowNet {
         let a = &self.arch;
         let w = a.width;
         let eps = a.ln_eps;
-        // Time features in f64 on the host (angles reach 1000 rad: f32 would lose 1e-4).
-        let mut f = vec![0.0f32; a.time_dim];
-        crate::act::net::timestep_features(a.time_scale * s, a.time_dim, &mut f);
-        let feats = Tensor::from_vec(f, (1, a.time_dim), &self.device)?;
-        let t = self.t_mlp[1].forward(&self.t_mlp[0].forward(&feats)?.silu()?)?;
-        let st = t.silu()?;
+        let m_steps = a.euler_steps as f64;
+        let computed;
+        let (mods, fmod) = match self.step_mods.iter().enumerate().find(|(k, _)| *k as f64 / m_steps == s) {
+            Some((_, m)) => (&m.0, &m.1),
+            None => {
+                computed = self.modulations(s)?;
+                (&computed.0, &computed.1)
+            }
+        };
         let lat = (self.x_in.forward(x)? + &self.lat_pos)?;
         let mut h = Tensor::cat(&[&self.queries, &lat], 0)?;
-        for (b, (k, v)) in self.blocks.iter().zip(&c.kv) {
-            let m = b.modulation.forward(&st)?;
+        for ((b, (k, v)), m) in self.blocks.iter().zip(&c.kv).zip(mods) {
             let part = |i: usize| m.narrow(1, i * w, w);
             let n = adaln(&h, &part(0)?, &part(1)?, eps)?;
-            let (sk, sv) = b.self_attn.kv(&n)?;
-            h = (&h + part(2)?.broadcast_mul(&b.self_attn.attend(&n, &sk, &sv)?)?)?;
+            let qkv = b.self_qkv.forward(&n)?;
+            let sa = b.self_attn.attend_qkv(
+                &qkv.narrow(1, 0, w)?,
+                &b.self_attn.split(&qkv.narrow(1, w, w)?)?,
+                &b.self_attn.split(&qkv.narrow(1, 2 * w, w)?)?,
+            )?;
+            h = gated_add(&h, &part(2)?, &sa)?;
             let n = adaln(&h, &part(3)?, &part(4)?, eps)?;
-            h = (&h + part(5)?.broadcast_mul(&b.cross_attn.attend(&n, k, v)?)?)?;
+            h = gated_add(&h, &part(5)?, &b.cross_attn.attend(&n, k, v)?)?;
             let n = adaln(&h, &part(6)?, &part(7)?, eps)?;
             let y = b.fc2.forward(&gelu(&b.fc1.forward(&n)?)?)?;
-            h = (&h + part(8)?.broadcast_mul(&y)?)?;
+            h = gated_add(&h, &part(8)?, &y)?;
         }
-        let m = self.final_mod.forward(&st)?;
+        let m = fmod;
         let lat = h.narrow(0, a.n_query, a.chunk_len)?;
         let mut y = adaln(&lat, &m.narrow(1, 0, w)?, &m.narrow(1, w, w)?, eps)?;
         let last = self.out.len() - 1;
@@ -385,5 +476,113 @@ impl FlowNet {
             x = (x + (v * (1.0 / m as f64))?)?;
         }
         Ok(x)
+    }
+}
+
+/// Elementwise kernels as candle ops for inference (candle's CPU GELU, SiLU and softmax call
+/// libm per element and cost more than the matmuls here). Training uses candle's own ops
+/// (same formulas, differentiable).
+mod fast {
+    use candle_core::{CpuStorage, CustomOp1, CustomOp3, Layout, Result, Shape};
+
+    fn f32s<'a>(name: &str, s: &'a CpuStorage, l: &Layout) -> Result<&'a [f32]> {
+        let CpuStorage::F32(v) = s else {
+            candle_core::bail!("{name}: f32 only");
+        };
+        let Some((a, b)) = l.contiguous_offsets() else {
+            candle_core::bail!("{name}: contiguous input only");
+        };
+        Ok(&v[a..b])
+    }
+
+    /// Fused row ops on x [N, w] with two [1, w] vectors.
+    pub enum RowOp {
+        /// LN(x)·(1 + scale) + shift; args (x, shift, scale); LN without affine.
+        AdaLn(f32),
+        /// x + gate ⊙ y; args (x, gate, y), y [N, w].
+        GatedAdd,
+    }
+
+    impl CustomOp3 for RowOp {
+        fn name(&self) -> &'static str {
+            match self {
+                RowOp::AdaLn(_) => "fast-adaln",
+                RowOp::GatedAdd => "fast-gated-add",
+            }
+        }
+        fn cpu_fwd(
+            &self,
+            s1: &CpuStorage,
+            l1: &Layout,
+            s2: &CpuStorage,
+            l2: &Layout,
+            s3: &CpuStorage,
+            l3: &Layout,
+        ) -> Result<(CpuStorage, Shape)> {
+            let x = f32s(self.name(), s1, l1)?;
+            let a = f32s(self.name(), s2, l2)?;
+            let b = f32s(self.name(), s3, l3)?;
+            let w = *l1.shape().dims().last().unwrap_or(&1);
+            let mut out = vec![0.0f32; x.len()];
+            match self {
+                RowOp::AdaLn(eps) => {
+                    let (shift, scale) = (a, b);
+                    for (row, o) in x.chunks_exact(w).zip(out.chunks_exact_mut(w)) {
+                        let mean = row.iter().sum::<f32>() / w as f32;
+                        let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / w as f32;
+                        let inv = 1.0 / (var + eps).sqrt();
+                        for j in 0..w {
+                            o[j] = (row[j] - mean) * inv * (1.0 + scale[j]) + shift[j];
+                        }
+                    }
+                }
+                RowOp::GatedAdd => {
+                    let (gate, y) = (a, b);
+                    for ((row, yr), o) in x.chunks_exact(w).zip(y.chunks_exact(w)).zip(out.chunks_exact_mut(w)) {
+                        for j in 0..w {
+                            o[j] = row[j] + gate[j] * yr[j];
+                        }
+                    }
+                }
+            }
+            Ok((CpuStorage::F32(out), l1.shape().clone()))
+        }
+    }
+
+    pub enum Op {
+        Gelu,
+        Silu,
+        /// Softmax over the last dimension.
+        Softmax,
+    }
+
+    impl CustomOp1 for Op {
+        fn name(&self) -> &'static str {
+            match self {
+                Op::Gelu => "fast-gelu",
+                Op::Silu => "fast-silu",
+                Op::Softmax => "fast-softmax",
+            }
+        }
+        fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+            let CpuStorage::F32(v) = s else {
+                candle_core::bail!("{}: f32 only", self.name());
+            };
+            let Some((a, b)) = l.contiguous_offsets() else {
+                candle_core::bail!("{}: contiguous input only", self.name());
+            };
+            let mut out = v[a..b].to_vec();
+            match self {
+                Op::Gelu => out
+                    .iter_mut()
+                    .for_each(|x| *x = crate::nn::gelu_tanh_fast(*x)),
+                Op::Silu => out.iter_mut().for_each(|x| *x = crate::nn::silu_fast(*x)),
+                Op::Softmax => {
+                    let n = *l.shape().dims().last().unwrap_or(&1);
+                    crate::nn::softmax_rows(&mut out, n);
+                }
+            }
+            Ok((CpuStorage::F32(out), l.shape().clone()))
+        }
     }
 }

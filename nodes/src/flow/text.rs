@@ -1,0 +1,141 @@
+//! Text encoders: instruction → token features H_text [L, d_text]. Chosen by the Flow model's
+//! manifest (`[text]`); adding one (the paper's Qwen3-VL-4B text tower, 2560-d) is a new
+//! [`TextEncoder`] impl and a [`TextSpec`] variant, nothing else changes. DAJI-Flow encodes
+//! each instruction once and caches the result until the next one.
+
+use std::path::Path;
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::VarBuilder;
+use candle_transformers::models::bert::{BertModel, Config};
+use tokenizers::Tokenizer;
+
+use super::model::TextSpec;
+
+pub trait TextEncoder {
+    fn name(&self) -> String;
+    fn d_text(&self) -> usize;
+    /// Token-level features [L, d_text] of `text` (L ≥ 1).
+    fn encode(&mut self, text: &str) -> anyhow::Result<Tensor>;
+}
+
+/// all-MiniLM-L6-v2 (6-layer BERT, 384-d): the last hidden states of every token, [CLS] and
+/// [SEP] included, of the first `max_tokens` tokens.
+pub struct MiniLm {
+    model: BertModel,
+    tokenizer: Tokenizer,
+    max_tokens: usize,
+    d: usize,
+    device: Device,
+}
+
+impl MiniLm {
+    pub fn load(dir: &Path, max_tokens: usize) -> anyhow::Result<Self> {
+        let ctx = |what: &str| format!("{}: {what}", dir.display());
+        let cfg_text = std::fs::read_to_string(dir.join("config.json"))
+            .map_err(|e| anyhow::anyhow!("{}: {e}", ctx("config.json")))?;
+        let cfg: Config = serde_json::from_str(&cfg_text)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", ctx("config.json")))?;
+        let d = serde_json::from_str::<serde_json::Value>(&cfg_text)?["hidden_size"]
+            .as_u64()
+            .unwrap_or(0) as usize;
+        let tokenizer = Tokenizer::from_file(dir.join("tokenizer.json"))
+            .map_err(|e| anyhow::anyhow!("{}: {e}", ctx("tokenizer.json")))?;
+        let device = Device::Cpu;
+        let vb = unsafe {
+            VarBuilder::from_mmaped_safetensors(&[dir.join("model.safetensors")], DType::F32, &device)
+        }
+        .map_err(|e| anyhow::anyhow!("{}: {e}", ctx("model.safetensors")))?;
+        let model = BertModel::load(vb, &cfg)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", ctx("model.safetensors")))?;
+        Ok(Self {
+            model,
+            tokenizer,
+            max_tokens: max_tokens.max(2),
+            d,
+            device,
+        })
+    }
+}
+
+impl TextEncoder for MiniLm {
+    fn name(&self) -> String {
+        "all-MiniLM-L6-v2".into()
+    }
+    fn d_text(&self) -> usize {
+        self.d
+    }
+    fn encode(&mut self, text: &str) -> anyhow::Result<Tensor> {
+        let enc = self
+            .tokenizer
+            .encode(text, true)
+            .map_err(|e| anyhow::anyhow!("tokenizer: {e}"))?;
+        let mut ids: Vec<u32> = enc.get_ids().to_vec();
+        if ids.len() > self.max_tokens {
+            // Keep [CLS] … and the final [SEP].
+            let sep = *ids.last().unwrap();
+            ids.truncate(self.max_tokens - 1);
+            ids.push(sep);
+        }
+        let n = ids.len();
+        let input = Tensor::from_vec(ids, (1, n), &self.device)?;
+        let types = input.zeros_like()?;
+        let h = self.model.forward(&input, &types, None)?;
+        Ok(h.squeeze(0)?)
+    }
+}
+
+/// Deterministic features of hashed, lower-cased words (one token per word plus a start
+/// token): for timing presets whose real encoder is not installed. Not a language model.
+pub struct HashedWords {
+    d: usize,
+}
+
+impl TextEncoder for HashedWords {
+    fn name(&self) -> String {
+        format!("hashed words ({}-d, no semantics)", self.d)
+    }
+    fn d_text(&self) -> usize {
+        self.d
+    }
+    fn encode(&mut self, text: &str) -> anyhow::Result<Tensor> {
+        let words: Vec<String> = std::iter::once("<s>".to_string())
+            .chain(text.split_whitespace().map(|w| w.to_lowercase()))
+            .collect();
+        let mut v = Vec::with_capacity(words.len() * self.d);
+        for w in &words {
+            let mut h = 0xcbf2_9ce4_8422_2325u64;
+            for b in w.bytes() {
+                h = (h ^ b as u64).wrapping_mul(0x1000_0000_01b3);
+            }
+            let mut rng = daji_sim::Rng::new(h);
+            v.extend((0..self.d).map(|_| rng.gaussian() as f32));
+        }
+        Ok(Tensor::from_vec(v, (words.len(), self.d), &Device::Cpu)?)
+    }
+}
+
+/// The encoder a manifest names; paths relative to `base` (the manifest's folder).
+pub fn load(spec: &TextSpec, base: &Path) -> anyhow::Result<Box<dyn TextEncoder>> {
+    Ok(match spec {
+        TextSpec::Minilm { dir, max_tokens } => Box::new(MiniLm::load(&base.join(dir), *max_tokens)?),
+        TextSpec::HashedWords { d_text } => Box::new(HashedWords { d: *d_text }),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hashed_words_are_deterministic_per_word() {
+        let mut e = HashedWords { d: 8 };
+        let a = e.encode("Walk forward").unwrap().to_vec2::<f32>().unwrap();
+        let b = e.encode("walk  FORWARD").unwrap().to_vec2::<f32>().unwrap();
+        assert_eq!(a, b);
+        assert_eq!(a.len(), 3);
+        let c = e.encode("walk back").unwrap().to_vec2::<f32>().unwrap();
+        assert_eq!(a[1], c[1]);
+        assert_ne!(a[2], c[2]);
+    }
+}

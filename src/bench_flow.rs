@@ -1,0 +1,141 @@
+//! `daji bench flow`: DAJI-Flow chunk latency for the `small` and `paper` presets, text
+//! encoding per instruction, and instruction-switch latency (new text → first chunk using it).
+
+use std::path::Path;
+use std::time::Instant;
+
+use candle_core::{DType, Device};
+use daji_msgs::{ExecutedIntent, Message, CHUNK_LEN};
+use daji_nodes::flow::model::{FlowManifest, FlowModel, TextSpec, MANIFEST_FORMAT};
+use daji_nodes::flow::net::{FlowArch, FlowNet};
+use daji_nodes::flow::FlowGenerator;
+use daji_nodes::intent::ChunkDue;
+use daji_runtime::telemetry::percentile;
+
+const PHRASES: [&str; 8] = [
+    "walk forward",
+    "turn left slowly",
+    "stand still",
+    "wave your right hand",
+    "walk in a circle",
+    "a person walks backwards carefully",
+    "raise both arms above your head",
+    "go straight ahead and then stop",
+];
+
+fn pct(mut v: Vec<u64>) -> (f64, f64, f64) {
+    v.sort_unstable();
+    (
+        percentile(&v, 0.5) as f64 / 1e6,
+        percentile(&v, 0.99) as f64 / 1e6,
+        *v.last().unwrap_or(&0) as f64 / 1e6,
+    )
+}
+
+/// Feeds a full 120-frame executed history, then times `n` chunks.
+fn chunks(gen: &mut FlowGenerator, n: usize) -> anyhow::Result<Vec<u64>> {
+    let dt = gen.dt_ns();
+    for k in 0..120u64 {
+        let mut e = ExecutedIntent::zeroed();
+        e.robot_time_ns = k * dt;
+        e.latent[0] = (k as f32 * 0.1).sin();
+        gen.observe(&e);
+    }
+    let mut v = Vec::new();
+    for i in 0..n as u64 {
+        let due = ChunkDue {
+            chunk_index: i,
+            first_frame_ns: (120 + i * CHUNK_LEN as u64) * dt,
+        };
+        let t0 = Instant::now();
+        gen.generate(due)?;
+        v.push(t0.elapsed().as_nanos() as u64);
+    }
+    Ok(v)
+}
+
+pub fn run(small_chunks: usize, paper_chunks: usize) -> anyhow::Result<()> {
+    let threads = std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "?".into());
+    let tmp = std::env::temp_dir().join(format!("daji-bench-flow-{}", std::process::id()));
+    let file = crate::flow_cmd::init(&tmp, "small", 1, "minilm", true)?;
+    let mut gen = FlowGenerator::new(
+        FlowModel::load(&file)?,
+        daji_nodes::flow::text::load(
+            &FlowModel::load(&file)?.manifest.text,
+            file.parent().unwrap(),
+        )?,
+        "stand still",
+        0,
+        50.0,
+    )?;
+    // Text encoding, per instruction.
+    let mut enc = Vec::new();
+    for r in 0..5 {
+        for (i, p) in PHRASES.iter().enumerate() {
+            let t0 = Instant::now();
+            gen.set_instruction((r * 10 + i) as u64, p)?;
+            enc.push(t0.elapsed().as_nanos() as u64);
+        }
+    }
+    let small = chunks(&mut gen, small_chunks)?;
+    // Switch: a new instruction arrives → encoded → the next chunk generated with it.
+    let mut switch = Vec::new();
+    for (i, p) in PHRASES.iter().cycle().take(24).enumerate() {
+        let t0 = Instant::now();
+        gen.set_instruction(1000 + i as u64, p)?;
+        gen.generate(ChunkDue {
+            chunk_index: 9999,
+            first_frame_ns: (5000 + i as u64 * 15) * gen.dt_ns(),
+        })?;
+        switch.push(t0.elapsed().as_nanos() as u64);
+    }
+    let _ = std::fs::remove_dir_all(&tmp);
+
+    // The paper preset: DiT-B over 2560-d text tokens. Its encoder (Qwen3-VL-4B) is not
+    // installed: hashed-word features of the same width stand in; zero weights (the time of a
+    // dense forward does not depend on the values).
+    let arch = FlowArch::paper();
+    let net = FlowNet::new(arch.clone(), candle_nn::VarBuilder::zeros(DType::F32, &Device::Cpu))?;
+    let model = FlowModel {
+        file: "(in memory, zero weights)".into(),
+        manifest: FlowManifest {
+            format: MANIFEST_FORMAT.into(),
+            name: "paper preset (zero weights, timing only)".into(),
+            trained: false,
+            weights: String::new(),
+            provenance: String::new(),
+            text: TextSpec::HashedWords { d_text: arch.d_text },
+            arch: arch.clone(),
+        },
+        net,
+    };
+    let text = daji_nodes::flow::text::load(&model.manifest.text, Path::new("."))?;
+    let mut paper_gen = FlowGenerator::new(model, text, "stand still", 0, 50.0)?;
+    paper_gen.set_instruction(1, "walk forward and then turn left")?;
+    let paper = chunks(&mut paper_gen, paper_chunks)?;
+
+    let s = FlowArch::small();
+    println!(
+        "DAJI-Flow on this CPU, candle 0.11, {threads} thread(s); history 120 frames, {} Euler steps",
+        s.euler_steps
+    );
+    println!(
+        "small: DiT {}×{} ({} heads), MiniLM text (384); paper: DiT {}×{} ({} heads), 2560-d text",
+        s.blocks, s.width, s.heads, arch.blocks, arch.width, arch.heads
+    );
+    println!("{:<58} {:>9} {:>9} {:>9}", "", "p50 ms", "p99 ms", "max ms");
+    let row = |label: &str, v: Vec<u64>| {
+        let (a, b, c) = pct(v);
+        println!("{label:<58} {a:>9.1} {b:>9.1} {c:>9.1}");
+        a
+    };
+    let p_small = row(&format!("chunk, small preset ({small_chunks} chunks)"), small);
+    row("text encoding per instruction (all-MiniLM-L6-v2)", enc);
+    row("instruction switch: encode + first chunk with it (small)", switch);
+    row(&format!("chunk, paper preset ({paper_chunks} chunks)"), paper);
+    println!(
+        "budget: a chunk lasts 300 ms; goal small ≤ 60 ms p50: {}",
+        if p_small <= 60.0 { "met" } else { "NOT met" }
+    );
+    Ok(())
+}
