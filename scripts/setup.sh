@@ -98,4 +98,8 @@ if [ -x target/release/daji ] && [ ! -f "$deps/models/daji-act-seeded-untrained/
   say "writing the seeded (untrained) DAJI-Act model"
   target/release/daji act init --out "$deps/models/daji-act-seeded-untrained" --seed 1
 fi
+if [ -x target/release/daji ] && [ ! -f "$deps/models/daji-flow-small-seeded-untrained/manifest.toml" ]; then
+  say "writing the seeded (untrained) DAJI-Flow model (small preset, MiniLM text)"
+  target/release/daji flow init --out "$deps/models/daji-flow-small-seeded-untrained" --preset small --seed 1
+fi
 say "done: target/release/daji"

@@ -95,7 +95,10 @@ pub fn run(small_chunks: usize, paper_chunks: usize) -> anyhow::Result<()> {
     // installed: hashed-word features of the same width stand in; zero weights (the time of a
     // dense forward does not depend on the values).
     let arch = FlowArch::paper();
-    let net = FlowNet::new(arch.clone(), candle_nn::VarBuilder::zeros(DType::F32, &Device::Cpu))?;
+    let net = FlowNet::new(
+        arch.clone(),
+        candle_nn::VarBuilder::zeros(DType::F32, &Device::Cpu),
+    )?;
     let model = FlowModel {
         file: "(in memory, zero weights)".into(),
         manifest: FlowManifest {
@@ -104,7 +107,9 @@ pub fn run(small_chunks: usize, paper_chunks: usize) -> anyhow::Result<()> {
             trained: false,
             weights: String::new(),
             provenance: String::new(),
-            text: TextSpec::HashedWords { d_text: arch.d_text },
+            text: TextSpec::HashedWords {
+                d_text: arch.d_text,
+            },
             arch: arch.clone(),
         },
         net,
@@ -129,10 +134,19 @@ pub fn run(small_chunks: usize, paper_chunks: usize) -> anyhow::Result<()> {
         println!("{label:<58} {a:>9.1} {b:>9.1} {c:>9.1}");
         a
     };
-    let p_small = row(&format!("chunk, small preset ({small_chunks} chunks)"), small);
+    let p_small = row(
+        &format!("chunk, small preset ({small_chunks} chunks)"),
+        small,
+    );
     row("text encoding per instruction (all-MiniLM-L6-v2)", enc);
-    row("instruction switch: encode + first chunk with it (small)", switch);
-    row(&format!("chunk, paper preset ({paper_chunks} chunks)"), paper);
+    row(
+        "instruction switch: encode + first chunk with it (small)",
+        switch,
+    );
+    row(
+        &format!("chunk, paper preset ({paper_chunks} chunks)"),
+        paper,
+    );
     println!(
         "budget: a chunk lasts 300 ms; goal small ≤ 60 ms p50: {}",
         if p_small <= 60.0 { "met" } else { "NOT met" }

@@ -3,7 +3,9 @@
 use std::path::{Path, PathBuf};
 
 use clap::Subcommand;
-use daji_nodes::flow::model::{save, seeded_weights, FlowManifest, FlowModel, TextSpec, MANIFEST_FORMAT};
+use daji_nodes::flow::model::{
+    save, seeded_weights, FlowManifest, FlowModel, TextSpec, MANIFEST_FORMAT,
+};
 use daji_nodes::flow::net::FlowArch;
 
 /// Where set-up puts all-MiniLM-L6-v2 (relative to the repository root).
@@ -33,28 +35,54 @@ pub enum FlowCmd {
     Info { model: PathBuf },
 }
 
-pub fn init(out: &Path, preset: &str, seed: u64, text: &str, random_output: bool) -> anyhow::Result<PathBuf> {
+pub fn init(
+    out: &Path,
+    preset: &str,
+    seed: u64,
+    text: &str,
+    random_output: bool,
+) -> anyhow::Result<PathBuf> {
     let arch = FlowArch::preset(preset)
         .ok_or_else(|| anyhow::anyhow!("unknown preset {preset:?}; expected small or paper"))?;
     let text = match text {
         "minilm" => {
-            anyhow::ensure!(arch.d_text == 384, "preset {preset} has d_text {}; MiniLM gives 384 (use --text hashed)", arch.d_text);
+            anyhow::ensure!(
+                arch.d_text == 384,
+                "preset {preset} has d_text {}; MiniLM gives 384 (use --text hashed)",
+                arch.d_text
+            );
             let dir = std::fs::canonicalize(MINILM_DIR)
                 .map_err(|e| anyhow::anyhow!("{MINILM_DIR}: {e} (run scripts/setup.sh)"))?;
-            TextSpec::Minilm { dir, max_tokens: 64 }
+            TextSpec::Minilm {
+                dir,
+                max_tokens: 64,
+            }
         }
-        "hashed" => TextSpec::HashedWords { d_text: arch.d_text },
+        "hashed" => TextSpec::HashedWords {
+            d_text: arch.d_text,
+        },
         t => anyhow::bail!("unknown text encoder {t:?}; expected minilm or hashed"),
     };
     let manifest = FlowManifest {
         format: MANIFEST_FORMAT.into(),
-        name: format!("daji-flow-{preset}-seeded-{seed}{}", if random_output { "-random-output" } else { "" }),
+        name: format!(
+            "daji-flow-{preset}-seeded-{seed}{}",
+            if random_output { "-random-output" } else { "" }
+        ),
         trained: false,
         weights: "weights.safetensors".into(),
         provenance: format!(
             "UNTRAINED: `daji flow init --preset {preset} --seed {seed}{}` (Xavier-uniform{})",
-            if random_output { " --random-output" } else { "" },
-            if random_output { ", random final layers" } else { ", zero final modulation and output" }
+            if random_output {
+                " --random-output"
+            } else {
+                ""
+            },
+            if random_output {
+                ", random final layers"
+            } else {
+                ", zero final modulation and output"
+            }
         ),
         arch: arch.clone(),
         text,
@@ -64,7 +92,13 @@ pub fn init(out: &Path, preset: &str, seed: u64, text: &str, random_output: bool
 
 pub fn run(cmd: FlowCmd) -> anyhow::Result<()> {
     match cmd {
-        FlowCmd::Init { out, preset, seed, text, random_output } => {
+        FlowCmd::Init {
+            out,
+            preset,
+            seed,
+            text,
+            random_output,
+        } => {
             let f = init(&out, &preset, seed, &text, random_output)?;
             println!("wrote {} (seeded, untrained)", f.display());
         }
@@ -89,7 +123,10 @@ pub fn say(text: &str, graph: &str, repeat_for: f64) -> anyhow::Result<u64> {
         .duration_since(std::time::UNIX_EPOCH)?
         .as_nanos() as u64;
     let msg = daji_msgs::Instruction::new(id, text, 0, 0).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let t = daji_runtime::transport::Transport::new(graph, &format!("daji-say-{}", std::process::id()))?;
+    let t = daji_runtime::transport::Transport::new(
+        graph,
+        &format!("daji-say-{}", std::process::id()),
+    )?;
     let p = t.publisher::<daji_msgs::Instruction>(daji_runtime::transport::topics::INSTRUCTION)?;
     let until = std::time::Instant::now() + std::time::Duration::from_secs_f64(repeat_for.max(0.0));
     loop {

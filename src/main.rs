@@ -16,8 +16,8 @@ mod bench_flow;
 mod bench_policy;
 mod bench_sim;
 mod echo;
-mod flow_cmd;
 mod eval_cmd;
+mod flow_cmd;
 mod render_cmd;
 mod status;
 

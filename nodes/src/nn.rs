@@ -383,7 +383,8 @@ pub fn exp_fast(x: f32) -> f32 {
     let p = 1.0
         + r * (1.0
             + r * (0.5
-                + r * (0.166_666_67 + r * (0.041_666_668 + r * (0.008_333_457 + r * 0.001_388_89)))));
+                + r * (0.166_666_67
+                    + r * (0.041_666_668 + r * (0.008_333_457 + r * 0.001_388_89)))));
     let bits = ((n as i32 + 127) << 23) as u32;
     p * f32::from_bits(bits)
 }
@@ -735,9 +736,15 @@ mod tests {
             let (a, b) = (exp_fast(x), x.exp());
             assert!(((a - b) / b).abs() < 1e-6, "exp({x}): {a} vs {b}");
             let g = 0.5 * x * (1.0 + (0.797_884_6f32 * (x + 0.044_715 * x * x * x)).tanh());
-            assert!((gelu_tanh_fast(x) - g).abs() <= 1e-6 * g.abs().max(1.0), "gelu({x})");
+            assert!(
+                (gelu_tanh_fast(x) - g).abs() <= 1e-6 * g.abs().max(1.0),
+                "gelu({x})"
+            );
             let s = x / (1.0 + (-x).exp());
-            assert!((silu_fast(x) - s).abs() <= 1e-6 * s.abs().max(1.0), "silu({x})");
+            assert!(
+                (silu_fast(x) - s).abs() <= 1e-6 * s.abs().max(1.0),
+                "silu({x})"
+            );
             x += 0.01;
         }
         let mut r = [1.0f32, 2.0, 3.0, -1000.0];

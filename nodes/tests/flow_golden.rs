@@ -166,8 +166,14 @@ fn minilm_token_features_carry_meaning() {
     let ahead = emb("go straight ahead");
     let wave = emb("wave your right hand");
     let hello = emb("wave hello with the right hand");
-    assert!(cos(&walk, &ahead) > cos(&walk, &wave), "walking phrases are closer");
-    assert!(cos(&wave, &hello) > cos(&wave, &ahead), "waving phrases are closer");
+    assert!(
+        cos(&walk, &ahead) > cos(&walk, &wave),
+        "walking phrases are closer"
+    );
+    assert!(
+        cos(&wave, &hello) > cos(&wave, &ahead),
+        "waving phrases are closer"
+    );
     // Long input is cut to max_tokens, keeping [CLS] … [SEP].
     let long = "walk ".repeat(500);
     assert_eq!(enc.encode(&long).unwrap().dims2().unwrap(), (64, 384));

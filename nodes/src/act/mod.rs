@@ -547,6 +547,20 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
     match params.trigger {
         Trigger::State => {
             let wait_ns = params.wait_for_intent_ms * 1_000_000;
+            let mut last_waiting = 0u64;
+            let mut answered: Option<(u64, u64)> = None;
+            let publish_waiting = |s: &RobotState| -> anyhow::Result<()> {
+                let mut e: ExecutedIntent = daji_msgs::Message::zeroed();
+                e.tick = s.tick;
+                e.robot_time_ns = s.robot_time_ns;
+                e.source = IntentSource::Waiting as u32;
+                executed.publish_with(|m| {
+                    let h = m.header;
+                    *m = e;
+                    m.header = h;
+                })?;
+                Ok(())
+            };
             event_loop(
                 &[states.listener(), chunks.listener(), estop.listener()],
                 Duration::from_millis(5),
@@ -560,6 +574,15 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
                         }
                     }
                     if let Some((s, since)) = pending {
+                        // Keep telling the generator what we wait for (one that starts
+                        // later learns the clock from this).
+                        if now - last_waiting >= 100_000_000 {
+                            last_waiting = now;
+                            if let Err(e) = publish_waiting(&s) {
+                                failure = Some(e);
+                                return ControlFlow::Break(());
+                            }
+                        }
                         if ctl.has_latent(s.robot_time_ns)
                             || now - since >= wait_ns
                             || ctl.estopped()
@@ -581,19 +604,17 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
                             }
                         };
                         last_state = Some((s, now));
+                        // A lockstep sim re-offers the state it waits on: answer each once.
+                        if answered == Some((s.tick, s.robot_time_ns)) {
+                            continue;
+                        }
+                        answered = Some((s.tick, s.robot_time_ns));
                         if wait_ns > 0 && !ctl.estopped() && !ctl.has_latent(s.robot_time_ns) {
-                            let mut e: ExecutedIntent = daji_msgs::Message::zeroed();
-                            e.tick = s.tick;
-                            e.robot_time_ns = s.robot_time_ns;
-                            e.source = IntentSource::Waiting as u32;
-                            if let Err(e) = executed.publish_with(|m| {
-                                let h = m.header;
-                                *m = e;
-                                m.header = h;
-                            }) {
-                                failure = Some(e.into());
+                            if let Err(e) = publish_waiting(&s) {
+                                failure = Some(e);
                                 return ControlFlow::Break(());
                             }
+                            last_waiting = now;
                             pending = Some((s, now));
                             break;
                         }

@@ -157,9 +157,14 @@ impl FlowGenerator {
         let hist_t = (!hist.is_empty())
             .then(|| Tensor::from_vec(hist.clone(), (hist.len() / a.d_z, a.d_z), &dev))
             .transpose()?;
-        let prep = self.model.net.prepare(&self.instruction.2, hist_t.as_ref())?;
+        let prep = self
+            .model
+            .net
+            .prepare(&self.instruction.2, hist_t.as_ref())?;
         let mut rng = daji_sim::Rng::new(self.seed ^ first.wrapping_mul(0x9E37_79B9_7F4A_7C15));
-        let noise: Vec<f32> = (0..a.chunk_len * a.d_z).map(|_| rng.gaussian() as f32).collect();
+        let noise: Vec<f32> = (0..a.chunk_len * a.d_z)
+            .map(|_| rng.gaussian() as f32)
+            .collect();
         let noise = Tensor::from_vec(noise, (a.chunk_len, a.d_z), &dev)?;
         let x0 = self.model.net.sample(&noise, &prep)?.to_vec2::<f32>()?;
         let mut c = IntentChunk::zeroed();
@@ -200,7 +205,10 @@ fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigEr
         return Err(err("default_instruction", e.to_string()));
     }
     if !(p.control_hz.is_finite() && p.control_hz > 0.0) {
-        return Err(err("control_hz", format!("expected > 0, found {}", p.control_hz)));
+        return Err(err(
+            "control_hz",
+            format!("expected > 0, found {}", p.control_hz),
+        ));
     }
     FlowModel::load(&base_dir(file).join(&p.model)).map_err(|e| err("model", e.to_string()))?;
     Ok(())
@@ -236,8 +244,8 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
     let mut switch_at: Option<u64> = None;
     let mut failure = None;
     let publish = |gen: &mut FlowGenerator,
-                       due: ChunkDue,
-                       tel: &mut daji_runtime::telemetry::Telemetry|
+                   due: ChunkDue,
+                   tel: &mut daji_runtime::telemetry::Telemetry|
      -> anyhow::Result<()> {
         let t0 = monotonic_ns();
         let c = gen.generate(due)?;

@@ -173,9 +173,11 @@ fn adaln(x: &Tensor, shift: &Tensor, scale: &Tensor, eps: f64) -> Result<Tensor>
 /// x + gate ⊙ y, gate [1, w].
 fn gated_add(x: &Tensor, gate: &Tensor, y: &Tensor) -> Result<Tensor> {
     if fast_path(x) && !y.track_op() && !gate.track_op() {
-        return x
-            .contiguous()?
-            .apply_op3_no_bwd(&gate.contiguous()?, &y.contiguous()?, &fast::RowOp::GatedAdd);
+        return x.contiguous()?.apply_op3_no_bwd(
+            &gate.contiguous()?,
+            &y.contiguous()?,
+            &fast::RowOp::GatedAdd,
+        );
     }
     x + gate.broadcast_mul(y)?
 }
@@ -429,7 +431,12 @@ impl FlowNet {
         let eps = a.ln_eps;
         let m_steps = a.euler_steps as f64;
         let computed;
-        let (mods, fmod) = match self.step_mods.iter().enumerate().find(|(k, _)| *k as f64 / m_steps == s) {
+        let (mods, fmod) = match self
+            .step_mods
+            .iter()
+            .enumerate()
+            .find(|(k, _)| *k as f64 / m_steps == s)
+        {
             Some((_, m)) => (&m.0, &m.1),
             None => {
                 computed = self.modulations(s)?;
@@ -529,7 +536,8 @@ mod fast {
                     let (shift, scale) = (a, b);
                     for (row, o) in x.chunks_exact(w).zip(out.chunks_exact_mut(w)) {
                         let mean = row.iter().sum::<f32>() / w as f32;
-                        let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / w as f32;
+                        let var =
+                            row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / w as f32;
                         let inv = 1.0 / (var + eps).sqrt();
                         for j in 0..w {
                             o[j] = (row[j] - mean) * inv * (1.0 + scale[j]) + shift[j];
@@ -538,7 +546,11 @@ mod fast {
                 }
                 RowOp::GatedAdd => {
                     let (gate, y) = (a, b);
-                    for ((row, yr), o) in x.chunks_exact(w).zip(y.chunks_exact(w)).zip(out.chunks_exact_mut(w)) {
+                    for ((row, yr), o) in x
+                        .chunks_exact(w)
+                        .zip(y.chunks_exact(w))
+                        .zip(out.chunks_exact_mut(w))
+                    {
                         for j in 0..w {
                             o[j] = row[j] + gate[j] * yr[j];
                         }

@@ -43,7 +43,11 @@ impl MiniLm {
             .map_err(|e| anyhow::anyhow!("{}: {e}", ctx("tokenizer.json")))?;
         let device = Device::Cpu;
         let vb = unsafe {
-            VarBuilder::from_mmaped_safetensors(&[dir.join("model.safetensors")], DType::F32, &device)
+            VarBuilder::from_mmaped_safetensors(
+                &[dir.join("model.safetensors")],
+                DType::F32,
+                &device,
+            )
         }
         .map_err(|e| anyhow::anyhow!("{}: {e}", ctx("model.safetensors")))?;
         let model = BertModel::load(vb, &cfg)
@@ -118,7 +122,9 @@ impl TextEncoder for HashedWords {
 /// The encoder a manifest names; paths relative to `base` (the manifest's folder).
 pub fn load(spec: &TextSpec, base: &Path) -> anyhow::Result<Box<dyn TextEncoder>> {
     Ok(match spec {
-        TextSpec::Minilm { dir, max_tokens } => Box::new(MiniLm::load(&base.join(dir), *max_tokens)?),
+        TextSpec::Minilm { dir, max_tokens } => {
+            Box::new(MiniLm::load(&base.join(dir), *max_tokens)?)
+        }
         TextSpec::HashedWords { d_text } => Box::new(HashedWords { d: *d_text }),
     })
 }

@@ -1,0 +1,270 @@
+//! DAJI-Flow as a real process: with the MuJoCo sim and DAJI-Act in lockstep for 60 s of robot
+//! time with two instruction switches, and alone against bad instructions. Weights are seeded
+//! and UNTRAINED (`daji flow init`, `daji act init`); the text encoder is the real MiniLM.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use common::*;
+use daji_msgs::{ExecutedIntent, Instruction, IntentChunk, Message, CHUNK_LEN};
+use daji_runtime::transport::{topics, Transport};
+
+const DT: u64 = 20_000_000;
+
+fn init(kind: &str, tag: &str, extra: &[&str]) -> PathBuf {
+    let dir = std::env::temp_dir()
+        .join("daji-tests")
+        .join(format!("{kind}-model-{tag}-{}", std::process::id()));
+    let out = daji()
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([kind, "init", "--out"])
+        .arg(&dir)
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    dir.join("manifest.toml")
+}
+
+fn flow_node(model: &Path) -> String {
+    format!(
+        "[[node]]\nname = \"flow\"\nkind = \"flow\"\nrespawn = \"never\"\nenv = {{ RAYON_NUM_THREADS = \"1\" }}\nparams = {{ model = \"{}\", default_instruction = \"stand still\", seed = 2 }}\n",
+        model.display()
+    )
+}
+
+fn say(t: &daji_runtime::transport::Publisher<Instruction>, id: u64, text: &str) {
+    t.publish(&Instruction::new(id, text, 0, 0).unwrap())
+        .unwrap();
+}
+
+#[test]
+fn lockstep_60_s_sim_act_flow_with_two_instruction_switches() {
+    let act = {
+        let dir = std::env::temp_dir()
+            .join("daji-tests")
+            .join(format!("act-model-flow-{}", std::process::id()));
+        let out = daji()
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args(["act", "init", "--out"])
+            .arg(&dir)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        dir.join("manifest.toml")
+    };
+    let flow = init("flow", "ls", &["--random-output"]);
+    let graph = unique_graph("flowls");
+    let _clean = CleanGraph(graph.clone());
+    let urdf = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/robots/g1/g1_29dof.urdf")
+        .canonicalize()
+        .unwrap();
+    let text = format!(
+        "{}[[node]]\nname = \"act\"\nkind = \"act\"\ndepends_on = [\"sim\"]\nrespawn = \"never\"\nparams = {{ model = \"{}\", urdf = \"{}\", trigger = \"state\", wait_for_intent_ms = 10000 }}\n{}",
+        sim_graph_head(&graph, "lockstep"),
+        act.display(),
+        urdf.display(),
+        flow_node(&flow)
+    );
+    let file = write_graph(&graph, &text);
+    let t = Transport::new(&graph, "test-observer").unwrap();
+    let executed = t
+        .subscriber::<ExecutedIntent>(topics::EXECUTED_INTENT)
+        .unwrap();
+    let instructions = t.publisher::<Instruction>(topics::INSTRUCTION).unwrap();
+    let mut run = Launched::start(&file, &[]);
+    let deadline = Instant::now() + Duration::from_secs(400);
+    let mut seen: Vec<ExecutedIntent> = Vec::new();
+    let mut switched = [false, false];
+    while seen.last().is_none_or(|e| e.robot_time_ns < 60_000_000_000) {
+        assert!(
+            Instant::now() < deadline,
+            "60 s of robot time not reached:\n{}",
+            run.output()
+        );
+        executed.wait(Duration::from_millis(20));
+        while let Ok(Some(e)) = executed.receive() {
+            if e.source != 3 {
+                seen.push(*e);
+            }
+        }
+        let t_now = seen.last().map_or(0, |e| e.robot_time_ns);
+        for (k, (at, id, text)) in [(20u64, 1u64, "walk forward"), (40, 2, "turn left")]
+            .iter()
+            .enumerate()
+        {
+            if !switched[k] && t_now >= at * 1_000_000_000 {
+                say(&instructions, *id, text);
+                switched[k] = true;
+            }
+        }
+    }
+    run.signal(libc::SIGINT);
+    assert_eq!(
+        run.wait_exit(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        run.output()
+    );
+    let out = run.output();
+
+    // Every tick executed a latent from a chunk (the buffer never ran dry), tick after tick.
+    assert!(seen.len() >= 3000, "{} ticks", seen.len());
+    if let Some(e) = seen.iter().find(|e| e.source != 0) {
+        panic!(
+            "tick {} (t = {} ns) had no due latent (source {}):\n{out}",
+            e.tick, e.robot_time_ns, e.source
+        );
+    }
+    for w in seen.windows(2) {
+        assert_eq!(
+            w[1].robot_time_ns,
+            w[0].robot_time_ns + DT,
+            "one report per tick"
+        );
+        // Contiguous chunks: frames run 0..14 and the next chunk starts where one ends.
+        assert_eq!(
+            w[1].frame,
+            (w[0].frame + 1) % CHUNK_LEN as u32,
+            "at {} ns",
+            w[1].robot_time_ns
+        );
+    }
+    // The instructions took effect within two chunks of being sent, and in order.
+    let first_with = |id: u64| {
+        seen.iter()
+            .find(|e| e.instruction_id == id)
+            .map(|e| e.robot_time_ns)
+    };
+    let t1 = first_with(1).expect("instruction 1 executed");
+    let t2 = first_with(2).expect("instruction 2 executed");
+    // (1 s: the test reacts to the robot clock with some lag; Flow itself switches at the
+    // next chunk that has not started.)
+    assert!(
+        (20_000_000_000..=21_000_000_000).contains(&t1),
+        "switch 1 at {t1}"
+    );
+    assert!(
+        (40_000_000_000..=41_000_000_000).contains(&t2),
+        "switch 2 at {t2}"
+    );
+    assert!(seen
+        .iter()
+        .filter(|e| e.robot_time_ns < 20_000_000_000)
+        .all(|e| e.instruction_id == 0));
+    assert!(seen
+        .iter()
+        .filter(|e| e.robot_time_ns > t2)
+        .all(|e| e.instruction_id == 2));
+    assert!(
+        out.contains("UNTRAINED") && out.contains("switched: first chunk"),
+        "{out}"
+    );
+}
+
+#[test]
+fn bad_instructions_are_rejected_and_generation_goes_on() {
+    let flow = init("flow", "bad", &[]);
+    let graph = unique_graph("flowbad");
+    let _clean = CleanGraph(graph.clone());
+    let file = write_graph(
+        &graph,
+        &format!("[graph]\nname = \"{graph}\"\n{}", flow_node(&flow)),
+    );
+    let t = Transport::new(&graph, "test-act").unwrap();
+    let executed = t
+        .publisher::<ExecutedIntent>(topics::EXECUTED_INTENT)
+        .unwrap();
+    let instructions = t.publisher::<Instruction>(topics::INSTRUCTION).unwrap();
+    let chunks = t.subscriber::<IntentChunk>(topics::INTENT_CHUNK).unwrap();
+    let mut run = Launched::start(&file, &[]);
+    assert!(
+        run.wait_for("text encoder", Duration::from_secs(60))
+            .is_some(),
+        "{}",
+        run.output()
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    // Play Act's clock: standing ticks (source 2) at 50 Hz of robot time, fast.
+    let mut tick = 0u64;
+    let mut got: Vec<IntentChunk> = Vec::new();
+    let mut advance = |n: u64, got: &mut Vec<IntentChunk>| {
+        for _ in 0..n {
+            let mut e = ExecutedIntent::zeroed();
+            e.tick = tick;
+            e.robot_time_ns = tick * DT;
+            e.source = 2;
+            executed.publish(&e).unwrap();
+            tick += 1;
+            std::thread::sleep(Duration::from_millis(10));
+            while let Ok(Some(c)) = chunks.receive() {
+                got.push(*c);
+            }
+        }
+    };
+    advance(40, &mut got);
+    // Bad messages as a foreign writer could put them on the topic.
+    let mut bad = Instruction::zeroed();
+    bad.id = 10; // empty
+    instructions.publish(&bad).unwrap();
+    bad.id = 11; // invalid UTF-8
+    bad.text[..4].copy_from_slice(&[0xff, 0xfe, b'a', b'b']);
+    bad.len = 4;
+    instructions.publish(&bad).unwrap();
+    bad.id = 12; // control character
+    bad.text[..5].copy_from_slice(b"wa\x07lk");
+    bad.len = 5;
+    instructions.publish(&bad).unwrap();
+    bad.id = 13; // longer than the message can hold (a 1 MB text cannot be sent at all)
+    bad.len = 1 << 20;
+    instructions.publish(&bad).unwrap();
+    advance(60, &mut got);
+    let before = got.len();
+    assert!(
+        before >= 4,
+        "chunks keep coming: {before}\n{}",
+        run.output()
+    );
+    assert!(
+        got.iter().all(|c| c.instruction_id == 0),
+        "still the default instruction"
+    );
+    say(&instructions, 20, "walk forward");
+    advance(60, &mut got);
+    assert!(
+        got[before..].iter().any(|c| c.instruction_id == 20),
+        "a good one is taken"
+    );
+    assert!(got.iter().all(|c| c.is_finite()));
+    run.signal(libc::SIGINT);
+    assert_eq!(
+        run.wait_exit(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        run.output()
+    );
+    let out = run.output();
+    for (id, why) in [
+        (10, "empty"),
+        (11, "not valid UTF-8"),
+        (12, "control character"),
+        (13, "maximum"),
+    ] {
+        assert!(
+            out.lines()
+                .any(|l| l.contains(&format!("instruction {id} rejected")) && l.contains(why)),
+            "instruction {id} ({why}) logged:\n{out}"
+        );
+    }
+}
