@@ -119,6 +119,16 @@ pub fn run(cmd: FlowCmd) -> anyhow::Result<()> {
 
 /// `daji say TEXT`: publishes an `Instruction` (validated here: the same rules Flow applies).
 pub fn say(text: &str, graph: &str, repeat_for: f64) -> anyhow::Result<u64> {
+    let stdin_text;
+    let text = if text == "-" {
+        let mut buf = Vec::new();
+        std::io::Read::read_to_end(&mut std::io::stdin(), &mut buf)?;
+        stdin_text = String::from_utf8(buf)
+            .map_err(|_| anyhow::anyhow!("{}", daji_msgs::InstructionError::InvalidUtf8))?;
+        stdin_text.as_str()
+    } else {
+        text
+    };
     let id = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)?
         .as_nanos() as u64;

@@ -138,6 +138,7 @@ enum Cmd {
     Flow(flow_cmd::FlowCmd),
     /// Publish an instruction for DAJI-Flow (iceoryx2 `instruction` topic).
     Say {
+        /// The instruction; `-` reads it from standard input.
         text: String,
         #[arg(long)]
         graph: String,

@@ -268,3 +268,42 @@ fn bad_instructions_are_rejected_and_generation_goes_on() {
         );
     }
 }
+
+#[test]
+fn daji_say_refuses_bad_text_with_the_reason() {
+    use std::io::Write;
+    let graph = unique_graph("say");
+    let _clean = CleanGraph(graph.clone());
+    let run = |input: &[u8]| {
+        let mut c = daji()
+            .args(["say", "-", "--graph", &graph, "--repeat-for", "0"])
+            .stdin(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        c.stdin.take().unwrap().write_all(input).unwrap();
+        let out = c.wait_with_output().unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (code, err) = run("walk ".repeat(200_000).as_bytes()); // 1 MB
+    assert_eq!(code, Some(2));
+    assert!(
+        err.contains("999999 bytes") && err.contains("maximum is 1024"),
+        "{err}"
+    );
+    let (code, err) = run(b"\xff\xfe walk");
+    assert_eq!(code, Some(2));
+    assert!(err.contains("not valid UTF-8"), "{err}");
+    let (code, err) = run(b"   \n ");
+    assert_eq!(code, Some(2));
+    assert!(err.contains("empty"), "{err}");
+    let (code, err) = run(b"walk\x1b[2J forward");
+    assert_eq!(code, Some(2));
+    assert!(err.contains("control character"), "{err}");
+    let (code, _) = run(b"walk forward");
+    assert_eq!(code, Some(0));
+}

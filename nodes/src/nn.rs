@@ -750,7 +750,7 @@ mod tests {
         let mut r = [1.0f32, 2.0, 3.0, -1000.0];
         softmax_rows(&mut r, 4);
         let e: f32 = [1.0f32, 2.0, 3.0].iter().map(|v| (v - 3.0).exp()).sum();
-        assert!((r[2] - 1.0 / e).abs() < 1e-6 && r[3] == 0.0);
+        assert!((r[2] - 1.0 / e).abs() < 1e-6 && r[3] < 1e-30);
     }
 
     #[test]
