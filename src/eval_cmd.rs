@@ -32,13 +32,13 @@ fn controller(graph: &Graph, name: Option<&str>) -> anyhow::Result<Box<dyn Contr
         .enumerate()
         .find(|(_, n)| match name {
             Some(x) => n.name == x,
-            None => n.kind == "onnx-policy" || n.kind == "posture",
+            None => ["onnx-policy", "posture", "act"].contains(&n.kind.as_str()),
         })
         .ok_or_else(|| {
             anyhow::anyhow!(
                 "{}: no controller node {}",
                 graph.file.display(),
-                name.unwrap_or("(onnx-policy or posture)")
+                name.unwrap_or("(onnx-policy, posture or act)")
             )
         })?;
     let base = graph.file.parent().unwrap_or(Path::new("."));
@@ -52,8 +52,28 @@ fn controller(graph: &Graph, name: Option<&str>) -> anyhow::Result<Box<dyn Contr
             index,
             &node.params,
         )?)),
+        "act" => {
+            // Its latents come from the graph's intent-script node, run in process.
+            let (si, sn) = graph
+                .config
+                .nodes
+                .iter()
+                .enumerate()
+                .find(|(_, n)| n.kind == "intent-script")
+                .ok_or_else(|| {
+                    anyhow::anyhow!(
+                        "{}: evaluating an act node needs an intent-script node for its latents",
+                        graph.file.display()
+                    )
+                })?;
+            let script = parse_params(&graph.file, si, &sn.params)
+                .map_err(|e| anyhow::anyhow!("{e} (node {})", sn.name))?;
+            let params = parse_params(&graph.file, index, &node.params)?;
+            let act = daji_nodes::act::ActController::load(params, base)?;
+            Box::new(daji_nodes::intent_script::ScriptedAct::new(act, script))
+        }
         k => anyhow::bail!(
-            "node {} is a {k}, which daji eval cannot drive (onnx-policy or posture)",
+            "node {} is a {k}, which daji eval cannot drive (onnx-policy, posture or act)",
             node.name
         ),
     })

@@ -458,3 +458,40 @@ fn realtime_graph_sim_act_periodic_and_scripted_intents() {
     let dry = seen[first..].iter().filter(|e| e.source != 0).count();
     assert_eq!(dry, 0, "ticks without a due latent after the first chunk");
 }
+
+#[test]
+fn daji_eval_drives_act_with_the_graphs_scripted_intents() {
+    let m = model("eval", &[]);
+    let graph = unique_graph("acteval");
+    let text = format!(
+        "{}[[node]]\nname = \"act\"\nkind = \"act\"\nparams = {{ model = \"{}\", urdf = \"{}\", trigger = \"state\" }}\n[[node]]\nname = \"intents\"\nkind = \"intent-script\"\nparams = {{ seed = 4 }}\n",
+        sim_graph_head(&graph, "lockstep"),
+        m.display(),
+        urdf().display()
+    );
+    let file = write_graph(&graph, &text);
+    let out = daji()
+        .arg("eval")
+        .arg(&file)
+        .args(["--scenarios", "stand", "--seeds", "1", "--seconds", "2"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("UNTRAINED") && stdout.contains("scripted intents"),
+        "{stdout}"
+    );
+    let row = stdout
+        .lines()
+        .find(|l| l.starts_with("stand"))
+        .expect("a stand row");
+    assert!(
+        row.split_whitespace().nth(1) == Some("1"),
+        "one rollout: {row}"
+    );
+}

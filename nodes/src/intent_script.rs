@@ -180,3 +180,56 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
         None => Ok(()),
     }
 }
+
+/// DAJI-Act fed in process by a scripted intent stream, as the `act` + `intent-script` nodes
+/// of a graph do over iceoryx2 (same schedule, same latents): what `daji eval` drives.
+pub struct ScriptedAct {
+    pub act: crate::act::ActController,
+    params: ScriptParams,
+    script: Script,
+    schedule: ChunkSchedule,
+}
+
+impl ScriptedAct {
+    pub fn new(act: crate::act::ActController, params: ScriptParams) -> Self {
+        let dt = act.dt_ns();
+        Self {
+            act,
+            script: Script::new(params.clone()),
+            schedule: ChunkSchedule::new(dt, params.lead_chunks),
+            params,
+        }
+    }
+}
+
+impl crate::controller::Controller for ScriptedAct {
+    fn name(&self) -> String {
+        format!(
+            "{} with scripted intents ({:?}, seed {})",
+            crate::controller::Controller::name(&self.act),
+            self.params.pattern,
+            self.params.seed
+        )
+    }
+    fn reset(&mut self) {
+        self.act.reset_episode();
+        self.script = Script::new(self.params.clone());
+        self.schedule.reset();
+    }
+    fn set_command(&mut self, _cmd: [f64; 3]) -> Result<(), String> {
+        Ok(())
+    }
+    fn step(&mut self, state: &daji_msgs::RobotState) -> Result<daji_msgs::JointCommand, String> {
+        while let Some(due) = self.schedule.due(state.robot_time_ns) {
+            let mut c = IntentChunk::zeroed();
+            c.chunk_index = due.chunk_index;
+            c.first_frame_ns = due.first_frame_ns;
+            c.instruction_id = self.params.instruction_id;
+            for row in &mut c.latents {
+                *row = self.script.next_latent();
+            }
+            self.act.push_chunk(&c)?;
+        }
+        Ok(self.act.tick(state).command)
+    }
+}
