@@ -4,7 +4,6 @@
 //! in the same run.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::time::Instant;
 
 use daji_msgs::{IntentChunk, Message, CHUNK_LEN, LATENT_DIM};
@@ -13,13 +12,6 @@ use daji_nodes::nn::TensorWriter;
 use daji_runtime::config::Graph;
 use daji_runtime::telemetry::percentile;
 use daji_sim::{G1Sim, Rng};
-
-/// Where set-up put numpy and the reference script (relative to the repository root).
-pub fn reference_python(root: &Path) -> (Command, PathBuf) {
-    let mut c = Command::new("python3");
-    c.env("PYTHONPATH", root.join(".deps/numpy/wheel"));
-    (c, root.join("nodes/reference/daji_act_ref.py"))
-}
 
 pub fn run(
     model: Option<PathBuf>,
@@ -167,9 +159,7 @@ pub fn run(
     w.add("noise", &[arch.d_act], &noise);
     w.write(&inputs)?;
     let root = std::env::current_dir()?;
-    let (mut py, script) = reference_python(&root);
-    let out = py
-        .arg(&script)
+    let out = daji_nodes::reference::command(&root, "daji_act_ref.py")
         .arg("bench")
         .arg(&m.file)
         .arg(&inputs)

@@ -133,17 +133,12 @@ pub fn say(text: &str, graph: &str, repeat_for: f64) -> anyhow::Result<u64> {
         .duration_since(std::time::UNIX_EPOCH)?
         .as_nanos() as u64;
     let msg = daji_msgs::Instruction::new(id, text, 0, 0).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let t = daji_runtime::transport::Transport::new(
+    crate::publish_repeated(
         graph,
-        &format!("daji-say-{}", std::process::id()),
+        daji_runtime::transport::topics::INSTRUCTION,
+        &msg,
+        repeat_for,
+        std::time::Duration::from_millis(100),
     )?;
-    let p = t.publisher::<daji_msgs::Instruction>(daji_runtime::transport::topics::INSTRUCTION)?;
-    let until = std::time::Instant::now() + std::time::Duration::from_secs_f64(repeat_for.max(0.0));
-    loop {
-        p.publish(&msg)?;
-        if std::time::Instant::now() >= until {
-            return Ok(id);
-        }
-        std::thread::sleep(std::time::Duration::from_millis(100));
-    }
+    Ok(id)
 }

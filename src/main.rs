@@ -178,75 +178,76 @@ enum SendCmd {
     },
 }
 
-fn send_estop(graph: &str, repeat_for: f64) -> ExitCode {
-    let run = || -> Result<(), daji_runtime::transport::TransportError> {
-        let t = daji_runtime::transport::Transport::new(
-            graph,
-            &format!("daji-send-{}", std::process::id()),
-        )?;
-        let p = t.publisher::<daji_msgs::EStop>(daji_runtime::transport::topics::ESTOP)?;
-        let until = std::time::Instant::now() + Duration::from_secs_f64(repeat_for.max(0.0));
-        loop {
-            p.publish_with(|e| {
-                e.engaged = 1;
-                e.source = 0;
-            })?;
-            if std::time::Instant::now() >= until {
-                return Ok(());
-            }
-            std::thread::sleep(Duration::from_millis(20));
+/// Publishes `msg` on a running graph's `topic`, again every `period` for `repeat_for` seconds
+/// (subscribers that join late still get it).
+pub fn publish_repeated<T: daji_msgs::Message>(
+    graph: &str,
+    topic: &str,
+    msg: &T,
+    repeat_for: f64,
+    period: Duration,
+) -> Result<(), daji_runtime::transport::TransportError> {
+    let t = daji_runtime::transport::Transport::new(
+        graph,
+        &format!("daji-send-{}", std::process::id()),
+    )?;
+    let p = t.publisher::<T>(topic)?;
+    let until = std::time::Instant::now() + Duration::from_secs_f64(repeat_for.max(0.0));
+    loop {
+        p.publish(msg)?;
+        if std::time::Instant::now() >= until {
+            return Ok(());
         }
-    };
-    match run() {
-        Ok(()) => {
-            println!("e-stop engaged on graph {graph}");
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("daji: error: {e}");
-            ExitCode::FAILURE
-        }
+        std::thread::sleep(period);
     }
 }
 
 fn send(cmd: SendCmd) -> ExitCode {
-    let (vx, vy, yaw_rate, graph, repeat_for) = match cmd {
-        SendCmd::Estop { graph, repeat_for } => return send_estop(&graph, repeat_for),
+    use daji_msgs::Message;
+    use daji_runtime::transport::topics;
+    let (r, done) = match cmd {
+        SendCmd::Estop { graph, repeat_for } => {
+            let mut e = daji_msgs::EStop::zeroed();
+            e.engaged = 1;
+            let r = publish_repeated(
+                &graph,
+                topics::ESTOP,
+                &e,
+                repeat_for,
+                Duration::from_millis(20),
+            );
+            (r, format!("e-stop engaged on graph {graph}"))
+        }
         SendCmd::Velocity {
             vx,
             vy,
             yaw_rate,
             graph,
             repeat_for,
-        } => (vx, vy, yaw_rate, graph, repeat_for),
-    };
-    if ![vx, vy, yaw_rate].iter().all(|v| v.is_finite()) {
-        eprintln!("daji: error: velocity components must be finite numbers");
-        return ExitCode::from(2);
-    }
-    let run = || -> Result<(), daji_runtime::transport::TransportError> {
-        let t = daji_runtime::transport::Transport::new(
-            &graph,
-            &format!("daji-send-{}", std::process::id()),
-        )?;
-        let p = t.publisher::<daji_msgs::VelocityCommand>(
-            daji_runtime::transport::topics::VELOCITY_COMMAND,
-        )?;
-        let until = std::time::Instant::now() + Duration::from_secs_f64(repeat_for.max(0.0));
-        loop {
-            p.publish_with(|c| {
-                c.vx = vx;
-                c.vy = vy;
-                c.yaw_rate = yaw_rate;
-            })?;
-            if std::time::Instant::now() >= until {
-                return Ok(());
+        } => {
+            if ![vx, vy, yaw_rate].iter().all(|v| v.is_finite()) {
+                eprintln!("daji: error: velocity components must be finite numbers");
+                return ExitCode::from(2);
             }
-            std::thread::sleep(Duration::from_millis(100));
+            let mut c = daji_msgs::VelocityCommand::zeroed();
+            (c.vx, c.vy, c.yaw_rate) = (vx, vy, yaw_rate);
+            let r = publish_repeated(
+                &graph,
+                topics::VELOCITY_COMMAND,
+                &c,
+                repeat_for,
+                Duration::from_millis(100),
+            );
+            (r, String::new())
         }
     };
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
+    match r {
+        Ok(()) => {
+            if !done.is_empty() {
+                println!("{done}");
+            }
+            ExitCode::SUCCESS
+        }
         Err(e) => {
             eprintln!("daji: error: {e}");
             ExitCode::FAILURE

@@ -4,7 +4,7 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use common::*;
@@ -16,34 +16,6 @@ use daji_nodes::act::ActModel;
 use daji_runtime::transport::{topics, Publisher, Subscriber, Transport};
 
 const DT: u64 = 20_000_000;
-
-fn urdf() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/robots/g1/g1_29dof.urdf")
-        .canonicalize()
-        .unwrap()
-}
-
-/// `daji act init` into a fresh folder.
-fn model(tag: &str, extra: &[&str]) -> PathBuf {
-    let dir = std::env::temp_dir()
-        .join("daji-tests")
-        .join(format!("act-model-{tag}-{}", std::process::id()));
-    let out = daji()
-        .args(["act", "init", "--out"])
-        .arg(&dir)
-        .args(["--from-policy"])
-        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/policies/holosoma_g1_walk.toml"))
-        .args(extra)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    dir.join("manifest.toml")
-}
 
 struct Rig {
     run: Launched,
@@ -65,7 +37,7 @@ impl Rig {
         let text = format!(
             "[graph]\nname = \"{graph}\"\n[[node]]\nname = \"act\"\nkind = \"act\"\nrespawn = \"never\"\nparams = {{ model = \"{}\", urdf = \"{}\", trigger = \"state\"{params} }}\n{extra}",
             model.display(),
-            urdf().display()
+            g1_urdf().display()
         );
         let file = write_graph(&graph, &text);
         let t = Transport::new(&graph, "test-robot").unwrap();
@@ -173,7 +145,7 @@ impl Rig {
 
 #[test]
 fn a_nan_chunk_is_refused_and_never_reaches_a_motor() {
-    let m = model("nan", &["--random-output"]);
+    let m = init_model("act", "nan", &["--random-output"]);
     let rig = Rig::start("actnan", &m, "", "");
     let mut bad = rig.chunk(0, 0, 1.0);
     bad.latents[3][5] = f32::NAN;
@@ -206,7 +178,7 @@ fn a_nan_chunk_is_refused_and_never_reaches_a_motor() {
 
 #[test]
 fn stale_intent_holds_the_last_latent_for_the_grace_period_then_stands() {
-    let m = model("stale-intent", &["--random-output"]);
+    let m = init_model("act", "stale-intent", &["--random-output"]);
     let rig = Rig::start("actstalei", &m, ", intent_grace_ms = 100", "");
     rig.chunks.publish(&rig.chunk(0, 0, 1.0)).unwrap();
     std::thread::sleep(Duration::from_millis(100));
@@ -249,7 +221,7 @@ fn stale_intent_holds_the_last_latent_for_the_grace_period_then_stands() {
 
 #[test]
 fn stale_or_broken_state_gives_damping_and_estop_latches_within_one_tick() {
-    let m = model("stale-state", &["--random-output"]);
+    let m = init_model("act", "stale-state", &["--random-output"]);
     let rig = Rig::start(
         "actstales",
         &m,
@@ -316,10 +288,14 @@ fn stale_or_broken_state_gives_damping_and_estop_latches_within_one_tick() {
 #[test]
 fn out_of_limit_targets_are_clamped_to_the_urdf_and_rate_limited() {
     // 50× the teacher's action scale: raw targets land far outside the joint limits.
-    let m = model("limits", &["--random-output", "--scale-factor", "50"]);
+    let m = init_model(
+        "act",
+        "limits",
+        &["--random-output", "--scale-factor", "50"],
+    );
     let rig = Rig::start("actlim", &m, ", max_joint_speed = 5.0", "");
     let limits =
-        daji_nodes::kinematics::joint_limits(&std::fs::read_to_string(urdf()).unwrap()).unwrap();
+        daji_nodes::kinematics::joint_limits(&std::fs::read_to_string(g1_urdf()).unwrap()).unwrap();
     assert_eq!(
         limits[0],
         (-2.5307, 2.8798),
@@ -357,11 +333,11 @@ fn out_of_limit_targets_are_clamped_to_the_urdf_and_rate_limited() {
 
 #[test]
 fn lockstep_60_s_with_a_scripted_intent_stream_every_command_finite_and_in_limits() {
-    let m = model("lockstep", &["--random-output"]);
+    let m = init_model("act", "lockstep", &["--random-output"]);
     let script = "[[node]]\nname = \"intents\"\nkind = \"intent-script\"\nrespawn = \"never\"\nparams = { seed = 3, scale = 0.5 }\n";
     let rig = Rig::start("actls", &m, ", wait_for_intent_ms = 5000", script);
     let limits =
-        daji_nodes::kinematics::joint_limits(&std::fs::read_to_string(urdf()).unwrap()).unwrap();
+        daji_nodes::kinematics::joint_limits(&std::fs::read_to_string(g1_urdf()).unwrap()).unwrap();
     let cfg = daji_sim::SimConfig {
         model: g1_model(),
         mode: daji_sim::SimMode::Lockstep,
@@ -409,14 +385,14 @@ fn lockstep_60_s_with_a_scripted_intent_stream_every_command_finite_and_in_limit
 
 #[test]
 fn realtime_graph_sim_act_periodic_and_scripted_intents() {
-    let m = model("rt", &[]);
+    let m = init_model("act", "rt", &[]);
     let graph = unique_graph("actrt");
     let _clean = CleanGraph(graph.clone());
     let text = format!(
         "{}[[node]]\nname = \"act\"\nkind = \"act\"\ndepends_on = [\"sim\"]\nrespawn = \"never\"\nparams = {{ model = \"{}\", urdf = \"{}\", trigger = \"periodic\" }}\n[[node]]\nname = \"intents\"\nkind = \"intent-script\"\ndepends_on = [\"act\"]\nrespawn = \"never\"\n",
         sim_graph_head(&graph, "realtime"),
         m.display(),
-        urdf().display()
+        g1_urdf().display()
     );
     let file = write_graph(&graph, &text);
     let t = Transport::new(&graph, "test-observer").unwrap();
@@ -461,13 +437,13 @@ fn realtime_graph_sim_act_periodic_and_scripted_intents() {
 
 #[test]
 fn daji_eval_drives_act_with_the_graphs_scripted_intents() {
-    let m = model("eval", &[]);
+    let m = init_model("act", "eval", &[]);
     let graph = unique_graph("acteval");
     let text = format!(
         "{}[[node]]\nname = \"act\"\nkind = \"act\"\nparams = {{ model = \"{}\", urdf = \"{}\", trigger = \"state\" }}\n[[node]]\nname = \"intents\"\nkind = \"intent-script\"\nparams = {{ seed = 4 }}\n",
         sim_graph_head(&graph, "lockstep"),
         m.display(),
-        urdf().display()
+        g1_urdf().display()
     );
     let file = write_graph(&graph, &text);
     let out = daji()

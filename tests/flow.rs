@@ -4,7 +4,7 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use common::*;
@@ -12,25 +12,6 @@ use daji_msgs::{ExecutedIntent, Instruction, IntentChunk, Message, CHUNK_LEN};
 use daji_runtime::transport::{topics, Transport};
 
 const DT: u64 = 20_000_000;
-
-fn init(kind: &str, tag: &str, extra: &[&str]) -> PathBuf {
-    let dir = std::env::temp_dir()
-        .join("daji-tests")
-        .join(format!("{kind}-model-{tag}-{}", std::process::id()));
-    let out = daji()
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args([kind, "init", "--out"])
-        .arg(&dir)
-        .args(extra)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    dir.join("manifest.toml")
-}
 
 fn flow_node(model: &Path) -> String {
     format!(
@@ -46,30 +27,11 @@ fn say(t: &daji_runtime::transport::Publisher<Instruction>, id: u64, text: &str)
 
 #[test]
 fn lockstep_60_s_sim_act_flow_with_two_instruction_switches() {
-    let act = {
-        let dir = std::env::temp_dir()
-            .join("daji-tests")
-            .join(format!("act-model-flow-{}", std::process::id()));
-        let out = daji()
-            .current_dir(env!("CARGO_MANIFEST_DIR"))
-            .args(["act", "init", "--out"])
-            .arg(&dir)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        dir.join("manifest.toml")
-    };
-    let flow = init("flow", "ls", &["--random-output"]);
+    let act = init_model("act", "flow", &[]);
+    let flow = init_model("flow", "ls", &["--random-output"]);
     let graph = unique_graph("flowls");
     let _clean = CleanGraph(graph.clone());
-    let urdf = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/robots/g1/g1_29dof.urdf")
-        .canonicalize()
-        .unwrap();
+    let urdf = g1_urdf();
     let text = format!(
         "{}[[node]]\nname = \"act\"\nkind = \"act\"\ndepends_on = [\"sim\"]\nrespawn = \"never\"\nparams = {{ model = \"{}\", urdf = \"{}\", trigger = \"state\", wait_for_intent_ms = 10000 }}\n{}",
         sim_graph_head(&graph, "lockstep"),
@@ -175,7 +137,7 @@ fn lockstep_60_s_sim_act_flow_with_two_instruction_switches() {
 
 #[test]
 fn bad_instructions_are_rejected_and_generation_goes_on() {
-    let flow = init("flow", "bad", &[]);
+    let flow = init_model("flow", "bad", &[]);
     let graph = unique_graph("flowbad");
     let _clean = CleanGraph(graph.clone());
     let file = write_graph(

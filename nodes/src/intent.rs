@@ -124,6 +124,7 @@ pub struct ChunkSchedule {
     dt_ns: u64,
     lead: u64,
     next: Option<ChunkDue>,
+    last_t: Option<u64>,
 }
 
 impl ChunkSchedule {
@@ -134,6 +135,7 @@ impl ChunkSchedule {
             dt_ns,
             lead: lead.max(1),
             next: None,
+            last_t: None,
         }
     }
 
@@ -168,9 +170,26 @@ impl ChunkSchedule {
         }
     }
 
-    /// A robot time earlier than planned (reset robot): start over.
+    /// Records a reported robot time. True when the clock went back (a reset robot): the
+    /// timeline then starts over, and the caller drops what it planned on the old one.
+    pub fn observe(&mut self, t_ns: u64) -> bool {
+        let back = self.last_t.is_some_and(|l| t_ns < l);
+        self.last_t = Some(t_ns);
+        if back {
+            self.next = None;
+        }
+        back
+    }
+
+    /// The latest reported robot time.
+    pub fn now(&self) -> Option<u64> {
+        self.last_t
+    }
+
+    /// Start over (a new episode).
     pub fn reset(&mut self) {
         self.next = None;
+        self.last_t = None;
     }
 }
 
@@ -244,6 +263,14 @@ mod tests {
         // Chunk 2 becomes due when chunk 1 starts executing.
         assert_eq!(s.due(t0 + 14 * DT), None);
         assert_eq!(s.due(t0 + 15 * DT).unwrap().chunk_index, 2);
+        // The clock goes back (reset robot): a new timeline from the next report.
+        assert!(!s.observe(t0 + 20 * DT));
+        assert!(s.observe(3 * DT));
+        assert_eq!(s.due(3 * DT).unwrap().first_frame_ns, 3 * DT);
+        let mut s = ChunkSchedule::new(DT, 1);
+        for t in [t0, t0, t0 + 15 * DT] {
+            s.due(t);
+        }
         // The clock jumps far ahead: restart at the current tick.
         let late = t0 + 500 * DT;
         assert_eq!(

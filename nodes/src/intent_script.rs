@@ -16,7 +16,7 @@ use daji_runtime::node::NodeContext;
 use daji_runtime::transport::{event_loop, topics};
 use serde::Deserialize;
 
-use crate::intent::ChunkSchedule;
+use crate::intent::{ChunkDue, ChunkSchedule};
 use crate::NodeKind;
 
 pub const INTENT_SCRIPT: NodeKind = NodeKind {
@@ -120,6 +120,18 @@ impl Script {
         s
     }
 
+    /// The chunk `due`: the next CHUNK_LEN latents of the sequence.
+    pub fn chunk(&mut self, due: ChunkDue) -> IntentChunk {
+        let mut c = IntentChunk::zeroed();
+        c.chunk_index = due.chunk_index;
+        c.first_frame_ns = due.first_frame_ns;
+        c.instruction_id = self.p.instruction_id;
+        for row in &mut c.latents {
+            *row = self.next_latent();
+        }
+        c
+    }
+
     /// The next latent.
     pub fn next_latent(&mut self) -> [f32; LATENT_DIM] {
         if self.p.pattern == Pattern::Gaussian {
@@ -137,7 +149,6 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
     let p: ScriptParams = ctx.params()?;
     let dt_ns = (1e9 / p.control_hz).round() as u64;
     let mut schedule = ChunkSchedule::new(dt_ns, p.lead_chunks);
-    let instruction_id = p.instruction_id;
     let mut script = Script::new(p);
     let executed = ctx
         .transport
@@ -146,26 +157,16 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
         .transport
         .publisher::<IntentChunk>(topics::INTENT_CHUNK)?;
     ctx.ready();
-    let mut last_t: Option<u64> = None;
     let mut published = 0u64;
     let mut failure = None;
     event_loop(&[executed.listener()], Duration::from_millis(100), |_| {
         while let Ok(Some(e)) = executed.receive() {
             let t = e.robot_time_ns;
-            if last_t.is_some_and(|l| t < l) {
+            if schedule.observe(t) {
                 log::info!("robot clock went back: new timeline");
-                schedule.reset();
             }
-            last_t = Some(t);
             while let Some(due) = schedule.due(t) {
-                let mut c = IntentChunk::zeroed();
-                c.chunk_index = due.chunk_index;
-                c.first_frame_ns = due.first_frame_ns;
-                c.instruction_id = instruction_id;
-                for row in &mut c.latents {
-                    *row = script.next_latent();
-                }
-                if let Err(e) = out.publish(&c) {
+                if let Err(e) = out.publish(&script.chunk(due)) {
                     failure = Some(e);
                     return ControlFlow::Break(());
                 }
@@ -220,15 +221,9 @@ impl crate::controller::Controller for ScriptedAct {
         Ok(())
     }
     fn step(&mut self, state: &daji_msgs::RobotState) -> Result<daji_msgs::JointCommand, String> {
+        self.schedule.observe(state.robot_time_ns);
         while let Some(due) = self.schedule.due(state.robot_time_ns) {
-            let mut c = IntentChunk::zeroed();
-            c.chunk_index = due.chunk_index;
-            c.first_frame_ns = due.first_frame_ns;
-            c.instruction_id = self.params.instruction_id;
-            for row in &mut c.latents {
-                *row = self.script.next_latent();
-            }
-            self.act.push_chunk(&c)?;
+            self.act.push_chunk(&self.script.chunk(due))?;
         }
         Ok(self.act.tick(state).command)
     }

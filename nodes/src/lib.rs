@@ -30,10 +30,12 @@ pub mod flow;
 pub mod intent;
 pub mod intent_script;
 pub mod kinematics;
+pub mod model_file;
 pub mod nn;
 pub mod obs;
 pub mod policy;
 pub mod posture;
+pub mod reference;
 pub mod renderer;
 pub mod sim;
 

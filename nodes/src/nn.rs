@@ -226,50 +226,29 @@ mod x86 {
     use super::{matvec, Linear, TILE};
     use std::arch::x86_64::*;
 
-    /// 4 zmm accumulators per vector; B = 2 gives 8 independent FMA chains.
+    /// f32 weights.
     #[target_feature(enable = "avx512f")]
     pub unsafe fn mv_avx512<const B: usize>(l: &Linear, xs: [&[f32]; B], ys: [&mut [f32]; B]) {
-        let d_in = l.d_in;
-        for t in 0..Linear::tiles(l.d_out) {
-            let bp = l.b.as_ptr().add(t * TILE);
-            let mut acc = [[_mm512_setzero_ps(); 4]; B];
-            for a in acc.iter_mut() {
-                for (k, r) in a.iter_mut().enumerate() {
-                    *r = _mm512_loadu_ps(bp.add(16 * k));
-                }
-            }
-            let mut w = l.packed.as_ptr().add(t * d_in * TILE);
-            for i in 0..d_in {
-                let r0 = _mm512_loadu_ps(w);
-                let r1 = _mm512_loadu_ps(w.add(16));
-                let r2 = _mm512_loadu_ps(w.add(32));
-                let r3 = _mm512_loadu_ps(w.add(48));
-                for b in 0..B {
-                    let xv = _mm512_set1_ps(*xs[b].get_unchecked(i));
-                    acc[b][0] = _mm512_fmadd_ps(xv, r0, acc[b][0]);
-                    acc[b][1] = _mm512_fmadd_ps(xv, r1, acc[b][1]);
-                    acc[b][2] = _mm512_fmadd_ps(xv, r2, acc[b][2]);
-                    acc[b][3] = _mm512_fmadd_ps(xv, r3, acc[b][3]);
-                }
-                w = w.add(TILE);
-            }
-            let o0 = t * TILE;
-            let n = TILE.min(l.d_out - o0);
-            for b in 0..B {
-                let mut tmp = [0.0f32; TILE];
-                for (k, r) in acc[b].iter().enumerate() {
-                    _mm512_storeu_ps(tmp.as_mut_ptr().add(16 * k), *r);
-                }
-                ys[b][o0..o0 + n].copy_from_slice(&tmp[..n]);
-            }
-        }
+        kernel::<B, false>(l, l.packed.as_ptr() as *const u8, xs, ys)
     }
 
-    /// As [`mv_avx512`], weights converted from half precision on the fly.
+    /// Half-precision weights, converted to f32 on the fly.
     #[target_feature(enable = "avx512f")]
     pub unsafe fn mv_avx512_f16<const B: usize>(
         l: &Linear,
         half: &[u16],
+        xs: [&[f32]; B],
+        ys: [&mut [f32]; B],
+    ) {
+        kernel::<B, true>(l, half.as_ptr() as *const u8, xs, ys)
+    }
+
+    /// 4 zmm accumulators per vector (B = 2 gives 8 independent FMA chains); `weights` is
+    /// the packed layout in f32, or in f16 when `HALF`.
+    #[target_feature(enable = "avx512f")]
+    unsafe fn kernel<const B: usize, const HALF: bool>(
+        l: &Linear,
+        weights: *const u8,
         xs: [&[f32]; B],
         ys: [&mut [f32]; B],
     ) {
@@ -282,20 +261,24 @@ mod x86 {
                     *r = _mm512_loadu_ps(bp.add(16 * k));
                 }
             }
-            let mut w = half.as_ptr().add(t * d_in * TILE);
+            // Element offset of the tile's first row.
+            let mut off = t * d_in * TILE;
             for i in 0..d_in {
-                let r0 = _mm512_cvtph_ps(_mm256_loadu_si256(w as *const __m256i));
-                let r1 = _mm512_cvtph_ps(_mm256_loadu_si256(w.add(16) as *const __m256i));
-                let r2 = _mm512_cvtph_ps(_mm256_loadu_si256(w.add(32) as *const __m256i));
-                let r3 = _mm512_cvtph_ps(_mm256_loadu_si256(w.add(48) as *const __m256i));
+                let r = if HALF {
+                    let w = (weights as *const u16).add(off);
+                    [0, 16, 32, 48]
+                        .map(|k| _mm512_cvtph_ps(_mm256_loadu_si256(w.add(k) as *const __m256i)))
+                } else {
+                    let w = (weights as *const f32).add(off);
+                    [0, 16, 32, 48].map(|k| _mm512_loadu_ps(w.add(k)))
+                };
                 for b in 0..B {
                     let xv = _mm512_set1_ps(*xs[b].get_unchecked(i));
-                    acc[b][0] = _mm512_fmadd_ps(xv, r0, acc[b][0]);
-                    acc[b][1] = _mm512_fmadd_ps(xv, r1, acc[b][1]);
-                    acc[b][2] = _mm512_fmadd_ps(xv, r2, acc[b][2]);
-                    acc[b][3] = _mm512_fmadd_ps(xv, r3, acc[b][3]);
+                    for k in 0..4 {
+                        acc[b][k] = _mm512_fmadd_ps(xv, r[k], acc[b][k]);
+                    }
                 }
-                w = w.add(TILE);
+                off += TILE;
             }
             let o0 = t * TILE;
             let n = TILE.min(l.d_out - o0);
@@ -792,41 +775,5 @@ mod tests {
         let e = Tensors::load(&f).err().unwrap().to_string();
         assert!(e.contains("not a valid safetensors file"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
-    }
-}
-#[cfg(test)]
-mod speed {
-    use super::*;
-    #[test]
-    #[ignore]
-    fn matvec_speed() {
-        let mut rng = daji_sim::Rng::new(1);
-        for (o, i, reps) in [
-            (256usize, 256usize, 2000usize),
-            (3584, 256, 200),
-            (128, 812, 2000),
-        ] {
-            let l = Linear::xavier(o, i, 1.0, &mut rng);
-            let x: Vec<f32> = (0..i).map(|_| rng.symmetric() as f32).collect();
-            let mut y = vec![0.0; o];
-            let mut y2 = vec![0.0; o];
-            let t = std::time::Instant::now();
-            for _ in 0..reps {
-                l.forward(&x, &mut y);
-            }
-            let dt = t.elapsed().as_secs_f64() / reps as f64;
-            let t = std::time::Instant::now();
-            for _ in 0..reps {
-                l.forward2(&x, &x, &mut y, &mut y2);
-            }
-            let dt2 = t.elapsed().as_secs_f64() / reps as f64;
-            println!(
-                "{o}x{i}: {:.1} µs ({:.1} GMAC/s, {:.1} GB/s); x2: {:.1} µs",
-                dt * 1e6,
-                (o * i) as f64 / dt / 1e9,
-                (o * i * 4) as f64 / dt / 1e9,
-                dt2 * 1e6
-            );
-        }
     }
 }

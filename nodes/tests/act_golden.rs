@@ -3,12 +3,11 @@
 //! DDIM decode, on seeded paper-size weights written to a real model file.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use daji_msgs::JOINT_NAMES;
 use daji_nodes::act::manifest::{ActManifest, RobotSpec, MANIFEST_FORMAT};
 use daji_nodes::act::{ActArch, ActModel, ActNet};
-use daji_nodes::nn::{TensorWriter, Tensors};
+use daji_nodes::nn::TensorWriter;
 use daji_nodes::obs::ActObsScales;
 use daji_sim::Rng;
 
@@ -82,22 +81,7 @@ fn rust_matches_the_numpy_reference_within_1e_4() {
     w.add("tau", &[1], &[tau]);
     w.write(&inputs).unwrap();
 
-    let out = dir.join("golden.safetensors");
-    let r = Command::new("python3")
-        .env("PYTHONPATH", root().join(".deps/numpy/wheel"))
-        .arg(root().join("nodes/reference/daji_act_ref.py"))
-        .arg("golden")
-        .arg(&file)
-        .arg(&inputs)
-        .arg(&out)
-        .output()
-        .expect("python3 runs");
-    assert!(
-        r.status.success(),
-        "numpy reference failed (scripts/setup.sh puts numpy in .deps/numpy): {}",
-        String::from_utf8_lossy(&r.stderr)
-    );
-    let mut g = Tensors::load(&out).unwrap();
+    let mut g = daji_nodes::reference::golden(&root(), "daji_act_ref.py", &file, &inputs).unwrap();
 
     let mut feat = vec![0.0; arch.d_feat()];
     net.e_prop(&obs, &mut feat);

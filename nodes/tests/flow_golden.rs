@@ -3,14 +3,13 @@
 //! chunk with fixed noise, on seeded `small`-preset weights in a real model file.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use candle_core::{Device, Tensor};
 use daji_nodes::flow::model::{
     save, seeded_weights, FlowManifest, FlowModel, TextSpec, MANIFEST_FORMAT,
 };
 use daji_nodes::flow::net::FlowArch;
-use daji_nodes::nn::{TensorWriter, Tensors};
+use daji_nodes::nn::TensorWriter;
 use daji_sim::Rng;
 
 fn root() -> PathBuf {
@@ -71,22 +70,7 @@ fn candle_flow_matches_the_numpy_reference_within_1e_4() {
     w.add("noise", &[arch.chunk_len, arch.d_z], &noise);
     w.add("s", &[1], &[s]);
     w.write(&inputs).unwrap();
-    let out = dir.join("golden.safetensors");
-    let r = Command::new("python3")
-        .env("PYTHONPATH", root().join(".deps/numpy/wheel"))
-        .arg(root().join("nodes/reference/daji_flow_ref.py"))
-        .args(["golden"])
-        .arg(&file)
-        .arg(&inputs)
-        .arg(&out)
-        .output()
-        .expect("python3 runs");
-    assert!(
-        r.status.success(),
-        "numpy reference failed: {}",
-        String::from_utf8_lossy(&r.stderr)
-    );
-    let mut g = Tensors::load(&out).unwrap();
+    let mut g = daji_nodes::reference::golden(&root(), "daji_flow_ref.py", &file, &inputs).unwrap();
 
     let t = |v: &[f32], rows: usize| Tensor::from_slice(v, (rows, v.len() / rows), &dev).unwrap();
     let flat = |x: Tensor| x.flatten_all().unwrap().to_vec1::<f32>().unwrap();

@@ -215,3 +215,32 @@ impl Drop for Launched {
         let _ = self.child.wait();
     }
 }
+
+/// The G1 URDF in ../shared, absolute.
+pub fn g1_urdf() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/robots/g1/g1_29dof.urdf")
+        .canonicalize()
+        .unwrap()
+}
+
+/// `daji KIND init --out DIR EXTRA…` (KIND = act or flow: a seeded, untrained model) into a
+/// fresh folder named after `tag`; returns its manifest.
+pub fn init_model(kind: &str, tag: &str, extra: &[&str]) -> PathBuf {
+    let dir = std::env::temp_dir()
+        .join("daji-tests")
+        .join(format!("{kind}-model-{tag}-{}", std::process::id()));
+    let out = daji()
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([kind, "init", "--out"])
+        .arg(&dir)
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    dir.join("manifest.toml")
+}

@@ -9,6 +9,7 @@ use daji_msgs::{JOINT_NAMES, LATENT_DIM, NUM_JOINTS};
 use serde::{Deserialize, Serialize};
 
 use super::net::{ActArch, ActNet};
+use crate::model_file;
 use crate::obs::{ActObsScales, ACT_OBS_DIM};
 
 /// The manifest format this build reads.
@@ -45,13 +46,7 @@ pub struct ActManifest {
     pub obs: ActObsScales,
 }
 
-/// A model file that cannot be used, naming the file and what is wrong.
-#[derive(Debug, thiserror::Error)]
-#[error("{}: {message}", file.display())]
-pub struct ModelError {
-    pub file: PathBuf,
-    pub message: String,
-}
+pub use crate::model_file::ModelError;
 
 impl ActManifest {
     pub fn check(&self) -> Result<(), String> {
@@ -160,44 +155,12 @@ pub struct ActModel {
 impl ActModel {
     /// Reads `manifest.toml` (or a folder holding one) and its weights.
     pub fn load(path: &Path) -> Result<Self, ModelError> {
-        let file = if path.is_dir() {
-            path.join("manifest.toml")
-        } else {
-            path.to_path_buf()
-        };
-        let err = |m: String| ModelError {
-            file: file.clone(),
-            message: m,
-        };
-        let text = std::fs::read_to_string(&file)
-            .map_err(|e| err(format!("cannot read the DAJI-Act manifest: {e}")))?;
-        let manifest: ActManifest =
-            daji_runtime::config::parse_toml(&file, &text, "").map_err(|e| {
-                err(format!(
-                    "{}{}{}",
-                    e.position
-                        .map_or(String::new(), |(l, c)| format!("line {l}:{c}: ")),
-                    if e.key.is_empty() {
-                        String::new()
-                    } else {
-                        format!("key `{}`: ", e.key)
-                    },
-                    e.message
-                ))
-            })?;
-        manifest.check().map_err(err)?;
-        let weights = file
-            .parent()
-            .unwrap_or(Path::new("."))
-            .join(&manifest.weights);
-        let tensors = crate::nn::Tensors::load(&weights).map_err(|e| ModelError {
-            file: weights.clone(),
-            message: e.message,
-        })?;
-        let net = ActNet::from_tensors(manifest.arch.clone(), tensors).map_err(|e| ModelError {
-            file: weights.clone(),
-            message: e.message,
-        })?;
+        let (file, manifest): (PathBuf, ActManifest) = model_file::read_manifest(path, "DAJI-Act")?;
+        manifest.check().map_err(|m| ModelError::new(&file, m))?;
+        let weights = model_file::weights_path(&file, &manifest.weights);
+        let werr = |e: crate::nn::WeightsError| ModelError::new(&weights, e.message);
+        let tensors = crate::nn::Tensors::load(&weights).map_err(werr)?;
+        let net = ActNet::from_tensors(manifest.arch.clone(), tensors).map_err(werr)?;
         Ok(Self {
             file,
             manifest,
@@ -212,22 +175,11 @@ impl ActModel {
         m.weights = "weights.safetensors".into();
         m.arch = net.arch.clone();
         net.to_tensors().write(&dir.join(&m.weights))?;
-        let file = dir.join("manifest.toml");
-        std::fs::write(&file, toml::to_string(&m)?)?;
-        Ok(file)
+        model_file::write_manifest(dir, &m)
     }
 
-    /// "trained" or "UNTRAINED (seeded)": said in every log line about the model.
+    /// "trained" or "UNTRAINED, seeded weights": said in every log line about the model.
     pub fn describe(&self) -> String {
-        format!(
-            "{} [{}] from {}",
-            self.manifest.name,
-            if self.manifest.trained {
-                "trained"
-            } else {
-                "UNTRAINED, seeded weights"
-            },
-            self.file.display()
-        )
+        model_file::describe(&self.manifest.name, self.manifest.trained, &self.file)
     }
 }

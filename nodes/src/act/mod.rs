@@ -200,7 +200,7 @@ pub struct ActController {
     kp: [f32; NUM_JOINTS],
     kd: [f32; NUM_JOINTS],
     obs: ActObservation,
-    obs_buf: Vec<f32>,
+    obs_buf: Box<[f32; ACT_OBS_DIM]>,
     feat: Vec<f32>,
     noise: [f32; NUM_JOINTS],
     pub safety: SafetyLayer,
@@ -227,7 +227,7 @@ impl ActController {
             kp: ActManifest::arr(&r.kp),
             kd: ActManifest::arr(&r.kd),
             obs: ActObservation::new(default_q, m.obs),
-            obs_buf: vec![0.0; ACT_OBS_DIM],
+            obs_buf: Box::new([0.0; ACT_OBS_DIM]),
             feat: vec![0.0; m.arch.d_feat()],
             noise: [0.0; NUM_JOINTS],
             safety: SafetyLayer::new(
@@ -353,10 +353,8 @@ impl ActController {
             self.obs.push_action(&[0.0; NUM_JOINTS]);
             return self.no_latent(safety::position(state.tick, &q, &self.kp, &self.kd));
         };
-        let mut o = [0.0f32; ACT_OBS_DIM];
-        self.obs.build(self.params.compliance, &mut o);
-        self.obs_buf.copy_from_slice(&o);
-        self.model.net.e_prop(&self.obs_buf, &mut self.feat);
+        self.obs.build(self.params.compliance, &mut self.obs_buf);
+        self.model.net.e_prop(&self.obs_buf[..], &mut self.feat);
         self.draw_noise(state.tick);
         let mut action = [0.0f32; NUM_JOINTS];
         let noise = self.noise;
@@ -507,17 +505,9 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
         let t0 = executor::monotonic_ns();
         let tick = ctl.tick(state);
         let cmd = tick.command;
-        commands.publish_with(|c| {
-            let h = c.header;
-            *c = cmd;
-            c.header = h;
-        })?;
+        commands.publish(&cmd)?;
         let e = tick.executed(state);
-        executed.publish_with(|m| {
-            let h = m.header;
-            *m = e;
-            m.header = h;
-        })?;
+        executed.publish(&e)?;
         tel.record_compute(executor::monotonic_ns() - t0);
         let h = match tick.source {
             _ if ctl.estopped() => (NodeHealth::Error, "E-STOP"),
@@ -536,11 +526,7 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
 
     let send_fallback = |ctl: &mut ActController, tick: u64| -> anyhow::Result<()> {
         let cmd = ctl.fallback(tick).command;
-        commands.publish_with(|c| {
-            let h = c.header;
-            *c = cmd;
-            c.header = h;
-        })?;
+        commands.publish(&cmd)?;
         Ok(())
     };
 
@@ -554,11 +540,7 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
                 e.tick = s.tick;
                 e.robot_time_ns = s.robot_time_ns;
                 e.source = IntentSource::Waiting as u32;
-                executed.publish_with(|m| {
-                    let h = m.header;
-                    *m = e;
-                    m.header = h;
-                })?;
+                executed.publish(&e)?;
                 Ok(())
             };
             event_loop(

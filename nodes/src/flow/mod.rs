@@ -238,7 +238,6 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
         .publisher::<IntentChunk>(topics::INTENT_CHUNK)?;
     ctx.ready();
     let mut schedule = ChunkSchedule::new(gen.dt_ns(), p.lead_chunks);
-    let mut last_t: Option<u64> = None;
     // Published chunks that have not started yet (regenerated on an instruction switch).
     let mut unstarted: Vec<ChunkDue> = Vec::new();
     let mut switch_at: Option<u64> = None;
@@ -283,16 +282,14 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
                 }
             }
             while let Ok(Some(e)) = executed.receive() {
-                if last_t.is_some_and(|l| e.robot_time_ns < l) {
+                if schedule.observe(e.robot_time_ns) {
                     log::info!("robot clock went back: new timeline");
-                    schedule.reset();
                     gen.clear_history();
                     unstarted.clear();
                 }
-                last_t = Some(e.robot_time_ns);
                 gen.observe(&e);
             }
-            let Some(t) = last_t else {
+            let Some(t) = schedule.now() else {
                 return ctx.keep_running();
             };
             unstarted.retain(|d| d.first_frame_ns > t);

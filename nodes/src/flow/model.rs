@@ -8,6 +8,7 @@ use candle_core::Device;
 use serde::{Deserialize, Serialize};
 
 use super::net::{FlowArch, FlowNet};
+use crate::model_file;
 use crate::nn::TensorWriter;
 
 pub const MANIFEST_FORMAT: &str = "daji-flow/1";
@@ -37,12 +38,7 @@ pub struct FlowManifest {
     pub text: TextSpec,
 }
 
-#[derive(Debug, thiserror::Error)]
-#[error("{}: {message}", file.display())]
-pub struct FlowModelError {
-    pub file: PathBuf,
-    pub message: String,
-}
+pub use crate::model_file::ModelError;
 
 pub struct FlowModel {
     pub file: PathBuf,
@@ -51,20 +47,10 @@ pub struct FlowModel {
 }
 
 impl FlowModel {
-    pub fn load(path: &Path) -> Result<Self, FlowModelError> {
-        let file = if path.is_dir() {
-            path.join("manifest.toml")
-        } else {
-            path.to_path_buf()
-        };
-        let err = |m: String| FlowModelError {
-            file: file.clone(),
-            message: m,
-        };
-        let text = std::fs::read_to_string(&file)
-            .map_err(|e| err(format!("cannot read the DAJI-Flow manifest: {e}")))?;
-        let manifest: FlowManifest =
-            daji_runtime::config::parse_toml(&file, &text, "").map_err(|e| err(e.to_string()))?;
+    pub fn load(path: &Path) -> Result<Self, ModelError> {
+        let (file, manifest): (PathBuf, FlowManifest) =
+            model_file::read_manifest(path, "DAJI-Flow")?;
+        let err = |m: String| ModelError::new(&file, m);
         if manifest.format != MANIFEST_FORMAT {
             return Err(err(format!(
                 "format is {:?}; this build reads {MANIFEST_FORMAT:?}",
@@ -91,19 +77,12 @@ impl FlowModel {
                 )));
             }
         }
-        let weights = file
-            .parent()
-            .unwrap_or(Path::new("."))
-            .join(&manifest.weights);
-        let werr = |m: String| FlowModelError {
-            file: weights.clone(),
-            message: m,
-        };
-        // Shapes first, with our own reader: one clear error per wrong or missing tensor.
+        let weights = model_file::weights_path(&file, &manifest.weights);
+        // Shapes first, from the header: one clear error per wrong or missing tensor.
         crate::nn::check_shapes(&weights, &FlowNet::tensor_shapes(&manifest.arch))
-            .map_err(|e| werr(e.message))?;
+            .map_err(|e| ModelError::new(&weights, e.message))?;
         let net = FlowNet::load(manifest.arch.clone(), &weights, &Device::Cpu)
-            .map_err(|e| werr(e.to_string()))?;
+            .map_err(|e| ModelError::new(&weights, e.to_string()))?;
         Ok(Self {
             file,
             manifest,
@@ -111,18 +90,9 @@ impl FlowModel {
         })
     }
 
-    /// "trained" or "UNTRAINED (seeded)", for every log line about the model.
+    /// "trained" or "UNTRAINED, seeded weights", for every log line about the model.
     pub fn describe(&self) -> String {
-        format!(
-            "{} [{}] from {}",
-            self.manifest.name,
-            if self.manifest.trained {
-                "trained"
-            } else {
-                "UNTRAINED, seeded weights"
-            },
-            self.file.display()
-        )
+        model_file::describe(&self.manifest.name, self.manifest.trained, &self.file)
     }
 }
 
@@ -181,7 +151,5 @@ pub fn save(
     let mut m = manifest.clone();
     m.weights = "weights.safetensors".into();
     weights.write(&dir.join(&m.weights))?;
-    let file = dir.join("manifest.toml");
-    std::fs::write(&file, toml::to_string(&m)?)?;
-    Ok(file)
+    model_file::write_manifest(dir, &m)
 }
