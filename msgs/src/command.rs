@@ -163,3 +163,142 @@ mod tests {
         );
     }
 }
+
+/// What the motors do during a control tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AppliedMode {
+    /// Tracked the command's targets.
+    Normal,
+    /// Held the pose measured when hold began.
+    Hold,
+    /// Damping as commanded.
+    Damping,
+    /// E-stop latched: damping until reset.
+    EStop,
+    /// No valid command yet, or none within the timeout: damping.
+    NoCommand,
+}
+
+/// The motor driver's side of [`JointCommand`]: which command is in force, and the per-motor
+/// targets (q*, dq*, kp, kd, τ_ff) it means. One implementation, used by the simulator at
+/// every tick and by the ROS 2 hardware bridge to turn hold, damping and e-stop into the
+/// explicit targets Unitree's `LowCmd` carries.
+///
+/// Rules: an invalid command is refused (counted) and the previous one stays in force; an
+/// e-stop latches until [`Self::reset`]; hold captures the measured pose when it begins; no
+/// command, or none within `timeout_ns`, means damping with `damping_kd`.
+#[derive(Debug, Clone)]
+pub struct CommandLatch {
+    pub timeout_ns: u64,
+    pub damping_kd: f64,
+    cmd: Option<JointCommand>,
+    last_cmd_ns: Option<u64>,
+    estop: bool,
+    hold_q: Option<[f64; NUM_JOINTS]>,
+    rejected: u64,
+}
+
+/// One motor's resolved target: (q*, dq*, kp, kd, τ_ff).
+pub type MotorTarget = (f64, f64, f64, f64, f64);
+
+impl CommandLatch {
+    pub fn new(timeout_ns: u64, damping_kd: f64) -> Self {
+        Self {
+            timeout_ns,
+            damping_kd,
+            cmd: None,
+            last_cmd_ns: None,
+            estop: false,
+            hold_q: None,
+            rejected: 0,
+        }
+    }
+
+    /// Forgets commands and the e-stop (a simulator reset; never on hardware).
+    pub fn reset(&mut self) {
+        *self = Self::new(self.timeout_ns, self.damping_kd);
+    }
+
+    /// Commands refused: not finite, negative gains or an unknown mode.
+    pub fn rejected(&self) -> u64 {
+        self.rejected
+    }
+
+    pub fn estop_latched(&self) -> bool {
+        self.estop
+    }
+
+    /// Latches the e-stop without a command (a hardware e-stop input).
+    pub fn engage_estop(&mut self) {
+        self.estop = true;
+    }
+
+    /// Takes `cmd` (if any) received at `now_ns` and returns the mode in force and the targets.
+    /// `measured_q` is called only when a hold begins.
+    pub fn update(
+        &mut self,
+        cmd: Option<&JointCommand>,
+        now_ns: u64,
+        measured_q: impl FnOnce() -> [f64; NUM_JOINTS],
+    ) -> (AppliedMode, [MotorTarget; NUM_JOINTS]) {
+        if let Some(c) = cmd {
+            if c.is_valid() {
+                if c.mode() == Some(CommandMode::EStop) {
+                    self.estop = true;
+                }
+                if c.mode() == Some(CommandMode::Hold) {
+                    if self.hold_q.is_none() {
+                        self.hold_q = Some(measured_q());
+                    }
+                } else {
+                    self.hold_q = None;
+                }
+                self.cmd = Some(*c);
+                self.last_cmd_ns = Some(now_ns);
+            } else {
+                self.rejected += 1;
+            }
+        }
+        let fresh = self
+            .last_cmd_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) <= self.timeout_ns);
+        let mode = match (&self.cmd, fresh) {
+            _ if self.estop => AppliedMode::EStop,
+            (Some(c), true) => match c.mode() {
+                Some(CommandMode::Normal) => AppliedMode::Normal,
+                Some(CommandMode::Hold) => AppliedMode::Hold,
+                Some(CommandMode::Damping) => AppliedMode::Damping,
+                _ => AppliedMode::EStop,
+            },
+            _ => AppliedMode::NoCommand,
+        };
+        if mode != AppliedMode::Hold {
+            self.hold_q = None;
+        }
+        let d = self.damping_kd;
+        let targets = std::array::from_fn(|i| {
+            let m = self.cmd.as_ref().map(|c| c.motors[i]);
+            match (mode, m) {
+                (AppliedMode::Normal, Some(m)) => (
+                    m.q as f64,
+                    m.dq as f64,
+                    m.kp as f64,
+                    m.kd as f64,
+                    m.tau as f64,
+                ),
+                (AppliedMode::Hold, Some(m)) => (
+                    self.hold_q.map_or(0.0, |h| h[i]),
+                    0.0,
+                    m.kp as f64,
+                    m.kd as f64,
+                    0.0,
+                ),
+                (AppliedMode::Damping, Some(m)) => {
+                    (0.0, 0.0, 0.0, if m.kd > 0.0 { m.kd as f64 } else { d }, 0.0)
+                }
+                _ => (0.0, 0.0, 0.0, d, 0.0),
+            }
+        });
+        (mode, targets)
+    }
+}

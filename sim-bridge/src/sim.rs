@@ -5,26 +5,13 @@ use crate::Rng;
 use std::path::Path;
 use std::sync::Arc;
 
-use daji_msgs::{CommandMode, JointCommand, Message, RobotState, StateSource, NUM_JOINTS};
+use daji_msgs::{CommandLatch, JointCommand, Message, RobotState, StateSource, NUM_JOINTS};
 use mujoco_rs::prelude::*;
 
 use crate::config::SimConfig;
 use crate::model::{G1Model, JointMap, ModelError};
 
-/// What the motors did during a control tick.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum AppliedMode {
-    /// Tracked the command's targets.
-    Normal,
-    /// Held the pose measured when hold began.
-    Hold,
-    /// Damping as commanded.
-    Damping,
-    /// E-stop latched: damping until reset.
-    EStop,
-    /// No valid command yet, or none within the timeout: damping.
-    NoCommand,
-}
+pub use daji_msgs::AppliedMode;
 
 pub struct G1Sim {
     model: Arc<MjModel>,
@@ -33,14 +20,10 @@ pub struct G1Sim {
     torque_range: [(f64, f64); NUM_JOINTS],
     cfg: SimConfig,
     tick: u64,
-    /// The command being applied (latched until the next valid one).
-    cmd: Option<JointCommand>,
-    last_cmd_ns: Option<u64>,
-    estop: bool,
-    hold_q: Option<[f64; NUM_JOINTS]>,
+    /// The command in force and what it means per motor (shared with the hardware bridge).
+    latch: CommandLatch,
     rng: Rng,
     next_push_s: f64,
-    rejected: u64,
     /// Torques applied in the last physics step.
     applied_tau: [f64; NUM_JOINTS],
     /// When set, the torques of every physics step are appended (benchmarks, replay).
@@ -71,13 +54,9 @@ impl G1Sim {
             torque_range,
             cfg: cfg.clone(),
             tick: 0,
-            cmd: None,
-            last_cmd_ns: None,
-            estop: false,
-            hold_q: None,
+            latch: CommandLatch::new((cfg.command_timeout_s * 1e9) as u64, cfg.damping_kd),
             rng: Rng(cfg.seed),
             next_push_s: f64::INFINITY,
-            rejected: 0,
             applied_tau: [0.0; NUM_JOINTS],
             torque_log: None,
         };
@@ -106,16 +85,12 @@ impl G1Sim {
         }
         self.data.forward();
         self.tick = 0;
-        self.cmd = None;
-        self.last_cmd_ns = None;
-        self.estop = false;
-        self.hold_q = None;
+        self.latch.reset();
         self.next_push_s = self
             .cfg
             .push
             .as_ref()
             .map_or(f64::INFINITY, |p| p.interval_s);
-        self.rejected = 0;
         self.applied_tau = [0.0; NUM_JOINTS];
     }
 
@@ -136,7 +111,7 @@ impl G1Sim {
     }
     /// Commands refused because they were not finite, had negative gains or an unknown mode.
     pub fn rejected_commands(&self) -> u64 {
-        self.rejected
+        self.latch.rejected()
     }
     pub fn sim_time(&self) -> f64 {
         self.data.time()
@@ -149,72 +124,15 @@ impl G1Sim {
         &self.applied_tau
     }
 
-    fn joint_q(&self) -> [f64; NUM_JOINTS] {
-        let q = self.data.qpos();
-        std::array::from_fn(|i| q[self.map.qpos[i]])
-    }
-
     /// Advances one control tick (`decimation` physics steps). `cmd` is the command received for
     /// this tick, if any; `now_ns` is the clock the command timeout is measured on (wall time in
     /// realtime mode, simulation time in lockstep).
     pub fn tick(&mut self, cmd: Option<&JointCommand>, now_ns: u64) -> AppliedMode {
-        if let Some(c) = cmd {
-            if c.is_valid() {
-                if c.mode() == Some(CommandMode::EStop) {
-                    self.estop = true;
-                }
-                if c.mode() == Some(CommandMode::Hold) {
-                    if self.hold_q.is_none() {
-                        self.hold_q = Some(self.joint_q());
-                    }
-                } else {
-                    self.hold_q = None;
-                }
-                self.cmd = Some(*c);
-                self.last_cmd_ns = Some(now_ns);
-            } else {
-                self.rejected += 1;
-            }
-        }
-        let timeout_ns = (self.cfg.command_timeout_s * 1e9) as u64;
-        let fresh = self
-            .last_cmd_ns
-            .is_some_and(|t| now_ns.saturating_sub(t) <= timeout_ns);
-        let mode = match (&self.cmd, fresh) {
-            _ if self.estop => AppliedMode::EStop,
-            (Some(c), true) => match c.mode() {
-                Some(CommandMode::Normal) => AppliedMode::Normal,
-                Some(CommandMode::Hold) => AppliedMode::Hold,
-                Some(CommandMode::Damping) => AppliedMode::Damping,
-                _ => AppliedMode::EStop,
-            },
-            _ => AppliedMode::NoCommand,
-        };
-        if mode != AppliedMode::Hold {
-            self.hold_q = None;
-        }
-
-        // Per-motor (q*, dq*, kp, kd, τ_ff) for this tick.
-        let d = self.cfg.damping_kd;
-        let targets: [(f64, f64, f64, f64, f64); NUM_JOINTS] = std::array::from_fn(|i| {
-            let m = self.cmd.as_ref().map(|c| c.motors[i]);
-            match (mode, m) {
-                (AppliedMode::Normal, Some(m)) => (
-                    m.q as f64,
-                    m.dq as f64,
-                    m.kp as f64,
-                    m.kd as f64,
-                    m.tau as f64,
-                ),
-                (AppliedMode::Hold, Some(m)) => {
-                    (self.hold_q.unwrap()[i], 0.0, m.kp as f64, m.kd as f64, 0.0)
-                }
-                (AppliedMode::Damping, Some(m)) => {
-                    (0.0, 0.0, 0.0, if m.kd > 0.0 { m.kd as f64 } else { d }, 0.0)
-                }
-                _ => (0.0, 0.0, 0.0, d, 0.0),
-            }
-        });
+        let map = &self.map;
+        let data = &self.data;
+        let (mode, targets) = self
+            .latch
+            .update(cmd, now_ns, || std::array::from_fn(|i| data.qpos()[map.qpos[i]]));
 
         for sub in 0..self.cfg.decimation {
             // Positions, velocities and their sensors for the current state. The previous tick
