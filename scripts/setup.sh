@@ -86,6 +86,9 @@ fetch_py() {
   touch "$stamp"
 }
 fetch_py numpy==2.4.6 "$deps/numpy"
+# Eclipse Cyclone DDS for Python (libddsc bundled): the independent DDS peer of the ROS 2 bridge
+# tests (tests/ros2/peer.py), never installed.
+fetch_py cyclonedds==11.0.1 "$deps/cyclonedds"
 
 # --- build ----------------------------------------------------------------------------------
 if [ -z "${DAJI_SKIP_BUILD:-}" ]; then

@@ -15,6 +15,7 @@
 //! | `flow` | `Instruction`, `ExecutedIntent` | `IntentChunk` | one chunk ahead of the robot clock |
 //! | `intent-script` | `ExecutedIntent` | `IntentChunk` (scripted latents) | one chunk ahead of the robot clock |
 //! | `renderer` | `RobotState` | PNG frames, GIF | `params.fps` of robot time |
+//! | `ros2` | ROS 2 topics; `RobotState`, `JointCommand`, `NodeStatus`, intents | iceoryx2 topics; ROS 2 topics (see [`ros2`]) | per message |
 
 use std::path::Path;
 
@@ -37,6 +38,7 @@ pub mod policy;
 pub mod posture;
 pub mod reference;
 pub mod renderer;
+pub mod ros2;
 pub mod sim;
 
 /// One kind of node.
@@ -60,6 +62,7 @@ pub const KINDS: &[NodeKind] = &[
     act::ACT,
     intent_script::INTENT_SCRIPT,
     flow::FLOW,
+    ros2::ROS2,
 ];
 
 pub fn find(kind: &str) -> Option<&'static NodeKind> {

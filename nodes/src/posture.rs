@@ -36,7 +36,7 @@ impl Default for PostureParams {
 }
 
 impl PostureParams {
-    fn check(&self) -> Result<(), (String, String)> {
+    pub fn check(&self) -> Result<(), (String, String)> {
         for (k, v) in [
             ("target_q", &self.target_q),
             ("kp", &self.kp),

@@ -18,6 +18,14 @@ impl Log for Stderr {
         if r.target().starts_with("iceoryx2") && r.level() > Level::Warn {
             return;
         }
+        // RustDDS / ros2-client warn about transient discovery states (a peer's locators not yet
+        // confirmed); at the default level only their errors are shown.
+        if (r.target().starts_with("rustdds") || r.target().starts_with("ros2_client"))
+            && r.level() > Level::Error
+            && log::max_level() < LevelFilter::Debug
+        {
+            return;
+        }
         let _ = writeln!(std::io::stderr().lock(), "{:<5} {}", r.level(), r.args());
     }
     fn flush(&self) {}

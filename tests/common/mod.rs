@@ -2,6 +2,8 @@
 //! processes and shared memory.
 #![allow(dead_code)]
 
+pub mod netns;
+
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -140,10 +142,14 @@ pub struct Launched {
 
 impl Launched {
     pub fn start(graph_file: &std::path::Path, extra: &[&str]) -> Self {
-        let mut child = daji()
-            .arg("launch")
-            .arg(graph_file)
-            .args(extra)
+        let mut cmd = daji();
+        cmd.arg("launch").arg(graph_file).args(extra);
+        Self::spawn(cmd)
+    }
+
+    /// Runs `cmd` (e.g. `daji launch` inside a network namespace) and collects its output.
+    pub fn spawn(mut cmd: Command) -> Self {
+        let mut child = cmd
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
