@@ -305,6 +305,15 @@ fn hardware_mode_ramps_then_runs_the_policy_against_a_lowstate_board() {
     assert_eq!(r["mode_machine"], serde_json::json!([5]), "echoed from LowState: {r}");
     assert!(r["q3_first"].as_f64().unwrap().abs() < 0.05, "the ramp starts at the measured pose: {r}");
     assert!(r["kp_first"].as_f64().unwrap() > 0.0, "{r}");
+    // Knee kp: the start-up posture's, then the policy's (its model's gains), then damping.
+    let kp: Vec<f64> = r["kp3_values"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert_eq!(kp[0], daji_sim::G1_STIFF_KP[3], "{r}");
+    assert!(kp.iter().any(|&k| k > 0.0 && k != kp[0]), "the policy's commands reached the board: {r}");
     assert_eq!(r["kp_last"], 0.0, "damping on exit: {r}");
     assert!(r["kd_last"].as_f64().unwrap() > 0.0, "{r}");
     assert!(r["bad_crc_sent"].as_u64().unwrap() > 0);

@@ -149,6 +149,11 @@ class LowState(IdlStruct, typename="unitree_hg::msg::dds_::LowState_"):
     crc: uint32
 
 
+def valid(samples):
+    """Data samples only (a writer leaving shows up as an InvalidSample)."""
+    return [s for s in samples if type(s).__name__ != "InvalidSample"]
+
+
 def crc32_core(words):
     """Unitree SDK's crc32_core, written again from its C source."""
     crc = 0xFFFFFFFF
@@ -247,13 +252,13 @@ def listen(dp, seconds):
            "lowcmd_sample": None}
     end = time.time() + seconds
     while time.time() < end:
-        for s in js.take(N=100):
+        for s in valid(js.take(N=100)):
             out["joint_states"] += 1
             if not out["names"]:
                 out["names"] = list(s.name)
                 out["first_position"] = list(s.position)
-        out["joint_command"] += len(cmd.take(N=100))
-        for c in low.take(N=100):
+        out["joint_command"] += len(valid(cmd.take(N=100)))
+        for c in valid(low.take(N=100)):
             out["lowcmd"] += 1
             if lowcmd_crc(c) == c.crc:
                 out["lowcmd_crc_ok"] += 1
@@ -263,7 +268,7 @@ def listen(dp, seconds):
                 out["lowcmd_sample"] = {"mode_machine": c.mode_machine,
                                         "modes": [m.mode for m in c.motor_cmd],
                                         "q3": c.motor_cmd[3].q, "kp3": c.motor_cmd[3].kp}
-        for d in diag.take(N=100):
+        for d in valid(diag.take(N=100)):
             out["diagnostics"] += 1
             out["diag_names"] = sorted({st.name for st in d.status} | set(out["diag_names"]))
         time.sleep(0.01)
@@ -276,7 +281,7 @@ def robot(dp, seconds):
     w = DataWriter(dp, Topic(dp, "rt/lowstate", LowState), qos=BEST_EFFORT)
     low = DataReader(dp, Topic(dp, "rt/lowcmd", LowCmd), qos=RELIABLE)
     out = {"lowstate": 0, "bad_crc_sent": 0, "lowcmd": 0, "lowcmd_crc_ok": 0, "mode_machine": [],
-           "kp_first": None, "kp_last": None, "kd_last": None, "q3_first": None, "q3_last": None}
+           "kp_first": None, "kp_last": None, "kp3_values": [], "kd_last": None, "q3_first": None, "q3_last": None}
     q = [0.0] * 35
     t0 = time.time()
     n = 0
@@ -294,7 +299,7 @@ def robot(dp, seconds):
         w.write(s)
         out["lowstate"] += 1
         n += 1
-        for c in low.take(N=100):
+        for c in valid(low.take(N=100)):
             out["lowcmd"] += 1
             if lowcmd_crc(c) == c.crc:
                 out["lowcmd_crc_ok"] += 1
@@ -304,6 +309,9 @@ def robot(dp, seconds):
                 out["kp_first"] = c.motor_cmd[3].kp
                 out["q3_first"] = c.motor_cmd[3].q
             out["kp_last"] = c.motor_cmd[3].kp
+            kp = round(float(c.motor_cmd[3].kp), 3)
+            if kp not in out["kp3_values"]:
+                out["kp3_values"].append(kp)
             out["kd_last"] = c.motor_cmd[3].kd
             out["q3_last"] = c.motor_cmd[3].q
             # The motors follow the command (a crude plant: enough for a ramp).
