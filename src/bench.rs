@@ -79,6 +79,14 @@ pub enum BenchCmd {
         #[arg(long, default_value_t = 5)]
         paper_chunks: usize,
     },
+    /// IntentChunk between two processes over ROS 2 (ros2-client / RustDDS, loopback, reliable,
+    /// CDR) against iceoryx2, in the same run. As root it runs in a private network namespace.
+    Ros2 {
+        #[arg(long, default_value_t = 5000)]
+        samples: usize,
+        #[arg(long, default_value_t = 500.0)]
+        rate_hz: f64,
+    },
     /// (internal) subscriber side of the transport benchmark.
     #[command(hide = true)]
     TransportSub {
@@ -94,7 +102,7 @@ pub enum BenchCmd {
     Burn,
 }
 
-const WARMUP: usize = 200;
+pub(crate) const WARMUP: usize = 200;
 
 pub fn run(cmd: BenchCmd) -> ExitCode {
     daji_runtime::signal::install();
@@ -128,6 +136,7 @@ pub fn run(cmd: BenchCmd) -> ExitCode {
             }
             crate::bench_flow::run(chunks, paper_chunks)
         }
+        BenchCmd::Ros2 { samples, rate_hz } => crate::bench_ros2::run(samples, rate_hz),
         BenchCmd::TransportSub {
             mode,
             graph,
@@ -144,14 +153,14 @@ pub fn run(cmd: BenchCmd) -> ExitCode {
     }
 }
 
-struct Stats {
+pub(crate) struct Stats {
     n: usize,
     p50: u64,
     p99: u64,
     max: u64,
 }
 
-fn stats(mut v: Vec<u64>) -> Stats {
+pub(crate) fn stats(mut v: Vec<u64>) -> Stats {
     v.sort_unstable();
     Stats {
         n: v.len(),
@@ -161,11 +170,11 @@ fn stats(mut v: Vec<u64>) -> Stats {
     }
 }
 
-fn us(ns: u64) -> f64 {
+pub(crate) fn us(ns: u64) -> f64 {
     ns as f64 / 1e3
 }
 
-fn spawn_self(args: &[&str], fd3: Option<i32>) -> anyhow::Result<Child> {
+pub(crate) fn spawn_self(args: &[&str], fd3: Option<i32>) -> anyhow::Result<Child> {
     let mut cmd = Command::new(std::env::current_exe()?);
     cmd.arg("bench")
         .args(args)
@@ -187,7 +196,7 @@ fn spawn_self(args: &[&str], fd3: Option<i32>) -> anyhow::Result<Child> {
 }
 
 /// Reads the child's first stdout line (its "ready" or result line).
-fn read_line(child: &mut Child) -> anyhow::Result<String> {
+pub(crate) fn read_line(child: &mut Child) -> anyhow::Result<String> {
     let out = child
         .stdout
         .as_mut()
@@ -213,40 +222,7 @@ fn bench_transport(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
         "transport: IntentChunk ({size} bytes), {samples} samples after {WARMUP} warm-up, {rate_hz} Hz, process → process"
     );
 
-    // iceoryx2: publisher here, subscriber (WaitSet on its listener) in a child process.
-    let t = Transport::new(&graph, "bench-pub")?;
-    let publisher = t.publisher::<IntentChunk>("bench_chunk")?;
-    let mut child = spawn_self(
-        &[
-            "transport-sub",
-            "--mode",
-            "iceoryx2",
-            "--graph",
-            &graph,
-            "--samples",
-            &total.to_string(),
-        ],
-        None,
-    )?;
-    anyhow::ensure!(
-        read_line(&mut child)? == "ready",
-        "subscriber did not start"
-    );
-    daji_runtime::executor::set_min_timer_slack();
-    let mut next = monotonic_ns() + 10_000_000;
-    for i in 0..total {
-        sleep_until(next);
-        next += period;
-        publisher.publish_with(|c| {
-            c.chunk_index = i as u64;
-            c.latents[0][0] = i as f32;
-        })?;
-    }
-    let iox = read_line(&mut child)?;
-    child.wait()?;
-    drop(publisher);
-    drop(t);
-    let _ = transport::remove_graph_files(&graph);
+    let iox = measure_iceoryx2(&graph, total, period)?;
 
     // Baseline: the same bytes over a Unix SOCK_SEQPACKET socket, blocking read in the child.
     let mut fds = [0; 2];
@@ -338,6 +314,46 @@ fn bench_transport(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// IntentChunk publisher here, iceoryx2 subscriber (WaitSet on its listener) in a child process;
+/// the child's result line.
+pub(crate) fn measure_iceoryx2(graph: &str, total: usize, period: u64) -> anyhow::Result<String> {
+    let t = Transport::new(graph, "bench-pub")?;
+    let publisher = t.publisher::<IntentChunk>("bench_chunk")?;
+    let mut child = spawn_self(
+        &[
+            "transport-sub",
+            "--mode",
+            "iceoryx2",
+            "--graph",
+            graph,
+            "--samples",
+            &total.to_string(),
+        ],
+        None,
+    )?;
+    anyhow::ensure!(
+        read_line(&mut child)? == "ready",
+        "subscriber did not start"
+    );
+    daji_runtime::executor::set_min_timer_slack();
+    let mut next = monotonic_ns() + 10_000_000;
+    for i in 0..total {
+        sleep_until(next);
+        next += period;
+        publisher.publish_with(|c| {
+            c.chunk_index = i as u64;
+            c.latents[0][0] = i as f32;
+        })?;
+    }
+    let iox = read_line(&mut child)?;
+    child.wait()?;
+    drop(publisher);
+    drop(t);
+    let _ = transport::remove_graph_files(graph);
+    Ok(iox)
+
+}
+
 /// Child side: receives `samples` messages, prints `count p50 p99 max lost` (ns) of the
 /// post-warm-up latencies (receive time − publication stamp).
 fn transport_sub(mode: &str, graph: &str, samples: usize) -> anyhow::Result<()> {
@@ -405,6 +421,9 @@ fn transport_sub(mode: &str, graph: &str, samples: usize) -> anyhow::Result<()> 
                 }
                 received += 1;
             }
+        }
+        "ros2" => {
+            received = crate::bench_ros2::subscribe(samples, &mut lat)?;
         }
         m => anyhow::bail!("unknown mode {m}"),
     }

@@ -14,6 +14,7 @@ mod bench;
 mod bench_act;
 mod bench_flow;
 mod bench_policy;
+mod bench_ros2;
 mod bench_sim;
 mod echo;
 mod eval_cmd;

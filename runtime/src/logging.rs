@@ -20,9 +20,13 @@ impl Log for Stderr {
         }
         // RustDDS / ros2-client warn about transient discovery states (a peer's locators not yet
         // confirmed); at the default level only their errors are shown.
-        if (r.target().starts_with("rustdds") || r.target().starts_with("ros2_client"))
-            && r.level() > Level::Error
+        // Leaving a multicast group on an interface that is already gone (shutdown) is
+        // reported as an error too.
+        let dds = r.target().starts_with("rustdds") || r.target().starts_with("ros2_client");
+        if dds
             && log::max_level() < LevelFilter::Debug
+            && (r.level() > Level::Error
+                || r.args().to_string().starts_with("leave_multicast_group"))
         {
             return;
         }

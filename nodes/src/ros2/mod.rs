@@ -493,6 +493,7 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
             }
         }
     }
+    drop(node);
     let _ = inbound.join();
     Ok(())
 }
@@ -650,11 +651,7 @@ fn run_inbound(
                 None => Ok(()),
             }
         });
-        let stop_watch = async {
-            while daji_runtime::signal::requested().is_none() {
-                tokio::time::sleep(Duration::from_millis(50)).await;
-            }
-        };
+        // The spinner ends when the outbound thread drops the ROS 2 node (at shutdown).
         tokio::select! {
             _ = spinner.spin() => {}
             _ = instr => {}
@@ -663,7 +660,6 @@ fn run_inbound(
             _ = chunk => {}
             _ = exec => {}
             _ = low => {}
-            _ = stop_watch => {}
         }
     });
 }
