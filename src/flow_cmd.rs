@@ -117,18 +117,21 @@ pub fn run(cmd: FlowCmd) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// `daji say TEXT`: publishes an `Instruction` (validated here: the same rules Flow applies).
-pub fn say(text: &str, graph: &str, repeat_for: f64) -> anyhow::Result<u64> {
-    let stdin_text;
-    let text = if text == "-" {
+/// The text argument of `daji say`; `-` reads standard input (which must be UTF-8).
+pub fn read_text(text: &str) -> anyhow::Result<String> {
+    if text == "-" {
         let mut buf = Vec::new();
         std::io::Read::read_to_end(&mut std::io::stdin(), &mut buf)?;
-        stdin_text = String::from_utf8(buf)
-            .map_err(|_| anyhow::anyhow!("{}", daji_msgs::InstructionError::InvalidUtf8))?;
-        stdin_text.as_str()
+        String::from_utf8(buf)
+            .map_err(|_| anyhow::anyhow!("{}", daji_msgs::InstructionError::InvalidUtf8))
     } else {
-        text
-    };
+        Ok(text.to_string())
+    }
+}
+
+/// `daji say TEXT --graph G`: publishes an `Instruction` (validated here: the same rules Flow
+/// applies).
+pub fn say(text: &str, graph: &str, repeat_for: f64) -> anyhow::Result<u64> {
     let id = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)?
         .as_nanos() as u64;
@@ -141,4 +144,63 @@ pub fn say(text: &str, graph: &str, repeat_for: f64) -> anyhow::Result<u64> {
         std::time::Duration::from_millis(100),
     )?;
     Ok(id)
+}
+
+pub enum SayError {
+    /// The text breaks the instruction rule (exit 2).
+    Refused(daji_msgs::InstructionError),
+    /// No DDS, or no subscriber matched (exit 1).
+    Failed(anyhow::Error),
+}
+
+/// `daji say TEXT --ros`: one `std_msgs/String` on `topic`, once a subscriber (the bridge)
+/// has matched, for people without a ROS 2 installation. Returns the domain used.
+pub fn say_ros(
+    text: &str,
+    topic: &str,
+    interface: &str,
+    domain_id: Option<u16>,
+    wait_s: f64,
+) -> Result<u16, SayError> {
+    use daji_nodes::ros2::dds;
+    daji_msgs::Instruction::new(0, text, 0, 0).map_err(SayError::Refused)?;
+    let run = || -> anyhow::Result<u16> {
+        let net = dds::Network::resolve(interface).map_err(|m| anyhow::anyhow!("{m}"))?;
+        let domain = match domain_id {
+            Some(d) => d,
+            None => dds::env_domain_id().map_err(|m| anyhow::anyhow!("{m}"))?,
+        };
+        let ctx = dds::context(domain, &net)?;
+        let mut node = dds::node(&ctx, &format!("say_{}", std::process::id()))?;
+        let publisher =
+            dds::publisher::<daji_msgs::ros::StringMsg>(&mut node, topic, &dds::qos(true, 10))?;
+        let spinner = node
+            .spinner()
+            .map_err(|e| anyhow::anyhow!("ROS 2 spinner: {e:?}"))?;
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_time()
+            .build()?;
+        let msg = daji_msgs::ros::StringMsg {
+            data: text.trim().to_string(),
+        };
+        rt.block_on(async {
+            tokio::select! {
+                _ = spinner.spin() => anyhow::bail!("ROS 2 spinner stopped"),
+                r = async {
+                    tokio::time::timeout(
+                        std::time::Duration::from_secs_f64(wait_s.max(0.0)),
+                        publisher.wait_for_subscription(&node),
+                    )
+                    .await
+                    .map_err(|_| anyhow::anyhow!("no subscriber on {topic} within {wait_s} s (is the ros2 bridge running, on this domain and network?)"))?;
+                    publisher.publish(msg).map_err(|e| anyhow::anyhow!("publish: {e}"))?;
+                    // Reliable delivery: let the acknowledgement come back before leaving.
+                    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+                    Ok(())
+                } => r,
+            }
+        })?;
+        Ok(domain)
+    };
+    run().map_err(SayError::Failed)
 }

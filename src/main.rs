@@ -17,6 +17,7 @@ mod bench_policy;
 mod bench_ros2;
 mod bench_sim;
 mod echo;
+mod echo_ros;
 mod eval_cmd;
 mod flow_cmd;
 mod render_cmd;
@@ -56,10 +57,23 @@ enum Cmd {
     /// Print the messages of one of a running graph's topics (robot_state, joint_command,
     /// intent_chunk, executed_intent, instruction, diagnostics, velocity_command, estop).
     Echo {
+        /// An iceoryx2 topic, or with --ros a ROS 2 topic (`/joint_states`, `/lowcmd`, …).
         topic: String,
         /// Graph name.
         #[arg(long, default_value = "demo")]
         graph: String,
+        /// Read the topic from ROS 2 (prints JSON lines).
+        #[arg(long)]
+        ros: bool,
+        /// ROS 2 type (`sensor_msgs/msg/JointState`); default: from the bridge's topic names.
+        #[arg(long = "type", requires = "ros")]
+        ros_type: Option<String>,
+        /// Network for DDS: lo (default), an interface name, an IP address, or all.
+        #[arg(long, default_value = "lo")]
+        interface: String,
+        /// DDS domain (default: $ROS_DOMAIN_ID, else 0).
+        #[arg(long)]
+        domain_id: Option<u16>,
         /// Stop after this many messages (exit 1 if fewer arrive before --timeout).
         #[arg(long)]
         count: Option<u64>,
@@ -141,11 +155,27 @@ enum Cmd {
     Say {
         /// The instruction; `-` reads it from standard input.
         text: String,
-        #[arg(long)]
-        graph: String,
+        /// Publish on this graph's iceoryx2 `instruction` topic (same host).
+        #[arg(long, required_unless_present = "ros", conflicts_with = "ros")]
+        graph: Option<String>,
         /// Keep re-sending for this long, s (a Flow node that starts later still gets it).
         #[arg(long, default_value_t = 0.3)]
         repeat_for: f64,
+        /// Publish a std_msgs/String on ROS 2 instead (any host that reaches the bridge).
+        #[arg(long)]
+        ros: bool,
+        /// ROS 2 topic.
+        #[arg(long, default_value = "/daji/instruction")]
+        topic: String,
+        /// Network for DDS: lo (default), an interface name, an IP address, or all.
+        #[arg(long, default_value = "lo")]
+        interface: String,
+        /// DDS domain (default: $ROS_DOMAIN_ID, else 0).
+        #[arg(long)]
+        domain_id: Option<u16>,
+        /// Seconds to wait for a subscriber (the bridge) to match.
+        #[arg(long, default_value_t = 10.0)]
+        wait_s: f64,
     },
 }
 
@@ -340,7 +370,24 @@ fn main() -> ExitCode {
             graph,
             count,
             timeout,
-        } => echo::run(&graph, &topic, count, timeout),
+            ros,
+            ros_type,
+            interface,
+            domain_id,
+        } => {
+            if ros {
+                echo_ros::run(echo_ros::Args {
+                    topic: &topic,
+                    ros_type: ros_type.as_deref(),
+                    interface: &interface,
+                    domain_id,
+                    count,
+                    timeout,
+                })
+            } else {
+                echo::run(&graph, &topic, count, timeout)
+            }
+        }
         Cmd::Render {
             graph,
             out,
@@ -419,15 +466,46 @@ fn main() -> ExitCode {
             text,
             graph,
             repeat_for,
-        } => match flow_cmd::say(&text, &graph, repeat_for) {
-            Ok(id) => {
-                println!("instruction {id} sent to graph {graph}");
-                ExitCode::SUCCESS
+            ros,
+            topic,
+            interface,
+            domain_id,
+            wait_s,
+        } => {
+            let text = match flow_cmd::read_text(&text) {
+                Ok(t) => t,
+                Err(e) => {
+                    eprintln!("daji say: error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            if ros {
+                return match flow_cmd::say_ros(&text, &topic, &interface, domain_id, wait_s) {
+                    Ok(d) => {
+                        println!("instruction sent on {topic} (ROS 2 domain {d})");
+                        ExitCode::SUCCESS
+                    }
+                    Err(flow_cmd::SayError::Refused(e)) => {
+                        eprintln!("daji say: error: {e}");
+                        ExitCode::from(2)
+                    }
+                    Err(flow_cmd::SayError::Failed(e)) => {
+                        eprintln!("daji say: error: {e:#}");
+                        ExitCode::FAILURE
+                    }
+                };
             }
-            Err(e) => {
-                eprintln!("daji say: error: {e}");
-                ExitCode::from(2)
+            let graph = graph.unwrap_or_default();
+            match flow_cmd::say(&text, &graph, repeat_for) {
+                Ok(id) => {
+                    println!("instruction {id} sent to graph {graph}");
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("daji say: error: {e}");
+                    ExitCode::from(2)
+                }
             }
-        },
+        }
     }
 }

@@ -145,6 +145,29 @@ fn an_independent_cyclone_dds_peer_drives_and_reads_the_graph() {
         run.output()
     );
 
+    // daji's own CLI over ROS 2 (no ROS 2 installation): say and echo.
+    let out = ns.daji().args(["say", "--ros", "turn left"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        run.wait_for("\"turn left\" (encoded", Duration::from_secs(20)).is_some(),
+        "{}",
+        run.output()
+    );
+    let out = ns.daji().args(["say", "--ros", "bad\u{7}"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2), "refused before sending");
+    let out = ns
+        .daji()
+        .args(["echo", "--ros", "/lowcmd", "--count", "3", "--timeout", "10"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 3);
+    assert_eq!(lines[0]["motor_cmd"].as_array().unwrap().len(), 35);
+
     // E-stop over ROS 2: Act latches, /lowcmd turns to damping (kp 0).
     peer(&ns, &["estop"]);
     let after = peer(&ns, &["listen", "1.5"]);

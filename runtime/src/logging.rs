@@ -20,13 +20,14 @@ impl Log for Stderr {
         }
         // RustDDS / ros2-client warn about transient discovery states (a peer's locators not yet
         // confirmed); at the default level only their errors are shown.
-        // Leaving a multicast group on an interface that is already gone (shutdown) is
-        // reported as an error too.
+        // Two teardown messages are reported as errors too: leaving a multicast group on an
+        // interface that is gone, and a node outliving its spinner.
         let dds = r.target().starts_with("rustdds") || r.target().starts_with("ros2_client");
         if dds
             && log::max_level() < LevelFilter::Debug
             && (r.level() > Level::Error
-                || r.args().to_string().starts_with("leave_multicast_group"))
+                || r.args().to_string().starts_with("leave_multicast_group")
+                || r.args().to_string().starts_with("Cannot notify spin task"))
         {
             return;
         }
