@@ -351,7 +351,6 @@ pub(crate) fn measure_iceoryx2(graph: &str, total: usize, period: u64) -> anyhow
     drop(t);
     let _ = transport::remove_graph_files(graph);
     Ok(iox)
-
 }
 
 /// Child side: receives `samples` messages, prints `count p50 p99 max lost` (ns) of the

@@ -34,10 +34,20 @@ pub fn run(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
             .args(["-n", "sh", "-c"])
             .arg("ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec \"$0\" \"$@\"")
             .arg(&exe)
-            .args(["bench", "ros2", "--samples", &samples.to_string(), "--rate-hz", &rate_hz.to_string()])
+            .args([
+                "bench",
+                "ros2",
+                "--samples",
+                &samples.to_string(),
+                "--rate-hz",
+                &rate_hz.to_string(),
+            ])
             .env(NETNS_ENV, "1")
             .status()?;
-        anyhow::ensure!(status.success(), "benchmark in the private network namespace failed");
+        anyhow::ensure!(
+            status.success(),
+            "benchmark in the private network namespace failed"
+        );
         return Ok(());
     }
     let total = samples + WARMUP;
@@ -58,10 +68,21 @@ pub fn run(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
     let qos = dds::qos(true, 64);
     let publisher = dds::publisher::<IntentChunkMsg>(&mut node, TOPIC, &qos)?;
     let mut child = spawn_self(
-        &["transport-sub", "--mode", "ros2", "--graph", &graph, "--samples", &total.to_string()],
+        &[
+            "transport-sub",
+            "--mode",
+            "ros2",
+            "--graph",
+            &graph,
+            "--samples",
+            &total.to_string(),
+        ],
         None,
     )?;
-    anyhow::ensure!(read_line(&mut child)? == "ready", "ROS 2 subscriber did not start");
+    anyhow::ensure!(
+        read_line(&mut child)? == "ready",
+        "ROS 2 subscriber did not start"
+    );
     // Discovery (SPDP/SEDP) on loopback: give the two participants time to match.
     std::thread::sleep(Duration::from_secs(2));
     daji_runtime::executor::set_min_timer_slack();
@@ -94,7 +115,10 @@ pub fn run(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
     .into_iter()
     .enumerate()
     {
-        let f: Vec<u64> = line.split_whitespace().filter_map(|x| x.parse().ok()).collect();
+        let f: Vec<u64> = line
+            .split_whitespace()
+            .filter_map(|x| x.parse().ok())
+            .collect();
         anyhow::ensure!(f.len() == 5, "{label}: unexpected result line {line:?}");
         p50[k] = us(f[1]);
         println!(
@@ -122,7 +146,9 @@ pub fn subscribe(samples: usize, lat: &mut Vec<u64>) -> anyhow::Result<usize> {
     let qos = dds::qos(true, 64);
     let sub = dds::subscription::<IntentChunkMsg>(&mut node, TOPIC, &qos)?;
     println!("ready");
-    let rt = tokio::runtime::Builder::new_current_thread().enable_time().build()?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_time()
+        .build()?;
     let mut received = 0usize;
     rt.block_on(async {
         let stream = sub.async_stream();
@@ -130,7 +156,9 @@ pub fn subscribe(samples: usize, lat: &mut Vec<u64>) -> anyhow::Result<usize> {
         while received < samples {
             match tokio::time::timeout(Duration::from_secs(5), stream.next()).await {
                 Ok(Some(Ok((m, _)))) => {
-                    let Ok(c) = IntentChunk::from_ros(&m) else { continue };
+                    let Ok(c) = IntentChunk::from_ros(&m) else {
+                        continue;
+                    };
                     let now = daji_msgs::now_ns();
                     if received >= WARMUP {
                         lat.push(now.saturating_sub(c.header.stamp_ns));

@@ -120,7 +120,9 @@ where
                     n += 1;
                     println!("{}", serde_json::to_string(&m).unwrap_or_default());
                 }
-                Ok(Some(Err(e))) => eprintln!("daji: dropped a message that does not decode: {e:?}"),
+                Ok(Some(Err(e))) => {
+                    eprintln!("daji: dropped a message that does not decode: {e:?}")
+                }
                 Ok(None) => break,
                 Err(_) => {}
             }

@@ -225,3 +225,53 @@ fn act_node_with_a_missing_or_broken_model() {
     assert!(e.contains("node[0].params.max_joint_speed"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn ros2_bridge_with_bad_params() {
+    let node = |params: &str| {
+        format!("[graph]\nname = \"GRAPH\"\n[[node]]\nname = \"ros2\"\nkind = \"ros2\"\nparams = {{ {params} }}\n")
+    };
+    let e = launch_fails("rosif", Some(&node("interface = \"nosuchif0\"")));
+    assert!(
+        e.contains("key `node[0].params.interface`: no network interface \"nosuchif0\""),
+        "{e}"
+    );
+    let e = launch_fails("rosdom", Some(&node("domain_id = 300")));
+    assert!(
+        e.contains("node[0].params.domain_id") && e.contains("300"),
+        "{e}"
+    );
+    let e = launch_fails("rosint", Some(&node("intent = \"both\"")));
+    assert!(
+        e.contains("key `node[0].params.intent`: unknown variant `both`, expected one of `off`, `send`, `receive`"),
+        "{e}"
+    );
+    let e = launch_fails("roshw", Some(&node("hardware = { ramp_s = -1.0 }")));
+    assert!(e.contains("node[0].params.hardware.ramp_s"), "{e}");
+    let e = launch_fails(
+        "roshw2",
+        Some(&node("topics = { lowstate = \"\" }, hardware = {}")),
+    );
+    assert!(e.contains("hardware mode needs topics.lowstate"), "{e}");
+}
+
+/// Every graph the project ships passes `daji check` (kinds, params, model files, cycles).
+#[test]
+fn every_shipped_config_passes_check() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap().flatten() {
+        let p = e.path();
+        if p.extension().is_some_and(|x| x == "toml") {
+            let out = daji().arg("check").arg(&p).output().unwrap();
+            assert!(
+                out.status.success(),
+                "{}: {}",
+                p.display(),
+                String::from_utf8_lossy(&out.stderr)
+            );
+            n += 1;
+        }
+    }
+    assert!(n >= 10, "found {n} graphs");
+}

@@ -45,9 +45,8 @@ fn peer(ns: &Netns, args: &[&str]) -> serde_json::Value {
         String::from_utf8_lossy(&out.stderr)
     );
     let text = String::from_utf8_lossy(&out.stdout);
-    serde_json::from_str(text.lines().last().unwrap_or("")).unwrap_or_else(|e| {
-        panic!("peer {args:?} printed {text:?}: {e}")
-    })
+    serde_json::from_str(text.lines().last().unwrap_or(""))
+        .unwrap_or_else(|e| panic!("peer {args:?} printed {text:?}: {e}"))
 }
 
 #[test]
@@ -69,7 +68,8 @@ fn an_independent_cyclone_dds_peer_drives_and_reads_the_graph() {
     cmd.arg("launch").arg(&file);
     let mut run = Launched::spawn(cmd);
     assert!(
-        run.wait_for("ros2 is ready", Duration::from_secs(90)).is_some(),
+        run.wait_for("ros2 is ready", Duration::from_secs(90))
+            .is_some(),
         "graph did not start:\n{}",
         run.output()
     );
@@ -92,7 +92,10 @@ fn an_independent_cyclone_dds_peer_drives_and_reads_the_graph() {
         .map(|v| v.as_str().unwrap())
         .collect();
     for node in ["sim", "act", "flow", "ros2"] {
-        assert!(diag.iter().any(|d| d.ends_with(node)), "{node} in /diagnostics: {diag:?}");
+        assert!(
+            diag.iter().any(|d| d.ends_with(node)),
+            "{node} in /diagnostics: {diag:?}"
+        );
     }
     let modes = seen["lowcmd_sample"]["modes"].as_array().unwrap();
     assert!(modes[..29].iter().all(|m| m == 1) && modes[29..].iter().all(|m| m == 0));
@@ -146,21 +149,46 @@ fn an_independent_cyclone_dds_peer_drives_and_reads_the_graph() {
     );
 
     // daji's own CLI over ROS 2 (no ROS 2 installation): say and echo.
-    let out = ns.daji().args(["say", "--ros", "turn left"]).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = ns
+        .daji()
+        .args(["say", "--ros", "turn left"])
+        .output()
+        .unwrap();
     assert!(
-        run.wait_for("\"turn left\" (encoded", Duration::from_secs(20)).is_some(),
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        run.wait_for("\"turn left\" (encoded", Duration::from_secs(20))
+            .is_some(),
         "{}",
         run.output()
     );
-    let out = ns.daji().args(["say", "--ros", "bad\u{7}"]).output().unwrap();
+    let out = ns
+        .daji()
+        .args(["say", "--ros", "bad\u{7}"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2), "refused before sending");
     let out = ns
         .daji()
-        .args(["echo", "--ros", "/lowcmd", "--count", "3", "--timeout", "10"])
+        .args([
+            "echo",
+            "--ros",
+            "/lowcmd",
+            "--count",
+            "3",
+            "--timeout",
+            "10",
+        ])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
@@ -172,9 +200,17 @@ fn an_independent_cyclone_dds_peer_drives_and_reads_the_graph() {
     peer(&ns, &["estop"]);
     let after = peer(&ns, &["listen", "1.5"]);
     assert!(after["lowcmd"].as_u64().unwrap() > 10, "{after}");
-    assert_eq!(after["lowcmd_sample"]["kp3"], 0.0, "damping after e-stop: {after}");
+    assert_eq!(
+        after["lowcmd_sample"]["kp3"], 0.0,
+        "damping after e-stop: {after}"
+    );
     run.signal(libc::SIGINT);
-    assert_eq!(run.wait_exit(Duration::from_secs(20)), Some(0), "{}", run.output());
+    assert_eq!(
+        run.wait_exit(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        run.output()
+    );
 }
 
 #[test]
@@ -206,17 +242,31 @@ fn intent_chunks_cross_a_link_and_act_falls_back_when_it_is_cut() {
         ),
     );
     let t = Transport::new(&gb, "test-observer").unwrap();
-    let executed = t.subscriber::<ExecutedIntent>(topics::EXECUTED_INTENT).unwrap();
+    let executed = t
+        .subscriber::<ExecutedIntent>(topics::EXECUTED_INTENT)
+        .unwrap();
     let chunks = t.subscriber::<IntentChunk>(topics::INTENT_CHUNK).unwrap();
     let commands = t.subscriber::<JointCommand>(topics::JOINT_COMMAND).unwrap();
     let mut cmd_b = b.daji();
     cmd_b.arg("launch").arg(&file_b);
     let mut run_b = Launched::spawn(cmd_b);
-    assert!(run_b.wait_for("ros2 is ready", Duration::from_secs(60)).is_some(), "{}", run_b.output());
+    assert!(
+        run_b
+            .wait_for("ros2 is ready", Duration::from_secs(60))
+            .is_some(),
+        "{}",
+        run_b.output()
+    );
     let mut cmd_a = a.daji();
     cmd_a.arg("launch").arg(&file_a);
     let mut run_a = Launched::spawn(cmd_a);
-    assert!(run_a.wait_for("flow is ready", Duration::from_secs(90)).is_some(), "{}", run_a.output());
+    assert!(
+        run_a
+            .wait_for("flow is ready", Duration::from_secs(90))
+            .is_some(),
+        "{}",
+        run_a.output()
+    );
 
     // Watches host B for `secs`: (executed intents, chunks, commands).
     let watch = |secs: f64| {
@@ -257,14 +307,21 @@ fn intent_chunks_cross_a_link_and_act_falls_back_when_it_is_cut() {
         run_a.output(),
         run_b.output()
     );
-    assert!(c.windows(2).all(|w| w[1].chunk_index > w[0].chunk_index || w[1].first_frame_ns >= w[0].first_frame_ns));
+    assert!(
+        c.windows(2)
+            .all(|w| w[1].chunk_index > w[0].chunk_index
+                || w[1].first_frame_ns >= w[0].first_frame_ns)
+    );
     assert!(all_safe(&j));
 
     // Cut: no chunk arrives, Act holds the last latent, then stands (source 2), commands safe.
     a.set_link(&va, false);
     let _ = watch(0.5);
     let (e, _, j) = watch(2.0);
-    assert!(!e.is_empty() && !j.is_empty(), "Act keeps running without the link");
+    assert!(
+        !e.is_empty() && !j.is_empty(),
+        "Act keeps running without the link"
+    );
     assert!(
         e.iter().all(|x| x.source == 2),
         "no intent after the cut: {:?}",
@@ -290,8 +347,18 @@ fn intent_chunks_cross_a_link_and_act_falls_back_when_it_is_cut() {
     }
     run_a.signal(libc::SIGINT);
     run_b.signal(libc::SIGINT);
-    assert_eq!(run_a.wait_exit(Duration::from_secs(20)), Some(0), "{}", run_a.output());
-    assert_eq!(run_b.wait_exit(Duration::from_secs(20)), Some(0), "{}", run_b.output());
+    assert_eq!(
+        run_a.wait_exit(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        run_a.output()
+    );
+    assert_eq!(
+        run_b.wait_exit(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        run_b.output()
+    );
 }
 
 #[test]
@@ -306,27 +373,52 @@ fn hardware_mode_ramps_then_runs_the_policy_against_a_lowstate_board() {
     );
     let file = write_graph(&graph, &text);
     let ns = Netns::loopback("h");
-    let board = ns.peer(&["robot", "9"]).stdout(std::process::Stdio::piped()).spawn().unwrap();
+    let board = ns
+        .peer(&["robot", "9"])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
     let mut cmd = ns.daji();
     cmd.arg("launch").arg(&file);
     let mut run = Launched::spawn(cmd);
-    assert!(run.wait_for("act is ready", Duration::from_secs(30)).is_some(), "{}", run.output());
     assert!(
-        run.wait_for("the policy takes over", Duration::from_secs(10)).is_some(),
+        run.wait_for("act is ready", Duration::from_secs(30))
+            .is_some(),
+        "{}",
+        run.output()
+    );
+    assert!(
+        run.wait_for("the policy takes over", Duration::from_secs(10))
+            .is_some(),
         "{}",
         run.output()
     );
     std::thread::sleep(Duration::from_secs(2));
     run.signal(libc::SIGINT);
-    assert_eq!(run.wait_exit(Duration::from_secs(20)), Some(0), "{}", run.output());
+    assert_eq!(
+        run.wait_exit(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        run.output()
+    );
     let out = board.wait_with_output().unwrap();
     let r: serde_json::Value =
         serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
     let log = run.output();
     assert!(r["lowcmd"].as_u64().unwrap() > 50, "{r}");
-    assert_eq!(r["lowcmd_crc_ok"], r["lowcmd"], "every LowCmd CRC is right: {r}");
-    assert_eq!(r["mode_machine"], serde_json::json!([5]), "echoed from LowState: {r}");
-    assert!(r["q3_first"].as_f64().unwrap().abs() < 0.05, "the ramp starts at the measured pose: {r}");
+    assert_eq!(
+        r["lowcmd_crc_ok"], r["lowcmd"],
+        "every LowCmd CRC is right: {r}"
+    );
+    assert_eq!(
+        r["mode_machine"],
+        serde_json::json!([5]),
+        "echoed from LowState: {r}"
+    );
+    assert!(
+        r["q3_first"].as_f64().unwrap().abs() < 0.05,
+        "the ramp starts at the measured pose: {r}"
+    );
     assert!(r["kp_first"].as_f64().unwrap() > 0.0, "{r}");
     // Knee kp: the start-up posture's, then the policy's (its model's gains), then damping.
     let kp: Vec<f64> = r["kp3_values"]
@@ -336,10 +428,19 @@ fn hardware_mode_ramps_then_runs_the_policy_against_a_lowstate_board() {
         .map(|v| v.as_f64().unwrap())
         .collect();
     assert_eq!(kp[0], daji_sim::G1_STIFF_KP[3], "{r}");
-    assert!(kp.iter().any(|&k| k > 0.0 && k != kp[0]), "the policy's commands reached the board: {r}");
+    assert!(
+        kp.iter().any(|&k| k > 0.0 && k != kp[0]),
+        "the policy's commands reached the board: {r}"
+    );
     assert_eq!(r["kp_last"], 0.0, "damping on exit: {r}");
     assert!(r["kd_last"].as_f64().unwrap() > 0.0, "{r}");
     assert!(r["bad_crc_sent"].as_u64().unwrap() > 0);
-    assert!(log.contains("/lowstate: dropped message") && log.contains("CRC mismatch"), "{log}");
-    assert!(log.contains("sending") && log.contains("damping commands"), "{log}");
+    assert!(
+        log.contains("/lowstate: dropped message") && log.contains("CRC mismatch"),
+        "{log}"
+    );
+    assert!(
+        log.contains("sending") && log.contains("damping commands"),
+        "{log}"
+    );
 }

@@ -26,7 +26,9 @@ pub mod status;
 pub mod unitree;
 pub mod velocity;
 
-pub use command::{AppliedMode, CommandLatch, CommandMode, EStop, JointCommand, MotorCommand, MotorTarget};
+pub use command::{
+    AppliedMode, CommandLatch, CommandMode, EStop, JointCommand, MotorCommand, MotorTarget,
+};
 pub use instruction::{Instruction, InstructionError, MAX_INSTRUCTION_BYTES};
 pub use intent::{ExecutedIntent, IntentChunk, CHUNK_LEN, LATENT_DIM};
 pub use state::{ImuState, JointStateArrays, Privileged, RobotState, StateSource};

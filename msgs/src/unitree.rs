@@ -296,9 +296,15 @@ impl JointCommand {
         if self.mode() != Some(CommandMode::Normal) || !self.is_valid() {
             return None;
         }
-        let targets = self
-            .motors
-            .map(|m| (m.q as f64, m.dq as f64, m.kp as f64, m.kd as f64, m.tau as f64));
+        let targets = self.motors.map(|m| {
+            (
+                m.q as f64,
+                m.dq as f64,
+                m.kp as f64,
+                m.kd as f64,
+                m.tau as f64,
+            )
+        });
         Some(lowcmd_from_targets(&targets, 0, mode_machine))
     }
 }

@@ -130,9 +130,9 @@ impl G1Sim {
     pub fn tick(&mut self, cmd: Option<&JointCommand>, now_ns: u64) -> AppliedMode {
         let map = &self.map;
         let data = &self.data;
-        let (mode, targets) = self
-            .latch
-            .update(cmd, now_ns, || std::array::from_fn(|i| data.qpos()[map.qpos[i]]));
+        let (mode, targets) = self.latch.update(cmd, now_ns, || {
+            std::array::from_fn(|i| data.qpos()[map.qpos[i]])
+        });
 
         for sub in 0..self.cfg.decimation {
             // Positions, velocities and their sensors for the current state. The previous tick

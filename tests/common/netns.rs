@@ -6,7 +6,10 @@ use std::ffi::OsStr;
 use std::process::Command;
 
 fn ip(args: &[&str]) {
-    let out = Command::new("ip").args(args).output().expect("running ip (iproute2)");
+    let out = Command::new("ip")
+        .args(args)
+        .output()
+        .expect("running ip (iproute2)");
     assert!(
         out.status.success(),
         "ip {}: {} (DDS tests need root and iproute2 to make a private network namespace)",
@@ -61,8 +64,14 @@ impl Netns {
     /// Joins `a` and `b` with a veth pair: `a` gets 10.201.0.1/24 on `va`, `b` 10.201.0.2/24 on
     /// `vb`, multicast routed on the link. Returns the two interface names.
     pub fn link(a: &Netns, b: &Netns) -> (String, String) {
-        let (va, vb) = (format!("va{}", std::process::id()), format!("vb{}", std::process::id()));
-        ip(&["link", "add", &va, "netns", &a.name, "type", "veth", "peer", "name", &vb, "netns", &b.name]);
+        let (va, vb) = (
+            format!("va{}", std::process::id()),
+            format!("vb{}", std::process::id()),
+        );
+        ip(&[
+            "link", "add", &va, "netns", &a.name, "type", "veth", "peer", "name", &vb, "netns",
+            &b.name,
+        ]);
         for (ns, dev, addr) in [(a, &va, "10.201.0.1/24"), (b, &vb, "10.201.0.2/24")] {
             ip(&["-n", &ns.name, "addr", "add", addr, "dev", dev]);
             ip(&["-n", &ns.name, "link", "set", dev, "up"]);
@@ -73,7 +82,14 @@ impl Netns {
 
     /// Brings interface `dev` of this namespace down (cuts the link) or up.
     pub fn set_link(&self, dev: &str, up: bool) {
-        ip(&["-n", &self.name, "link", "set", dev, if up { "up" } else { "down" }]);
+        ip(&[
+            "-n",
+            &self.name,
+            "link",
+            "set",
+            dev,
+            if up { "up" } else { "down" },
+        ]);
         if up {
             // Routes over a device go with it when it goes down.
             let _ = self
@@ -86,6 +102,8 @@ impl Netns {
 
 impl Drop for Netns {
     fn drop(&mut self) {
-        let _ = Command::new("ip").args(["netns", "del", &self.name]).output();
+        let _ = Command::new("ip")
+            .args(["netns", "del", &self.name])
+            .output();
     }
 }

@@ -3,12 +3,12 @@
 
 use std::net::IpAddr;
 
+use ros2_client::dds::rustdds::DomainParticipantBuilder;
 use ros2_client::qos::{Durability, History, Reliability, WhenFull};
 use ros2_client::{
     Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile,
     Subscription,
 };
-use ros2_client::dds::rustdds::DomainParticipantBuilder;
 use serde::{de::DeserializeOwned, Serialize};
 
 use daji_msgs::ros::RosMessage;
@@ -72,7 +72,9 @@ fn interface_addrs(name: &str) -> Vec<IpAddr> {
                 && std::ffi::CStr::from_ptr(ifa.ifa_name).to_bytes() == name.as_bytes()
             {
                 let sin = &*(ifa.ifa_addr as *const libc::sockaddr_in);
-                out.push(IpAddr::from(u32::from_be(sin.sin_addr.s_addr).to_be_bytes()));
+                out.push(IpAddr::from(
+                    u32::from_be(sin.sin_addr.s_addr).to_be_bytes(),
+                ));
             }
             p = ifa.ifa_next;
         }
@@ -179,14 +181,22 @@ mod tests {
 
     #[test]
     fn names_and_networks() {
-        assert_eq!(ros_name("/daji/instruction").unwrap().to_string(), "/daji/instruction");
+        assert_eq!(
+            ros_name("/daji/instruction").unwrap().to_string(),
+            "/daji/instruction"
+        );
         assert_eq!(ros_name("/lowcmd").unwrap().to_string(), "/lowcmd");
         assert_eq!(Network::resolve("lo").unwrap(), Network::Loopback);
         assert_eq!(
             Network::resolve("10.1.2.3").unwrap(),
             Network::Only(vec![IpAddr::from([10, 1, 2, 3])])
         );
-        assert!(Network::resolve("no-such-if0").unwrap_err().contains("no-such-if0"));
-        assert_eq!(type_name::<daji_msgs::ros::StringMsg>().dds_msg_type(), "std_msgs::msg::dds_::String_");
+        assert!(Network::resolve("no-such-if0")
+            .unwrap_err()
+            .contains("no-such-if0"));
+        assert_eq!(
+            type_name::<daji_msgs::ros::StringMsg>().dds_msg_type(),
+            "std_msgs::msg::dds_::String_"
+        );
     }
 }

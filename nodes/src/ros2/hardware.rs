@@ -73,7 +73,9 @@ impl HardwareParams {
 pub enum Phase {
     WaitingForState,
     /// Ramping / settling since this robot time, from this pose.
-    Ramp { start_ns: u64 },
+    Ramp {
+        start_ns: u64,
+    },
     Policy,
 }
 
@@ -137,7 +139,15 @@ impl Hardware {
                     log::info!("hardware: default pose reached; the policy takes over");
                 }
                 let c = posture_command(&self.p.posture, &self.start_q, start_ns, st);
-                let targets = c.motors.map(|m| (m.q as f64, m.dq as f64, m.kp as f64, m.kd as f64, m.tau as f64));
+                let targets = c.motors.map(|m| {
+                    (
+                        m.q as f64,
+                        m.dq as f64,
+                        m.kp as f64,
+                        m.kd as f64,
+                        m.tau as f64,
+                    )
+                });
                 Some(self.lowcmd(&targets))
             }
             Phase::Policy => {
@@ -244,23 +254,39 @@ mod tests {
         let mut policy = JointCommand::zeroed();
         policy.motors[0].q = 0.3;
         policy.motors[0].kp = 40.0;
-        assert!(hw.on_command(&policy, 0).is_none(), "no state yet: nothing is sent");
+        assert!(
+            hw.on_command(&policy, 0).is_none(),
+            "no state yet: nothing is sent"
+        );
         hw.mode_machine = 5;
         let c = hw.on_state(&state(1, 0.0), 1).unwrap();
         assert!(c.crc_ok());
         assert_eq!(c.mode_machine, 5);
-        assert!(c.motor_cmd.0[3].q.abs() < 1e-6, "starts at the measured pose");
+        assert!(
+            c.motor_cmd.0[3].q.abs() < 1e-6,
+            "starts at the measured pose"
+        );
         let mid = hw.on_state(&state(500_000_001, 0.0), 500_000_001).unwrap();
         assert!((mid.motor_cmd.0[3].q as f64 - 0.5 * target[3]).abs() < 1e-3);
-        assert!(hw.on_command(&policy, 600_000_000).is_none(), "policy ignored while ramping");
+        assert!(
+            hw.on_command(&policy, 600_000_000).is_none(),
+            "policy ignored while ramping"
+        );
         let _ = hw.on_state(&state(1_600_000_000, 0.0), 1_600_000_000);
         assert_eq!(hw.phase, Phase::Policy);
         let fwd = hw.on_command(&policy, 1_610_000_000).unwrap();
         assert_eq!(fwd.motor_cmd.0[0].q, 0.3);
         assert_eq!(fwd.motor_cmd.0[0].kp, 40.0);
-        assert!(hw.on_state(&state(1_630_000_000, 0.0), 1_630_000_000).is_none());
-        let stale = hw.on_state(&state(1_800_000_000, 0.0), 1_800_000_000).unwrap();
-        assert_eq!(stale.motor_cmd.0[0].kp, 0.0, "policy silent for 190 ms: damping");
+        assert!(hw
+            .on_state(&state(1_630_000_000, 0.0), 1_630_000_000)
+            .is_none());
+        let stale = hw
+            .on_state(&state(1_800_000_000, 0.0), 1_800_000_000)
+            .unwrap();
+        assert_eq!(
+            stale.motor_cmd.0[0].kp, 0.0,
+            "policy silent for 190 ms: damping"
+        );
         assert_eq!(stale.motor_cmd.0[0].kd, 2.0);
     }
 

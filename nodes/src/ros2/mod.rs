@@ -37,8 +37,8 @@ use daji_msgs::ros::{
 };
 use daji_msgs::unitree::{lowcmd_from_targets, LowState};
 use daji_msgs::{
-    CommandLatch, EStop, ExecutedIntent, Instruction, IntentChunk, JointCommand,
-    NodeHealth, NodeStatus, RobotState, VelocityCommand,
+    CommandLatch, EStop, ExecutedIntent, Instruction, IntentChunk, JointCommand, NodeHealth,
+    NodeStatus, RobotState, VelocityCommand,
 };
 use daji_runtime::config::{parse_params, ConfigError};
 use daji_runtime::executor::monotonic_ns;
@@ -213,7 +213,7 @@ impl Counters {
     /// Counts a dropped message; logs the first ten, then every hundredth.
     fn drop_msg(&self, topic: &str, why: &dyn std::fmt::Display) {
         let n = self.dropped.fetch_add(1, Ordering::Relaxed) + 1;
-        if n <= 10 || n % 100 == 0 {
+        if n <= 10 || n.is_multiple_of(100) {
             log::warn!("{topic}: dropped message #{n}: {why}");
         }
     }
@@ -246,7 +246,9 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
         .then(|| dds::publisher::<daji_msgs::ros::Imu>(&mut node, &t.imu, &sensor))
         .transpose()?;
     let pub_command = on(&t.joint_command)
-        .then(|| dds::publisher::<daji_msgs::ros::JointState>(&mut node, &t.joint_command, &command))
+        .then(|| {
+            dds::publisher::<daji_msgs::ros::JointState>(&mut node, &t.joint_command, &command)
+        })
         .transpose()?;
     let pub_lowcmd = on(&t.lowcmd)
         .then(|| dds::publisher::<daji_msgs::unitree::LowCmd>(&mut node, &t.lowcmd, &command))
@@ -274,7 +276,9 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
             .then(|| dds::subscription::<IntentChunkMsg>(&mut node, &t.intent, &command))
             .transpose()?,
         executed: (p.intent == IntentBridge::Send && on(&t.executed_intent))
-            .then(|| dds::subscription::<ExecutedIntentMsg>(&mut node, &t.executed_intent, &command))
+            .then(|| {
+                dds::subscription::<ExecutedIntentMsg>(&mut node, &t.executed_intent, &command)
+            })
             .transpose()?,
         lowstate: hw_mode
             .then(|| dds::subscription::<LowState>(&mut node, &t.lowstate, &sensor))
@@ -315,13 +319,19 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
         h
     };
 
-    let states = ctx.transport.subscriber::<RobotState>(topics::ROBOT_STATE)?;
+    let states = ctx
+        .transport
+        .subscriber::<RobotState>(topics::ROBOT_STATE)?;
     let commands = ctx
         .transport
         .subscriber::<JointCommand>(topics::JOINT_COMMAND)?;
-    let diags = ctx.transport.subscriber::<NodeStatus>(topics::DIAGNOSTICS)?;
+    let diags = ctx
+        .transport
+        .subscriber::<NodeStatus>(topics::DIAGNOSTICS)?;
     let estops = ctx.transport.subscriber::<EStop>(topics::ESTOP)?;
-    let chunks = ctx.transport.subscriber::<IntentChunk>(topics::INTENT_CHUNK)?;
+    let chunks = ctx
+        .transport
+        .subscriber::<IntentChunk>(topics::INTENT_CHUNK)?;
     let executed = ctx
         .transport
         .subscriber::<ExecutedIntent>(topics::EXECUTED_INTENT)?;
@@ -339,7 +349,7 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
         }
         Err(e) => {
             let n = out.publish_failed.fetch_add(1, Ordering::Relaxed) + 1;
-            if n <= 10 || n % 100 == 0 {
+            if n <= 10 || n.is_multiple_of(100) {
                 log::warn!("publish failed (#{n}): {e}");
             }
         }
@@ -425,7 +435,9 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
                     None => {
                         let st = last_state;
                         let (_, targets) = latch.update(Some(&c), now, || {
-                            st.map_or([0.0; daji_msgs::NUM_JOINTS], |s| s.joints.q.map(|v| v as f64))
+                            st.map_or([0.0; daji_msgs::NUM_JOINTS], |s| {
+                                s.joints.q.map(|v| v as f64)
+                            })
                         });
                         Some(lowcmd_from_targets(&targets, 0, p.mode_machine))
                     }
@@ -460,8 +472,14 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
                     publish(ros(pd, arr));
                 }
             }
-            let dropped: u64 = stats.values().map(|c| c.dropped.load(Ordering::Relaxed)).sum();
-            let recv: u64 = stats.values().map(|c| c.received.load(Ordering::Relaxed)).sum();
+            let dropped: u64 = stats
+                .values()
+                .map(|c| c.dropped.load(Ordering::Relaxed))
+                .sum();
+            let recv: u64 = stats
+                .values()
+                .map(|c| c.received.load(Ordering::Relaxed))
+                .sum();
             let crc = stats["lowstate"].dropped.load(Ordering::Relaxed);
             let health = if dropped > 0 || crc > 0 {
                 NodeHealth::Warn
@@ -602,16 +620,21 @@ fn run_inbound(
     let mut state_in = StateIn::new();
     let local = tokio::task::LocalSet::new();
     local.block_on(&rt, async {
-        let instr = serve(instruction, tn.instruction.clone(), &stats["instruction"], |m| {
-            // Each message is a new instruction (id = arrival time); Flow applies its rule.
-            let now = wall_ns();
-            let i = Instruction::from_ros(&m, now, next(), now).map_err(|e| {
-                let shown: String = m.data.chars().take(40).collect();
-                format!("instruction refused ({e}): {shown:?}…")
-            })?;
-            log::info!("instruction {:?}", i.text().unwrap_or_default());
-            iox(p_instr.publish(&i))
-        });
+        let instr = serve(
+            instruction,
+            tn.instruction.clone(),
+            &stats["instruction"],
+            |m| {
+                // Each message is a new instruction (id = arrival time); Flow applies its rule.
+                let now = wall_ns();
+                let i = Instruction::from_ros(&m, now, next(), now).map_err(|e| {
+                    let shown: String = m.data.chars().take(40).collect();
+                    format!("instruction refused ({e}): {shown:?}…")
+                })?;
+                log::info!("instruction {:?}", i.text().unwrap_or_default());
+                iox(p_instr.publish(&i))
+            },
+        );
         let stop = serve(estop, tn.estop.clone(), &stats["estop"], |m| {
             if !m.data {
                 return Err("false: the e-stop stays latched until the graph restarts".into());
@@ -637,10 +660,15 @@ fn run_inbound(
             }
             iox(p_chunk.publish(&c))
         });
-        let exec = serve(executed, tn.executed_intent.clone(), &stats["executed_intent"], |m| {
-            let e = ExecutedIntent::from_ros(&m).map_err(|e| e.to_string())?;
-            iox(p_exec.publish(&e))
-        });
+        let exec = serve(
+            executed,
+            tn.executed_intent.clone(),
+            &stats["executed_intent"],
+            |m| {
+                let e = ExecutedIntent::from_ros(&m).map_err(|e| e.to_string())?;
+                iox(p_exec.publish(&e))
+            },
+        );
         let low = serve(lowstate, tn.lowstate.clone(), &stats["lowstate"], |m| {
             let now = monotonic_ns();
             let mut st = state_in.convert(&m, now)?;
