@@ -10,6 +10,7 @@ use daji_runtime::node::NodeContext;
 use daji_runtime::supervisor::{exit, LaunchOptions, Supervisor};
 
 mod act_cmd;
+mod bag_cmd;
 mod bench;
 mod bench_act;
 mod bench_flow;
@@ -152,6 +153,11 @@ enum Cmd {
     #[command(subcommand)]
     Flow(flow_cmd::FlowCmd),
     /// Publish an instruction for DAJI-Flow (iceoryx2 `instruction` topic).
+    /// Record the graph's topics into an MCAP bag (ros2msg + CDR, rosbag2 folder layout).
+    Record(bag_cmd::RecordArgs),
+    /// Bags: info, recover, play, replay-act.
+    #[command(subcommand)]
+    Bag(bag_cmd::BagCmd),
     Say {
         /// The instruction; `-` reads it from standard input.
         text: String,
@@ -462,6 +468,8 @@ fn main() -> ExitCode {
         Cmd::Bench(b) => bench::run(b),
         Cmd::Act(a) => exit_on(act_cmd::run(a)),
         Cmd::Flow(f) => exit_on(flow_cmd::run(f)),
+        Cmd::Record(a) => bag_cmd::record(a),
+        Cmd::Bag(b) => bag_cmd::run(b),
         Cmd::Say {
             text,
             graph,

@@ -2,7 +2,10 @@
 //!
 //! The motor driver applies τ = kp·(q − q_meas) + kd·(dq − dq_meas) + tau at its own rate.
 
-use crate::ros::{JointState, StdHeader, Time};
+use crate::ros::{
+    daji_header, std_header, EStopMsg, JointCommandMsg, JointState, RosConversionError, StdHeader,
+    Time,
+};
 use crate::{impl_message, Header, ZeroCopySend, JOINT_NAMES, NUM_JOINTS};
 
 /// What the motors do with a command.
@@ -86,6 +89,41 @@ impl JointCommand {
             })
     }
 
+    /// Lossless ROS 2 mapping: `daji_msgs/JointCommand` (bags, replay).
+    pub fn to_ros(&self) -> JointCommandMsg {
+        JointCommandMsg {
+            header: std_header(&self.header),
+            format: self.header.format,
+            seq: self.header.seq,
+            state_tick: self.state_tick,
+            mode: self.mode,
+            q: self.motors.map(|m| m.q),
+            dq: self.motors.map(|m| m.dq),
+            kp: self.motors.map(|m| m.kp),
+            kd: self.motors.map(|m| m.kd),
+            tau: self.motors.map(|m| m.tau),
+        }
+    }
+
+    /// Inverse of [`Self::to_ros`], bit for bit; refuses another layout version.
+    pub fn from_ros(m: &JointCommandMsg) -> Result<Self, RosConversionError> {
+        use crate::Message;
+        let mut c = Self::zeroed();
+        c.header = daji_header::<Self>(&m.header, m.format, m.seq)?;
+        c.state_tick = m.state_tick;
+        c.mode = m.mode;
+        for (i, mc) in c.motors.iter_mut().enumerate() {
+            *mc = MotorCommand {
+                q: m.q[i],
+                dq: m.dq[i],
+                kp: m.kp[i],
+                kd: m.kd[i],
+                tau: m.tau[i],
+            };
+        }
+        Ok(c)
+    }
+
     /// ROS 2 mapping: `sensor_msgs/JointState` of the targets for `/daji/joint_command`
     /// (position = q*, velocity = dq*, effort = feed-forward τ). Gains and mode go to `/lowcmd`.
     pub fn to_joint_state(&self) -> JointState {
@@ -122,6 +160,27 @@ impl_message!(
     queue = 4,
     history = 1
 );
+
+impl EStop {
+    pub fn to_ros(&self) -> EStopMsg {
+        EStopMsg {
+            header: std_header(&self.header),
+            format: self.header.format,
+            seq: self.header.seq,
+            engaged: self.engaged,
+            source: self.source,
+        }
+    }
+
+    pub fn from_ros(m: &EStopMsg) -> Result<Self, RosConversionError> {
+        use crate::Message;
+        let mut e = Self::zeroed();
+        e.header = daji_header::<Self>(&m.header, m.format, m.seq)?;
+        e.engaged = m.engaged;
+        e.source = m.source;
+        Ok(e)
+    }
+}
 
 #[cfg(test)]
 mod tests {

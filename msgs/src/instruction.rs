@@ -97,6 +97,28 @@ impl Instruction {
         }
     }
 
+    /// Lossless ROS 2 mapping: `daji_msgs/Instruction` (bags, replay).
+    pub fn to_daji_ros(&self) -> crate::ros::InstructionMsg {
+        crate::ros::InstructionMsg {
+            header: crate::ros::std_header(&self.header),
+            format: self.header.format,
+            seq: self.header.seq,
+            id: self.id,
+            text: self.to_ros().data,
+        }
+    }
+
+    /// Inverse of [`Self::to_daji_ros`]; the text must pass [`Self::new`]'s rule.
+    pub fn from_daji_ros(
+        m: &crate::ros::InstructionMsg,
+    ) -> Result<Self, crate::ros::RosConversionError> {
+        let h = crate::ros::daji_header::<Self>(&m.header, m.format, m.seq)?;
+        let mut i = Self::new(m.id, &m.text, h.seq, h.stamp_ns)
+            .map_err(|e| crate::ros::RosConversionError(e.to_string()))?;
+        i.header = h;
+        Ok(i)
+    }
+
     /// Inverse of [`Self::to_ros`]; the id and stamp are assigned by the receiver.
     pub fn from_ros(
         m: &StringMsg,

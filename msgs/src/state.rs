@@ -1,6 +1,9 @@
 //! `RobotState`: what the robot (simulated or real) measured at one control tick.
 
-use crate::ros::{Imu, JointState, Quaternion, StdHeader, Time, Vector3};
+use crate::ros::{
+    daji_header, std_header, Imu, JointState, Quaternion, RobotStateMsg, RosConversionError,
+    StdHeader, Time, Vector3,
+};
 use crate::{impl_message, Header, ZeroCopySend, JOINT_NAMES, NUM_JOINTS};
 
 /// Where a [`RobotState`] came from.
@@ -101,6 +104,58 @@ impl RobotState {
             .chain(&self.imu.gyro)
             .chain(&self.imu.acc)
             .all(|v| v.is_finite())
+    }
+
+    /// Lossless ROS 2 mapping: `daji_msgs/RobotState` (bags, replay).
+    pub fn to_ros(&self) -> RobotStateMsg {
+        let p = &self.privileged;
+        RobotStateMsg {
+            header: std_header(&self.header),
+            format: self.header.format,
+            seq: self.header.seq,
+            robot_time_ns: self.robot_time_ns,
+            tick: self.tick,
+            source: self.source,
+            q: self.joints.q,
+            dq: self.joints.dq,
+            tau: self.joints.tau,
+            imu_quat_wxyz: self.imu.quat_wxyz,
+            imu_gyro: self.imu.gyro,
+            imu_acc: self.imu.acc,
+            privileged_valid: p.valid,
+            base_pos: p.base_pos,
+            base_quat_wxyz: p.base_quat_wxyz,
+            base_lin_vel: p.base_lin_vel,
+            base_ang_vel: p.base_ang_vel,
+        }
+    }
+
+    /// Inverse of [`Self::to_ros`], bit for bit; refuses another layout version.
+    pub fn from_ros(m: &RobotStateMsg) -> Result<Self, RosConversionError> {
+        use crate::Message;
+        let mut s = Self::zeroed();
+        s.header = daji_header::<Self>(&m.header, m.format, m.seq)?;
+        s.robot_time_ns = m.robot_time_ns;
+        s.tick = m.tick;
+        s.source = m.source;
+        s.joints = JointStateArrays {
+            q: m.q,
+            dq: m.dq,
+            tau: m.tau,
+        };
+        s.imu = ImuState {
+            quat_wxyz: m.imu_quat_wxyz,
+            gyro: m.imu_gyro,
+            acc: m.imu_acc,
+        };
+        s.privileged = Privileged {
+            valid: m.privileged_valid,
+            base_pos: m.base_pos,
+            base_quat_wxyz: m.base_quat_wxyz,
+            base_lin_vel: m.base_lin_vel,
+            base_ang_vel: m.base_ang_vel,
+        };
+        Ok(s)
     }
 
     /// ROS 2 mapping: `sensor_msgs/JointState` (motor order, G1 joint names) for `/joint_states`.

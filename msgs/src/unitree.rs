@@ -88,6 +88,13 @@ pub struct LowCmd {
 
 impl RosMessage for LowCmd {
     const ROS_TYPE: &'static str = "unitree_hg/msg/LowCmd";
+    const DEFINITION: &'static str = concat!(
+        "uint8 mode_pr\nuint8 mode_machine\nunitree_hg/MotorCmd[35] motor_cmd\nuint32[4] reserve\nuint32 crc\n",
+        crate::ros_dep!(
+            "unitree_hg/MotorCmd",
+            "uint8 mode\nfloat32 q\nfloat32 dq\nfloat32 tau\nfloat32 kp\nfloat32 kd\nuint32 reserve\n"
+        )
+    );
 }
 
 /// Unitree SDK's `crc32_core` over `words`.
@@ -183,6 +190,17 @@ pub struct LowState {
 
 impl RosMessage for LowState {
     const ROS_TYPE: &'static str = "unitree_hg/msg/LowState";
+    const DEFINITION: &'static str = concat!(
+        "uint32[2] version\nuint8 mode_pr\nuint8 mode_machine\nuint32 tick\nunitree_hg/IMUState imu_state\nunitree_hg/MotorState[35] motor_state\nuint8[40] wireless_remote\nuint32[4] reserve\nuint32 crc\n",
+        crate::ros_dep!(
+            "unitree_hg/IMUState",
+            "float32[4] quaternion\nfloat32[3] gyroscope\nfloat32[3] accelerometer\nfloat32[3] rpy\nint16 temperature\n"
+        ),
+        crate::ros_dep!(
+            "unitree_hg/MotorState",
+            "uint8 mode\nfloat32 q\nfloat32 dq\nfloat32 ddq\nfloat32 tau_est\nint16[2] temperature\nfloat32 vol\nuint32[2] sensor\nuint32 motorstate\nuint32[4] reserve\n"
+        )
+    );
 }
 
 /// Words of the C struct `LowState_` before `crc` (2092 bytes = 523 words, natural alignment):

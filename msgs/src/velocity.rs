@@ -1,6 +1,6 @@
 //! `VelocityCommand`: the base velocity a walking controller is asked to follow.
 
-use crate::ros::{Twist, Vector3};
+use crate::ros::{daji_header, std_header, RosConversionError, Twist, Vector3, VelocityCommandMsg};
 use crate::{impl_message, Header, ZeroCopySend};
 
 #[repr(C)]
@@ -26,6 +26,28 @@ impl_message!(
 );
 
 impl VelocityCommand {
+    /// Lossless ROS 2 mapping: `daji_msgs/VelocityCommand` (bags, replay).
+    pub fn to_daji_ros(&self) -> VelocityCommandMsg {
+        VelocityCommandMsg {
+            header: std_header(&self.header),
+            format: self.header.format,
+            seq: self.header.seq,
+            vx: self.vx,
+            vy: self.vy,
+            yaw_rate: self.yaw_rate,
+        }
+    }
+
+    pub fn from_daji_ros(m: &VelocityCommandMsg) -> Result<Self, RosConversionError> {
+        use crate::Message;
+        let mut v = Self::zeroed();
+        v.header = daji_header::<Self>(&m.header, m.format, m.seq)?;
+        v.vx = m.vx;
+        v.vy = m.vy;
+        v.yaw_rate = m.yaw_rate;
+        Ok(v)
+    }
+
     pub fn is_finite(&self) -> bool {
         self.vx.is_finite() && self.vy.is_finite() && self.yaw_rate.is_finite()
     }

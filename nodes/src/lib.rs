@@ -15,6 +15,7 @@
 //! | `flow` | `Instruction`, `ExecutedIntent` | `IntentChunk` | one chunk ahead of the robot clock |
 //! | `intent-script` | `ExecutedIntent` | `IntentChunk` (scripted latents) | one chunk ahead of the robot clock |
 //! | `renderer` | `RobotState` | PNG frames, GIF | `params.fps` of robot time |
+//! | `recorder` | every iceoryx2 topic (configurable) | an MCAP bag folder | per message, chunk flushed every 0.5 s |
 //! | `ros2` | ROS 2 topics; `RobotState`, `JointCommand`, `NodeStatus`, intents | iceoryx2 topics; ROS 2 topics (see [`ros2`]) | per message |
 
 use std::path::Path;
@@ -23,6 +24,7 @@ use daji_runtime::config::{ConfigError, NodeConfig};
 use daji_runtime::node::NodeContext;
 
 pub mod act;
+pub mod bag;
 pub mod controller;
 pub mod ddim;
 pub mod demo;
@@ -36,6 +38,7 @@ pub mod nn;
 pub mod obs;
 pub mod policy;
 pub mod posture;
+pub mod recorder;
 pub mod reference;
 pub mod renderer;
 pub mod ros2;
@@ -63,7 +66,13 @@ pub const KINDS: &[NodeKind] = &[
     intent_script::INTENT_SCRIPT,
     flow::FLOW,
     ros2::ROS2,
+    recorder::RECORDER,
 ];
+
+/// The folder a graph file's relative paths (`params.model`, `params.urdf`, …) start from.
+pub fn graph_dir(graph_file: &Path) -> &Path {
+    graph_file.parent().unwrap_or(Path::new("."))
+}
 
 pub fn find(kind: &str) -> Option<&'static NodeKind> {
     KINDS.iter().find(|k| k.name == kind)

@@ -28,9 +28,6 @@ pub const SIM: NodeKind = NodeKind {
     run,
 };
 
-fn base_dir(graph_file: &Path) -> &Path {
-    graph_file.parent().unwrap_or(Path::new("."))
-}
 
 /// The parameters of a graph's `sim` node (the first, or the one named `name`) with the
 /// model path made absolute, for tools that run the sim in-process (eval, render, benches).
@@ -52,7 +49,7 @@ pub fn graph_sim_config(
             )
         })?;
     let mut cfg: SimConfig = parse_params(&graph.file, index, &node.params)?;
-    cfg.model = base_dir(&graph.file).join(&cfg.model);
+    cfg.model = crate::graph_dir(&graph.file).join(&cfg.model);
     Ok(cfg)
 }
 
@@ -68,7 +65,7 @@ fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigEr
     };
     cfg.check()
         .map_err(|(k, m)| err(format!("node[{index}].params.{k}"), m))?;
-    G1Model::load(&cfg, base_dir(file))
+    G1Model::load(&cfg, crate::graph_dir(file))
         .map_err(|e| err(format!("node[{index}].params.model"), e.to_string()))?;
     Ok(())
 }
@@ -98,7 +95,7 @@ fn publish_state(sim: &G1Sim, publisher: &Publisher<RobotState>) -> anyhow::Resu
 
 fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
     let cfg: SimConfig = ctx.params()?;
-    let mut sim = G1Sim::new(&cfg, base_dir(&ctx.graph.file))?;
+    let mut sim = G1Sim::new(&cfg, crate::graph_dir(&ctx.graph.file))?;
     let state_pub = ctx.transport.publisher::<RobotState>(topics::ROBOT_STATE)?;
     let cmd_sub = ctx
         .transport

@@ -405,9 +405,6 @@ impl Controller for ActController {
     }
 }
 
-fn base_dir(graph_file: &Path) -> &Path {
-    graph_file.parent().unwrap_or(Path::new("."))
-}
 
 /// Parses the params, loads the model (shape checks) and the URDF limits, so a bad model
 /// fails `daji launch` before anything starts.
@@ -420,7 +417,7 @@ fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigEr
         message,
     };
     p.check().map_err(|(k, m)| err(&k, m))?;
-    let base = base_dir(file);
+    let base = crate::graph_dir(file);
     ActModel::load(&base.join(&p.model)).map_err(|e| err("model", e.to_string()))?;
     let urdf_path = base.join(&p.urdf);
     let urdf = std::fs::read_to_string(&urdf_path)
@@ -432,7 +429,7 @@ fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigEr
 
 fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
     let params: ActParams = ctx.params()?;
-    let mut ctl = ActController::load(params.clone(), base_dir(&ctx.graph.file))?;
+    let mut ctl = ActController::load(params.clone(), crate::graph_dir(&ctx.graph.file))?;
     if ctl.model.manifest.trained {
         log::info!("model {}", ctl.model.describe());
     } else {
@@ -696,5 +693,5 @@ pub fn graph_act_params(
         .find(|(_, n)| name.map_or(n.kind == "act", |x| n.name == x))
         .ok_or_else(|| anyhow::anyhow!("{}: no act node", graph.file.display()))?;
     let p: ActParams = parse_params(&graph.file, index, &node.params)?;
-    Ok((p, base_dir(&graph.file).to_path_buf()))
+    Ok((p, crate::graph_dir(&graph.file).to_path_buf()))
 }

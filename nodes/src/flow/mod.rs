@@ -189,9 +189,6 @@ impl FlowGenerator {
     }
 }
 
-fn base_dir(graph_file: &Path) -> &Path {
-    graph_file.parent().unwrap_or(Path::new("."))
-}
 
 fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigError> {
     let p: FlowParams = parse_params(file, index, params)?;
@@ -210,13 +207,13 @@ fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigEr
             format!("expected > 0, found {}", p.control_hz),
         ));
     }
-    FlowModel::load(&base_dir(file).join(&p.model)).map_err(|e| err("model", e.to_string()))?;
+    FlowModel::load(&crate::graph_dir(file).join(&p.model)).map_err(|e| err("model", e.to_string()))?;
     Ok(())
 }
 
 fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
     let p: FlowParams = ctx.params()?;
-    let mut gen = FlowGenerator::load(&p, base_dir(&ctx.graph.file))?;
+    let mut gen = FlowGenerator::load(&p, crate::graph_dir(&ctx.graph.file))?;
     if gen.model.manifest.trained {
         log::info!("model {}", gen.model.describe());
     } else {

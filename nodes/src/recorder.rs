@@ -1,0 +1,509 @@
+//! `recorder`: writes a graph's iceoryx2 topics into a bag (MCAP, `ros2msg` + CDR, rosbag2
+//! folder layout; see [`crate::bag`]). Also `daji record`, which runs the same code.
+//!
+//! - Chunks are written at least every `flush_s` (0.5 s): a `kill -9` loses at most that much.
+//! - `/robot_description` (the URDF, once) and `/tf` (world → pelvis from the simulator's
+//!   ground truth, when it has it) go in as well, for Foxglove's 3D panel.
+//! - Per topic it counts messages and drops (gaps in the publishers' sequence numbers) and
+//!   reports both in its status on `diagnostics`.
+//! - A write error (a full disk) stops the recording: the file is finished as far as possible,
+//!   the error is reported in the status, and the node keeps running, so the graph does too.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use daji_msgs::ros::{
+    DiagnosticArray, Quaternion, StdHeader, StringMsg, TfMessage, Time, TransformStamped, Vector3,
+};
+use daji_msgs::{
+    EStop, ExecutedIntent, Instruction, IntentChunk, JointCommand, Message, NodeHealth,
+    NodeStatus, RobotState, VelocityCommand,
+};
+use daji_runtime::config::{parse_params, ConfigError};
+use daji_runtime::executor::monotonic_ns;
+use daji_runtime::node::NodeContext;
+use daji_runtime::transport::{event_loop, topics, Subscriber, Transport, TransportError};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::ipc;
+use serde::Deserialize;
+
+use crate::bag::{self, BagOptions, BagWriter, Compression, CHANNELS};
+use crate::NodeKind;
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecorderParams {
+    /// Bag folder, relative to the graph file; `{graph}` and `{time}` (UTC, YYYYmmdd-HHMMSS)
+    /// are replaced.
+    pub out: String,
+    /// iceoryx2 topics to record (default: all of them).
+    pub topics: Vec<String>,
+    pub compression: Compression,
+    /// Write the open chunk at least this often, s (bounds what a crash loses).
+    pub flush_s: f64,
+    /// Uncompressed KiB per chunk.
+    pub chunk_kib: u64,
+    /// New file after this many MB (0: never).
+    pub split_mb: f64,
+    /// New file after this many seconds (0: never).
+    pub split_s: f64,
+    /// URDF for `/robot_description` ("" to leave it out).
+    pub urdf: String,
+    /// `/tf` from the base pose.
+    pub tf: bool,
+}
+
+impl Default for RecorderParams {
+    fn default() -> Self {
+        Self {
+            out: "../bags/{graph}-{time}".into(),
+            topics: CHANNELS
+                .iter()
+                .filter(|c| !c.daji_topic.is_empty())
+                .map(|c| c.daji_topic.to_string())
+                .collect(),
+            compression: Compression::Zstd,
+            flush_s: 0.5,
+            chunk_kib: 1024,
+            split_mb: 0.0,
+            split_s: 0.0,
+            urdf: "../../shared/robots/g1/g1_29dof.urdf".into(),
+            tf: true,
+        }
+    }
+}
+
+impl RecorderParams {
+    pub fn check(&self) -> Result<(), (String, String)> {
+        for (i, t) in self.topics.iter().enumerate() {
+            if bag::channel_by_daji_topic(t).is_none() {
+                return Err((
+                    format!("topics[{i}]"),
+                    format!(
+                        "unknown topic {t:?}; expected one of: {}",
+                        CHANNELS
+                            .iter()
+                            .filter(|c| !c.daji_topic.is_empty())
+                            .map(|c| c.daji_topic)
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                ));
+            }
+        }
+        for (k, v) in [
+            ("flush_s", self.flush_s),
+            ("split_mb", self.split_mb),
+            ("split_s", self.split_s),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err((k.into(), format!("expected a number ≥ 0, found {v}")));
+            }
+        }
+        if !(self.flush_s > 0.0 && self.flush_s <= 10.0) {
+            return Err(("flush_s".into(), format!("expected 0 < s ≤ 10, found {}", self.flush_s)));
+        }
+        if !(16..=65536).contains(&self.chunk_kib) {
+            return Err(("chunk_kib".into(), format!("expected 16..=65536, found {}", self.chunk_kib)));
+        }
+        Ok(())
+    }
+
+    /// The bag folder for `graph`, placeholders filled, relative to `base`.
+    pub fn out_dir(&self, base: &Path, graph: &str) -> PathBuf {
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs());
+        base.join(self.out.replace("{graph}", graph).replace("{time}", &utc_stamp(now)))
+    }
+
+    fn options(&self) -> BagOptions {
+        BagOptions {
+            compression: self.compression,
+            chunk_bytes: self.chunk_kib * 1024,
+            split_bytes: (self.split_mb * 1e6) as u64,
+            split_s: self.split_s,
+        }
+    }
+}
+
+/// `YYYYmmdd-HHMMSS` (UTC) from Unix seconds.
+fn utc_stamp(secs: u64) -> String {
+    let days = secs / 86_400;
+    let rem = secs % 86_400;
+    // Civil from days (Howard Hinnant's algorithm).
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
+pub const RECORDER: NodeKind = NodeKind {
+    name: "recorder",
+    about: "records the graph's topics into an MCAP bag (ros2msg + CDR, rosbag2 layout)",
+    check,
+    run,
+};
+
+fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigError> {
+    let p: RecorderParams = parse_params(file, index, params)?;
+    p.check().map_err(|(k, m)| ConfigError {
+        file: file.to_path_buf(),
+        key: format!("node[{index}].params.{k}"),
+        position: None,
+        message: m,
+    })
+}
+
+/// One subscribed topic: drains its queue into CDR messages.
+trait Source {
+    fn listener(&self) -> &Listener<ipc::Service>;
+    /// Calls `out(channel, seq key, seq, publish_ns, cdr)` for every queued message.
+    fn drain(&self, out: &mut dyn FnMut(&dyn Recordable));
+}
+
+/// A daji message as it goes into the bag.
+pub trait Recordable {
+    fn header(&self) -> &daji_msgs::Header;
+    /// Distinguishes publishers whose sequence numbers are independent (node name for status).
+    fn seq_key(&self) -> String {
+        String::new()
+    }
+    fn cdr(&self) -> Vec<u8>;
+    fn as_state(&self) -> Option<&RobotState> {
+        None
+    }
+}
+
+macro_rules! recordable {
+    ($t:ty, |$m:ident| $cdr:expr) => {
+        impl Recordable for $t {
+            fn header(&self) -> &daji_msgs::Header {
+                &self.header
+            }
+            fn cdr(&self) -> Vec<u8> {
+                let $m = self;
+                bag::to_cdr(&$cdr)
+            }
+        }
+    };
+}
+recordable!(JointCommand, |m| m.to_ros());
+recordable!(IntentChunk, |m| m.to_ros());
+recordable!(ExecutedIntent, |m| m.to_ros());
+recordable!(Instruction, |m| m.to_daji_ros());
+recordable!(VelocityCommand, |m| m.to_daji_ros());
+recordable!(EStop, |m| m.to_ros());
+
+impl Recordable for RobotState {
+    fn header(&self) -> &daji_msgs::Header {
+        &self.header
+    }
+    fn cdr(&self) -> Vec<u8> {
+        bag::to_cdr(&self.to_ros())
+    }
+    fn as_state(&self) -> Option<&RobotState> {
+        Some(self)
+    }
+}
+
+impl Recordable for NodeStatus {
+    fn header(&self) -> &daji_msgs::Header {
+        &self.header
+    }
+    fn seq_key(&self) -> String {
+        self.name()
+    }
+    fn cdr(&self) -> Vec<u8> {
+        bag::to_cdr(&DiagnosticArray {
+            header: StdHeader {
+                stamp: Time::from_ns(self.header.stamp_ns),
+                frame_id: String::new(),
+            },
+            status: vec![self.to_ros()],
+        })
+    }
+}
+
+struct Typed<T: Message>(Subscriber<T>);
+
+impl<T: Message + Recordable> Source for Typed<T> {
+    fn listener(&self) -> &Listener<ipc::Service> {
+        self.0.listener()
+    }
+    fn drain(&self, out: &mut dyn FnMut(&dyn Recordable)) {
+        loop {
+            match self.0.receive() {
+                Ok(Some(m)) => out(&*m),
+                Ok(None) => break,
+                Err(e) => log::warn!("{}: {e}", self.0.topic()),
+            }
+        }
+    }
+}
+
+fn source(t: &Transport, topic: &str) -> Result<Box<dyn Source>, TransportError> {
+    Ok(match topic {
+        topics::ROBOT_STATE => Box::new(Typed(t.subscriber::<RobotState>(topic)?)),
+        topics::JOINT_COMMAND => Box::new(Typed(t.subscriber::<JointCommand>(topic)?)),
+        topics::INTENT_CHUNK => Box::new(Typed(t.subscriber::<IntentChunk>(topic)?)),
+        topics::EXECUTED_INTENT => Box::new(Typed(t.subscriber::<ExecutedIntent>(topic)?)),
+        topics::INSTRUCTION => Box::new(Typed(t.subscriber::<Instruction>(topic)?)),
+        topics::DIAGNOSTICS => Box::new(Typed(t.subscriber::<NodeStatus>(topic)?)),
+        topics::VELOCITY_COMMAND => Box::new(Typed(t.subscriber::<VelocityCommand>(topic)?)),
+        topics::ESTOP => Box::new(Typed(t.subscriber::<EStop>(topic)?)),
+        other => return Err(TransportError::InvalidTopic(other.to_string())),
+    })
+}
+
+#[derive(Debug, Default, Clone)]
+pub struct TopicStats {
+    pub messages: u64,
+    pub dropped: u64,
+    last_seq: BTreeMap<String, u64>,
+}
+
+/// The subscribed topics (kept apart from [`Recorder`] so an event loop can hold their
+/// listeners while the recorder writes).
+pub struct Sources(Vec<(usize, Box<dyn Source>)>);
+
+impl Sources {
+    pub fn listeners(&self) -> Vec<&Listener<ipc::Service>> {
+        self.0.iter().map(|(_, s)| s.listener()).collect()
+    }
+}
+
+/// The recorder itself (node and `daji record`).
+pub struct Recorder {
+    bag: Option<BagWriter>,
+    pub dir: PathBuf,
+    pub stats: BTreeMap<usize, TopicStats>,
+    tf: bool,
+    last_flush_ns: u64,
+    flush_ns: u64,
+    /// The error that stopped the recording.
+    pub failed: Option<String>,
+    tf_channel: usize,
+}
+
+fn wall_ns() -> u64 {
+    daji_msgs::now_ns()
+}
+
+impl Recorder {
+    pub fn new(
+        t: &Transport,
+        p: &RecorderParams,
+        dir: PathBuf,
+        base: &Path,
+    ) -> anyhow::Result<(Self, Sources)> {
+        let mut channels = Vec::new();
+        let mut sources = Vec::new();
+        for topic in &p.topics {
+            let c = bag::channel_by_daji_topic(topic)
+                .ok_or_else(|| anyhow::anyhow!("unknown topic {topic:?}"))?;
+            channels.push(c);
+            sources.push((c, source(t, topic)?));
+        }
+        let desc = bag::channel_by_ros_topic("/robot_description").expect("channel table");
+        let tf_channel = bag::channel_by_ros_topic("/tf").expect("channel table");
+        let urdf = if p.urdf.is_empty() {
+            None
+        } else {
+            let path = base.join(&p.urdf);
+            Some(std::fs::read_to_string(&path).map_err(|e| {
+                anyhow::anyhow!("urdf {}: {e}", path.display())
+            })?)
+        };
+        if urdf.is_some() {
+            channels.push(desc);
+        }
+        if p.tf {
+            channels.push(tf_channel);
+        }
+        let mut bag = BagWriter::create(&dir, channels, p.options())?;
+        if let Some(u) = urdf {
+            let now = wall_ns();
+            bag.write(desc, now, now, &bag::to_cdr(&StringMsg { data: u }))?;
+        }
+        Ok((
+            Self {
+            bag: Some(bag),
+            dir,
+            stats: BTreeMap::new(),
+            tf: p.tf,
+            last_flush_ns: monotonic_ns(),
+            flush_ns: (p.flush_s * 1e9) as u64,
+            failed: None,
+            tf_channel,
+        },
+            Sources(sources),
+        ))
+    }
+
+    /// Drains every topic into the bag; flushes the chunk when due. Call on every wake-up.
+    pub fn poll(&mut self, sources: &Sources) {
+        let Some(bag) = self.bag.as_mut() else {
+            // Stopped after an error: keep the queues empty.
+            for (_, s) in &sources.0 {
+                s.drain(&mut |_| {});
+            }
+            return;
+        };
+        let mut error = None;
+        for (c, s) in &sources.0 {
+            let st = self.stats.entry(*c).or_default();
+            s.drain(&mut |m| {
+                if error.is_some() {
+                    return;
+                }
+                let h = m.header();
+                let key = m.seq_key();
+                if let Some(&last) = st.last_seq.get(&key) {
+                    if h.seq > last + 1 {
+                        st.dropped += h.seq - last - 1;
+                    }
+                }
+                st.last_seq.insert(key, h.seq);
+                st.messages += 1;
+                let now = wall_ns();
+                if let Err(e) = bag.write(*c, now, h.stamp_ns, &m.cdr()) {
+                    error = Some(e.to_string());
+                    return;
+                }
+                if self.tf {
+                    if let Some(s) = m.as_state().filter(|s| s.privileged.valid != 0) {
+                        if let Err(e) = bag.write(self.tf_channel, now, h.stamp_ns, &bag::to_cdr(&base_tf(s))) {
+                            error = Some(e.to_string());
+                        }
+                    }
+                }
+            });
+        }
+        let now = monotonic_ns();
+        if error.is_none() && now.saturating_sub(self.last_flush_ns) >= self.flush_ns {
+            self.last_flush_ns = now;
+            if let Err(e) = bag.flush() {
+                error = Some(e.to_string());
+            }
+        }
+        if let Some(e) = error {
+            self.stop(e);
+        }
+    }
+
+    fn stop(&mut self, why: String) {
+        log::error!("recording stopped: {why}");
+        if let Some(b) = self.bag.take() {
+            // Finishing may fail the same way; what reached the disk stays readable.
+            if let Err(e) = b.finish() {
+                log::error!("closing the bag: {e}");
+            }
+        }
+        self.failed = Some(why);
+    }
+
+    /// Finishes the bag (summary, metadata.yaml).
+    pub fn finish(&mut self, sources: &Sources) -> anyhow::Result<()> {
+        self.poll(sources);
+        if let Some(b) = self.bag.take() {
+            b.finish()?;
+        }
+        Ok(())
+    }
+
+    /// One line for the node status: per-topic counts and drops.
+    pub fn summary(&self) -> String {
+        if let Some(e) = &self.failed {
+            return format!("STOPPED: {e}");
+        }
+        self.stats
+            .iter()
+            .map(|(c, s)| {
+                let name = CHANNELS[*c].daji_topic;
+                if s.dropped > 0 {
+                    format!("{name} {} ({} dropped)", s.messages, s.dropped)
+                } else {
+                    format!("{name} {}", s.messages)
+                }
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
+    pub fn messages(&self) -> u64 {
+        self.stats.values().map(|s| s.messages).sum()
+    }
+
+    pub fn dropped(&self) -> u64 {
+        self.stats.values().map(|s| s.dropped).sum()
+    }
+}
+
+/// world → pelvis from the simulator's ground truth.
+fn base_tf(s: &RobotState) -> TfMessage {
+    let p = &s.privileged;
+    let [w, x, y, z] = p.base_quat_wxyz.map(|v| v as f64);
+    TfMessage {
+        transforms: vec![TransformStamped {
+            header: StdHeader {
+                stamp: Time::from_ns(s.header.stamp_ns),
+                frame_id: "world".into(),
+            },
+            child_frame_id: "pelvis".into(),
+            translation: Vector3 {
+                x: p.base_pos[0] as f64,
+                y: p.base_pos[1] as f64,
+                z: p.base_pos[2] as f64,
+            },
+            rotation: Quaternion { x, y, z, w },
+        }],
+    }
+}
+
+fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
+    let p: RecorderParams = ctx.params()?;
+    let base = crate::graph_dir(&ctx.graph.file);
+    let dir = p.out_dir(&base, ctx.graph.name());
+    let (mut rec, sources) = Recorder::new(&ctx.transport, &p, dir, &base)?;
+    log::info!("recording {} topics into {}", p.topics.len(), rec.dir.display());
+    ctx.ready();
+    let mut last_status = 0u64;
+    event_loop(&sources.listeners(), Duration::from_millis(100), |_| {
+        let t0 = monotonic_ns();
+        rec.poll(&sources);
+        ctx.telemetry.record_compute(monotonic_ns() - t0);
+        if t0.saturating_sub(last_status) >= 1_000_000_000 {
+            last_status = t0;
+            let health = if rec.failed.is_some() {
+                NodeHealth::Error
+            } else if rec.dropped() > 0 {
+                NodeHealth::Warn
+            } else {
+                NodeHealth::Ok
+            };
+            ctx.telemetry.set_health(health, &rec.summary());
+        }
+        ctx.keep_running()
+    })?;
+    rec.finish(&sources)?;
+    log::info!(
+        "bag {} closed: {} messages, {} dropped",
+        rec.dir.display(),
+        rec.messages(),
+        rec.dropped()
+    );
+    Ok(())
+}
