@@ -87,7 +87,8 @@ pub fn record(a: RecordArgs) -> ExitCode {
         if !a.topics.is_empty() {
             p.topics = a.topics.clone();
         }
-        p.check().map_err(|(k, m)| anyhow::anyhow!("--{}: {m}", k.replace('_', "-")))?;
+        p.check()
+            .map_err(|(k, m)| anyhow::anyhow!("--{}: {m}", k.replace('_', "-")))?;
         let t = Transport::new(&a.graph, &format!("daji-record-{}", std::process::id()))?;
         let (mut rec, sources) = Recorder::new(&t, &p, a.out.clone(), Path::new("."))?;
         eprintln!("recording graph {} into {}", a.graph, a.out.display());
@@ -163,7 +164,11 @@ fn info(path: &Path) -> anyhow::Result<ExitCode> {
         "messages: {}",
         i.topics.values().map(|t| t.count).sum::<u64>()
     );
-    println!("{:<28} {:<36} {:>9} {:>9}", "topic", "type", "count", "rate Hz");
+    println!(
+        "{:<28} {:<36} {:>9} {:>9}",
+        "topic", "type", "count", "rate Hz"
+    );
+    let truncated = i.files.iter().filter(|f| f.2.is_some()).count();
     for (name, t) in &i.topics {
         let span = t.last_ns.saturating_sub(t.first_ns) as f64 / 1e9;
         let rate = if t.count > 1 && span > 0.0 {
@@ -172,6 +177,15 @@ fn info(path: &Path) -> anyhow::Result<ExitCode> {
             "-".into()
         };
         println!("{name:<28} {:<36} {:>9} {rate:>9}", t.ros_type, t.count);
+    }
+    if truncated > 0 {
+        eprintln!(
+            "daji bag: {truncated} file(s) cut short (recorder killed?): the messages above are \
+             what they hold up to their last complete chunk; `daji bag recover {} OUT` writes a \
+             complete bag of them",
+            path.display()
+        );
+        return Ok(ExitCode::FAILURE);
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -197,10 +211,13 @@ fn recover(path: &Path, out: &Path) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// A publisher for one recorded daji topic: decodes the CDR and publishes.
+/// Decodes one recorded message and publishes it.
+type SendFn = Box<dyn Fn(&[u8]) -> Result<(), String>>;
+
+/// A publisher for one recorded daji topic.
 struct Replayer {
     topic: &'static str,
-    send: Box<dyn Fn(&[u8]) -> Result<(), String>>,
+    send: SendFn,
 }
 
 fn replayer(t: &Transport, topic: &'static str) -> anyhow::Result<Replayer> {
@@ -211,7 +228,7 @@ fn replayer(t: &Transport, topic: &'static str) -> anyhow::Result<Replayer> {
                 let m: $msg = bag::from_cdr(b)?;
                 let v: $ty = $conv(&m).map_err(|e| e.to_string())?;
                 p.publish(&v).map(|_| ()).map_err(|e| e.to_string())
-            }) as Box<dyn Fn(&[u8]) -> Result<(), String>>
+            }) as SendFn
         }};
     }
     use daji_msgs::ros::*;
@@ -219,21 +236,44 @@ fn replayer(t: &Transport, topic: &'static str) -> anyhow::Result<Replayer> {
         topics::ROBOT_STATE => pubr!(RobotState, RobotStateMsg, RobotState::from_ros),
         topics::JOINT_COMMAND => pubr!(JointCommand, JointCommandMsg, JointCommand::from_ros),
         topics::INTENT_CHUNK => pubr!(IntentChunk, IntentChunkMsg, IntentChunk::from_ros),
-        topics::EXECUTED_INTENT => pubr!(ExecutedIntent, ExecutedIntentMsg, ExecutedIntent::from_ros),
+        topics::EXECUTED_INTENT => {
+            pubr!(ExecutedIntent, ExecutedIntentMsg, ExecutedIntent::from_ros)
+        }
         topics::INSTRUCTION => pubr!(Instruction, InstructionMsg, Instruction::from_daji_ros),
-        topics::VELOCITY_COMMAND => pubr!(VelocityCommand, VelocityCommandMsg, VelocityCommand::from_daji_ros),
+        topics::VELOCITY_COMMAND => pubr!(
+            VelocityCommand,
+            VelocityCommandMsg,
+            VelocityCommand::from_daji_ros
+        ),
         topics::ESTOP => pubr!(EStop, EStopMsg, EStop::from_ros),
         other => anyhow::bail!("topic {other} cannot be played back"),
     };
     Ok(Replayer { topic, send })
 }
 
-fn play(path: &Path, graph: &str, rate: f64, only: &[String], looped: bool) -> anyhow::Result<ExitCode> {
+fn play(
+    path: &Path,
+    graph: &str,
+    rate: f64,
+    only: &[String],
+    looped: bool,
+) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(rate.is_finite() && rate > 0.0, "--rate must be > 0");
+    for f in reader::bag_files(path)? {
+        if let Some(why) = reader::read_file(&f)?.truncated {
+            eprintln!(
+                "daji bag: warning: {}: {why}; playing what it holds",
+                f.display()
+            );
+        }
+    }
     let msgs = reader::messages(path)?;
     let t = Transport::new(graph, &format!("daji-play-{}", std::process::id()))?;
     let mut pubs: Vec<(String, Replayer)> = Vec::new();
-    for c in bag::CHANNELS.iter().filter(|c| !c.daji_topic.is_empty() && c.daji_topic != topics::DIAGNOSTICS) {
+    for c in bag::CHANNELS
+        .iter()
+        .filter(|c| !c.daji_topic.is_empty() && c.daji_topic != topics::DIAGNOSTICS)
+    {
         if (only.is_empty() || only.iter().any(|o| o == c.daji_topic))
             && msgs.iter().any(|m| m.topic == c.ros_topic)
         {
@@ -258,7 +298,9 @@ fn play(path: &Path, graph: &str, rate: f64, only: &[String], looped: bool) -> a
                 println!("played {sent} messages ({refused} refused)");
                 return Ok(ExitCode::SUCCESS);
             }
-            let Some((_, r)) = pubs.iter().find(|(n, _)| *n == m.topic) else { continue };
+            let Some((_, r)) = pubs.iter().find(|(n, _)| *n == m.topic) else {
+                continue;
+            };
             sleep_until(t0 + ((m.log_ns - first) as f64 / rate) as u64);
             match (r.send)(&m.data) {
                 Ok(()) => sent += 1,
@@ -285,7 +327,11 @@ fn replay_act(path: &Path, graph_file: &Path) -> anyhow::Result<ExitCode> {
     let mut act = daji_nodes::act::ActController::load(params, &base)?;
     let msgs = reader::messages(path)?;
     let topic = |t: &str| bag::CHANNELS[bag::channel_by_daji_topic(t).expect("table")].ros_topic;
-    let (ts, tc, tj) = (topic(topics::ROBOT_STATE), topic(topics::INTENT_CHUNK), topic(topics::JOINT_COMMAND));
+    let (ts, tc, tj) = (
+        topic(topics::ROBOT_STATE),
+        topic(topics::INTENT_CHUNK),
+        topic(topics::JOINT_COMMAND),
+    );
     // The recorded command for each state tick, and when it was logged.
     let mut recorded = std::collections::BTreeMap::new();
     for m in msgs.iter().filter(|m| m.topic == tj) {
@@ -295,28 +341,120 @@ fn replay_act(path: &Path, graph_file: &Path) -> anyhow::Result<ExitCode> {
     let chunks: Vec<(u64, IntentChunk)> = msgs
         .iter()
         .filter(|m| m.topic == tc)
-        .map(|m| Ok((m.log_ns, IntentChunk::from_ros(&bag::from_cdr::<IntentChunkMsg>(&m.data)?)?)))
+        .map(|m| {
+            Ok((
+                m.log_ns,
+                IntentChunk::from_ros(&bag::from_cdr::<IntentChunkMsg>(&m.data)?)?,
+            ))
+        })
         .collect::<anyhow::Result<_>>()?;
+    // Which chunk each tick's latent came from (to know which ticks the bag can reproduce).
+    let te = topic(topics::EXECUTED_INTENT);
+    let mut executed = std::collections::BTreeMap::new();
+    for m in msgs.iter().filter(|m| m.topic == te) {
+        let e = ExecutedIntent::from_ros(&bag::from_cdr::<daji_msgs::ros::ExecutedIntentMsg>(
+            &m.data,
+        )?)?;
+        executed.insert(e.tick, e);
+    }
     let mut next_chunk = 0;
-    let (mut compared, mut equal, mut first_diff) = (0u64, 0u64, None);
+    let mut pushed = std::collections::BTreeSet::new();
+    let (mut compared, mut equal, mut first_diff, mut primed) = (0u64, 0u64, None, 0u64);
+    let mut started = false;
+    // The state each command answered: the last one with its tick logged before the command
+    // (a robot may publish the same tick again while it waits for its first command).
+    let mut answered: std::collections::BTreeMap<u64, RobotState> =
+        std::collections::BTreeMap::new();
     for m in msgs.iter().filter(|m| m.topic == ts) {
         let s = RobotState::from_ros(&bag::from_cdr::<RobotStateMsg>(&m.data)?)?;
-        let Some((cmd_log, want)) = recorded.get(&s.tick) else { continue };
+        if recorded
+            .get(&s.tick)
+            .is_some_and(|(cmd_log, _)| m.log_ns <= *cmd_log)
+        {
+            answered.insert(s.tick, s);
+        }
+    }
+    for s in answered.values() {
+        let Some((cmd_log, want)) = recorded.get(&s.tick) else {
+            continue;
+        };
         // Every chunk Act could have had when it answered this state.
         while next_chunk < chunks.len() && chunks[next_chunk].0 <= *cmd_log {
             let _ = act.push_chunk(&chunks[next_chunk].1);
+            pushed.insert(chunks[next_chunk].1.chunk_index);
             next_chunk += 1;
         }
-        let got = act.tick(&s).command;
+        // Until the bag holds everything this tick depended on (the recording started
+        // mid-run: the first command, and latents from chunks sent before it), the recorded
+        // command primes the controller instead of being compared.
+        let from_missing_chunk = executed
+            .get(&s.tick)
+            .is_some_and(|e| e.source == 0 && !pushed.contains(&e.chunk_index));
+        // A bag that holds Act's first command (seq 0) holds its whole history: a fresh
+        // controller replays it from the start.
+        if !started && want.header.seq == 0 {
+            started = true;
+        }
+        if !started || from_missing_chunk {
+            act.resume_from(want);
+            let _ = act.tick(s);
+            act.resume_from(want);
+            primed += 1;
+            started = true;
+            continue;
+        }
+        // A damping / e-stop answer is the controller's fallback (stale state, e-stop).
+        let answer = if want.mode == daji_msgs::CommandMode::Normal as u32 {
+            act.tick(s)
+        } else {
+            act.fallback(s.tick)
+        };
+        let got = answer.command;
         compared += 1;
         if got.mode == want.mode && got.motors == want.motors {
             equal += 1;
-        } else if first_diff.is_none() {
-            first_diff = Some(s.tick);
+        } else {
+            if first_diff.is_none() {
+                first_diff = Some(s.tick);
+            }
+            let d = got
+                .motors
+                .iter()
+                .zip(&want.motors)
+                .map(|(a, b)| (a.q - b.q).abs())
+                .fold(0.0f32, f32::max);
+            if compared - equal <= 10 {
+                let rec = executed
+                    .get(&s.tick)
+                    .map(|e| {
+                        format!(
+                            "source {} chunk {} frame {} (latent {})",
+                            e.source,
+                            e.chunk_index,
+                            e.frame,
+                            if answer.latent == e.latent {
+                                "same"
+                            } else {
+                                "DIFFERENT"
+                            }
+                        )
+                    })
+                    .unwrap_or_else(|| "not recorded".into());
+                eprintln!(
+                    "tick {}: commands differ (max |Δq| {d:.3e} rad); latent: recorded {rec}, replayed {:?} chunk {} frame {}",
+                    s.tick, answer.source, answer.chunk_index, answer.frame
+                );
+            }
         }
     }
-    anyhow::ensure!(compared > 0, "no RobotState with a recorded JointCommand in the bag");
-    println!("replayed {compared} ticks: {equal} commands bit-identical, {} differ", compared - equal);
+    anyhow::ensure!(
+        compared > 0,
+        "no RobotState with a recorded JointCommand in the bag"
+    );
+    println!(
+        "replayed {compared} ticks (after {primed} priming ticks): {equal} commands bit-identical, {} differ",
+        compared - equal
+    );
     if let Some(t) = first_diff {
         println!("first difference at tick {t}");
         return Ok(ExitCode::FAILURE);

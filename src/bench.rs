@@ -87,6 +87,19 @@ pub enum BenchCmd {
         #[arg(long, default_value_t = 500.0)]
         rate_hz: f64,
     },
+    /// Bag writer throughput (zstd, lz4, none) against plain file writes, and the recorder's
+    /// CPU share while it records a running graph.
+    Record {
+        /// Ticks of synthetic 50 Hz graph traffic.
+        #[arg(long, default_value_t = 15_000)]
+        ticks: usize,
+        /// Graph to launch and record for the CPU share (no ros2 node).
+        #[arg(long, default_value = "configs/g1_act.toml")]
+        graph: std::path::PathBuf,
+        /// Seconds of recording for the CPU share (0: skip).
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+    },
     /// (internal) subscriber side of the transport benchmark.
     #[command(hide = true)]
     TransportSub {
@@ -137,6 +150,11 @@ pub fn run(cmd: BenchCmd) -> ExitCode {
             crate::bench_flow::run(chunks, paper_chunks)
         }
         BenchCmd::Ros2 { samples, rate_hz } => crate::bench_ros2::run(samples, rate_hz),
+        BenchCmd::Record {
+            ticks,
+            graph,
+            seconds,
+        } => crate::bench_record::run(ticks, &graph, seconds),
         BenchCmd::TransportSub {
             mode,
             graph,

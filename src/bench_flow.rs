@@ -89,6 +89,8 @@ pub fn run(small_chunks: usize, paper_chunks: usize) -> anyhow::Result<()> {
         })?;
         switch.push(t0.elapsed().as_nanos() as u64);
     }
+    // Engine: candle against ONNX Runtime on the same small-preset weights.
+    let engines = crate::bench_flow_ort::compare(&file, 40)?;
     let _ = std::fs::remove_dir_all(&tmp);
 
     // The paper preset: DiT-B over 2560-d text tokens. Its encoder (Qwen3-VL-4B) is not
@@ -151,5 +153,25 @@ pub fn run(small_chunks: usize, paper_chunks: usize) -> anyhow::Result<()> {
         "budget: a chunk lasts 300 ms; goal small ≤ 60 ms p50: {}",
         if p_small <= 60.0 { "met" } else { "NOT met" }
     );
+    match engines {
+        None => println!(
+            "engine comparison skipped: ONNX export needs PyPI onnx in .deps/onnx (scripts/setup.sh)"
+        ),
+        Some(e) => {
+            println!(
+                "engine, small preset, same weights and inputs (ONNX graph exported by nodes/reference/export_flow_onnx.py), 1 thread:"
+            );
+            let c = row("  DiT velocity call, candle (cross-attn K/V prepared)", e.candle_call);
+            let o = row("  DiT velocity call, ONNX Runtime (K/V in the graph)", e.ort_call);
+            let cc = row("  DiT part of a chunk (K/V + 4 Euler steps), candle", e.candle_chunk);
+            let oc = row("  DiT part of a chunk (4 Euler steps), ONNX Runtime", e.ort_chunk);
+            println!(
+                "  parity: max |v_candle − v_ort| = {:.2e}; ONNX Runtime / candle: call {:.2}×, chunk {:.2}× the time",
+                e.max_diff,
+                o / c,
+                oc / cc
+            );
+        }
+    }
     Ok(())
 }

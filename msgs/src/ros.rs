@@ -38,7 +38,10 @@ macro_rules! ros_defs {
     };
     (header) => {
         concat!(
-            $crate::ros_dep!("std_msgs/Header", "builtin_interfaces/Time stamp\nstring frame_id\n"),
+            $crate::ros_dep!(
+                "std_msgs/Header",
+                "builtin_interfaces/Time stamp\nstring frame_id\n"
+            ),
             $crate::ros_defs!(time)
         )
     };

@@ -117,3 +117,97 @@ mod tests {
         assert!(Chain::from_urdf(&urdf, "pelvis", "no_such_link").is_err());
     }
 }
+
+/// One URDF joint: parent link, child link, origin translation, origin rotation, axis, motor.
+type JointFrame = (
+    String,
+    String,
+    [f64; 3],
+    UnitQuaternion<f64>,
+    Unit<Vector3<f64>>,
+    Option<usize>,
+);
+
+/// Every URDF joint as a parent → child transform (origin, then rotation about the axis by the
+/// motor angle): what `robot_state_publisher` sends on `/tf`, so Foxglove and RViz can pose the
+/// robot model from `/robot_description`.
+#[derive(Debug, Clone)]
+pub struct JointFrames {
+    /// (parent link, child link, origin translation, origin rotation, axis, motor).
+    joints: Vec<JointFrame>,
+    pub root: String,
+}
+
+impl JointFrames {
+    pub fn from_urdf(urdf: &str) -> Result<Self, String> {
+        let robot =
+            urdf_rs::read_from_string(urdf).map_err(|e| format!("cannot parse the URDF: {e}"))?;
+        let mut joints = Vec::new();
+        for j in &robot.joints {
+            let [r, p, y] = j.origin.rpy.0;
+            let motor = JOINT_NAMES.iter().position(|n| *n == j.name);
+            let moving = !matches!(j.joint_type, urdf_rs::JointType::Fixed);
+            joints.push((
+                j.parent.link.clone(),
+                j.child.link.clone(),
+                j.origin.xyz.0,
+                UnitQuaternion::from_euler_angles(r, p, y),
+                Unit::new_normalize(Vector3::from(j.axis.xyz.0)),
+                motor.filter(|_| moving),
+            ));
+        }
+        let root = robot
+            .links
+            .iter()
+            .map(|l| l.name.clone())
+            .find(|l| !robot.joints.iter().any(|j| &j.child.link == l))
+            .ok_or("URDF: no root link")?;
+        Ok(Self { joints, root })
+    }
+
+    /// (parent, child, translation, rotation (x, y, z, w)) of every joint at angles `q`.
+    pub fn transforms<'a>(
+        &'a self,
+        q: &'a [f32; NUM_JOINTS],
+    ) -> impl Iterator<Item = (&'a str, &'a str, [f64; 3], [f64; 4])> + 'a {
+        self.joints.iter().map(move |(p, c, xyz, rot, axis, m)| {
+            let r = match m {
+                Some(i) => rot * UnitQuaternion::from_axis_angle(axis, q[*i] as f64),
+                None => *rot,
+            };
+            let v = r.quaternion().coords;
+            (p.as_str(), c.as_str(), *xyz, [v.x, v.y, v.z, v.w])
+        })
+    }
+}
+
+#[cfg(test)]
+mod frame_tests {
+    use super::*;
+
+    #[test]
+    fn g1_joint_frames_cover_every_motor() {
+        let urdf = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../shared/robots/g1/g1_29dof.urdf"
+        ))
+        .unwrap();
+        let f = JointFrames::from_urdf(&urdf).unwrap();
+        assert_eq!(f.root, "pelvis");
+        let mut q = [0.0f32; NUM_JOINTS];
+        let moving = f.joints.iter().filter(|j| j.5.is_some()).count();
+        assert_eq!(moving, NUM_JOINTS);
+        let knee = JOINT_NAMES
+            .iter()
+            .position(|n| *n == "left_knee_joint")
+            .unwrap();
+        let before: Vec<_> = f.transforms(&q).map(|t| t.3).collect();
+        q[knee] = 1.0;
+        let after: Vec<_> = f.transforms(&q).map(|t| t.3).collect();
+        assert_eq!(
+            before.iter().zip(&after).filter(|(a, b)| a != b).count(),
+            1,
+            "one joint moved"
+        );
+    }
+}

@@ -2,8 +2,9 @@
 //! folder layout; see [`crate::bag`]). Also `daji record`, which runs the same code.
 //!
 //! - Chunks are written at least every `flush_s` (0.5 s): a `kill -9` loses at most that much.
-//! - `/robot_description` (the URDF, once) and `/tf` (world → pelvis from the simulator's
-//!   ground truth, when it has it) go in as well, for Foxglove's 3D panel.
+//! - `/robot_description` (the URDF, once), `/joint_states`, and `/tf` (world → pelvis from the
+//!   simulator's ground truth when it has it, and every URDF joint at the measured angles) go
+//!   in as well, so Foxglove's 3D panel shows the robot moving.
 //! - Per topic it counts messages and drops (gaps in the publishers' sequence numbers) and
 //!   reports both in its status on `diagnostics`.
 //! - A write error (a full disk) stops the recording: the file is finished as far as possible,
@@ -17,8 +18,8 @@ use daji_msgs::ros::{
     DiagnosticArray, Quaternion, StdHeader, StringMsg, TfMessage, Time, TransformStamped, Vector3,
 };
 use daji_msgs::{
-    EStop, ExecutedIntent, Instruction, IntentChunk, JointCommand, Message, NodeHealth,
-    NodeStatus, RobotState, VelocityCommand,
+    EStop, ExecutedIntent, Instruction, IntentChunk, JointCommand, Message, NodeHealth, NodeStatus,
+    RobotState, VelocityCommand,
 };
 use daji_runtime::config::{parse_params, ConfigError};
 use daji_runtime::executor::monotonic_ns;
@@ -50,7 +51,7 @@ pub struct RecorderParams {
     pub split_s: f64,
     /// URDF for `/robot_description` ("" to leave it out).
     pub urdf: String,
-    /// `/tf` from the base pose.
+    /// `/tf` (world → pelvis, every URDF joint) and `/joint_states` from each robot state.
     pub tf: bool,
 }
 
@@ -102,10 +103,16 @@ impl RecorderParams {
             }
         }
         if !(self.flush_s > 0.0 && self.flush_s <= 10.0) {
-            return Err(("flush_s".into(), format!("expected 0 < s ≤ 10, found {}", self.flush_s)));
+            return Err((
+                "flush_s".into(),
+                format!("expected 0 < s ≤ 10, found {}", self.flush_s),
+            ));
         }
         if !(16..=65536).contains(&self.chunk_kib) {
-            return Err(("chunk_kib".into(), format!("expected 16..=65536, found {}", self.chunk_kib)));
+            return Err((
+                "chunk_kib".into(),
+                format!("expected 16..=65536, found {}", self.chunk_kib),
+            ));
         }
         Ok(())
     }
@@ -115,7 +122,11 @@ impl RecorderParams {
         let now = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_secs());
-        base.join(self.out.replace("{graph}", graph).replace("{time}", &utc_stamp(now)))
+        base.join(
+            self.out
+                .replace("{graph}", graph)
+                .replace("{time}", &utc_stamp(now)),
+        )
     }
 
     fn options(&self) -> BagOptions {
@@ -296,6 +307,9 @@ pub struct Recorder {
     /// The error that stopped the recording.
     pub failed: Option<String>,
     tf_channel: usize,
+    js_channel: usize,
+    /// The URDF's joints, for the link transforms on `/tf`.
+    frames: Option<crate::kinematics::JointFrames>,
 }
 
 fn wall_ns() -> u64 {
@@ -319,19 +333,29 @@ impl Recorder {
         }
         let desc = bag::channel_by_ros_topic("/robot_description").expect("channel table");
         let tf_channel = bag::channel_by_ros_topic("/tf").expect("channel table");
+        let js_channel = bag::channel_by_ros_topic("/joint_states").expect("channel table");
         let urdf = if p.urdf.is_empty() {
             None
         } else {
             let path = base.join(&p.urdf);
-            Some(std::fs::read_to_string(&path).map_err(|e| {
-                anyhow::anyhow!("urdf {}: {e}", path.display())
-            })?)
+            Some(
+                std::fs::read_to_string(&path)
+                    .map_err(|e| anyhow::anyhow!("urdf {}: {e}", path.display()))?,
+            )
+        };
+        let frames = match &urdf {
+            Some(u) => Some(
+                crate::kinematics::JointFrames::from_urdf(u)
+                    .map_err(|e| anyhow::anyhow!("urdf: {e}"))?,
+            ),
+            None => None,
         };
         if urdf.is_some() {
             channels.push(desc);
         }
         if p.tf {
             channels.push(tf_channel);
+            channels.push(js_channel);
         }
         let mut bag = BagWriter::create(&dir, channels, p.options())?;
         if let Some(u) = urdf {
@@ -340,15 +364,17 @@ impl Recorder {
         }
         Ok((
             Self {
-            bag: Some(bag),
-            dir,
-            stats: BTreeMap::new(),
-            tf: p.tf,
-            last_flush_ns: monotonic_ns(),
-            flush_ns: (p.flush_s * 1e9) as u64,
-            failed: None,
-            tf_channel,
-        },
+                bag: Some(bag),
+                dir,
+                stats: BTreeMap::new(),
+                tf: p.tf,
+                last_flush_ns: monotonic_ns(),
+                flush_ns: (p.flush_s * 1e9) as u64,
+                failed: None,
+                tf_channel,
+                js_channel,
+                frames,
+            },
             Sources(sources),
         ))
     }
@@ -384,8 +410,20 @@ impl Recorder {
                     return;
                 }
                 if self.tf {
-                    if let Some(s) = m.as_state().filter(|s| s.privileged.valid != 0) {
-                        if let Err(e) = bag.write(self.tf_channel, now, h.stamp_ns, &bag::to_cdr(&base_tf(s))) {
+                    if let Some(s) = m.as_state() {
+                        let mut r = bag.write(
+                            self.js_channel,
+                            now,
+                            h.stamp_ns,
+                            &bag::to_cdr(&s.to_joint_state()),
+                        );
+                        if r.is_ok() {
+                            let tf = tf_message(s, self.frames.as_ref());
+                            if !tf.transforms.is_empty() {
+                                r = bag.write(self.tf_channel, now, h.stamp_ns, &bag::to_cdr(&tf));
+                            }
+                        }
+                        if let Err(e) = r {
                             error = Some(e.to_string());
                         }
                     }
@@ -452,33 +490,59 @@ impl Recorder {
     }
 }
 
-/// world → pelvis from the simulator's ground truth.
-fn base_tf(s: &RobotState) -> TfMessage {
+/// `/tf` for one state: world → pelvis from the simulator's ground truth (when it has it), and
+/// every URDF joint's parent → child transform at the measured angles.
+fn tf_message(s: &RobotState, frames: Option<&crate::kinematics::JointFrames>) -> TfMessage {
+    let stamp = Time::from_ns(s.header.stamp_ns);
+    let tf = |parent: &str, child: &str, t: [f64; 3], r: [f64; 4]| TransformStamped {
+        header: StdHeader {
+            stamp,
+            frame_id: parent.into(),
+        },
+        child_frame_id: child.into(),
+        translation: Vector3 {
+            x: t[0],
+            y: t[1],
+            z: t[2],
+        },
+        rotation: Quaternion {
+            x: r[0],
+            y: r[1],
+            z: r[2],
+            w: r[3],
+        },
+    };
+    let mut out = Vec::new();
     let p = &s.privileged;
-    let [w, x, y, z] = p.base_quat_wxyz.map(|v| v as f64);
-    TfMessage {
-        transforms: vec![TransformStamped {
-            header: StdHeader {
-                stamp: Time::from_ns(s.header.stamp_ns),
-                frame_id: "world".into(),
-            },
-            child_frame_id: "pelvis".into(),
-            translation: Vector3 {
-                x: p.base_pos[0] as f64,
-                y: p.base_pos[1] as f64,
-                z: p.base_pos[2] as f64,
-            },
-            rotation: Quaternion { x, y, z, w },
-        }],
+    if p.valid != 0 {
+        let [w, x, y, z] = p.base_quat_wxyz.map(|v| v as f64);
+        let root = frames.map_or("pelvis", |f| f.root.as_str());
+        out.push(tf(
+            "world",
+            root,
+            p.base_pos.map(|v| v as f64),
+            [x, y, z, w],
+        ));
     }
+    if let Some(f) = frames {
+        out.extend(
+            f.transforms(&s.joints.q)
+                .map(|(pa, ch, t, r)| tf(pa, ch, t, r)),
+        );
+    }
+    TfMessage { transforms: out }
 }
 
 fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
     let p: RecorderParams = ctx.params()?;
     let base = crate::graph_dir(&ctx.graph.file);
-    let dir = p.out_dir(&base, ctx.graph.name());
-    let (mut rec, sources) = Recorder::new(&ctx.transport, &p, dir, &base)?;
-    log::info!("recording {} topics into {}", p.topics.len(), rec.dir.display());
+    let dir = p.out_dir(base, ctx.graph.name());
+    let (mut rec, sources) = Recorder::new(&ctx.transport, &p, dir, base)?;
+    log::info!(
+        "recording {} topics into {}",
+        p.topics.len(),
+        rec.dir.display()
+    );
     ctx.ready();
     let mut last_status = 0u64;
     event_loop(&sources.listeners(), Duration::from_millis(100), |_| {
@@ -499,11 +563,18 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
         ctx.keep_running()
     })?;
     rec.finish(&sources)?;
-    log::info!(
-        "bag {} closed: {} messages, {} dropped",
-        rec.dir.display(),
-        rec.messages(),
-        rec.dropped()
-    );
+    match &rec.failed {
+        Some(e) => log::error!(
+            "bag {} ended early ({e}): {} messages before that",
+            rec.dir.display(),
+            rec.messages()
+        ),
+        None => log::info!(
+            "bag {} closed: {} messages, {} dropped",
+            rec.dir.display(),
+            rec.messages(),
+            rec.dropped()
+        ),
+    }
     Ok(())
 }

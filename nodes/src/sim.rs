@@ -28,7 +28,6 @@ pub const SIM: NodeKind = NodeKind {
     run,
 };
 
-
 /// The parameters of a graph's `sim` node (the first, or the one named `name`) with the
 /// model path made absolute, for tools that run the sim in-process (eval, render, benches).
 pub fn graph_sim_config(

@@ -262,6 +262,12 @@ impl ActController {
     }
 
     /// Adds a chunk; a non-finite one is refused (the error says which value).
+    /// Continues from `c` as the last command sent (replay of a recording that starts
+    /// mid-run: the rate limiter then starts where the recorded run was).
+    pub fn resume_from(&mut self, c: &JointCommand) {
+        self.safety.resume_from(&c.motors.map(|m| m.q));
+    }
+
     pub fn push_chunk(&mut self, c: &IntentChunk) -> Result<(), String> {
         self.intents
             .push(c)
@@ -404,7 +410,6 @@ impl Controller for ActController {
         Ok(self.tick(state).command)
     }
 }
-
 
 /// Parses the params, loads the model (shape checks) and the URDF limits, so a bad model
 /// fails `daji launch` before anything starts.

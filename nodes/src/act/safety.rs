@@ -37,6 +37,12 @@ impl SafetyLayer {
         self.last = None;
     }
 
+    /// Continues from `targets` as the last command sent (replaying a recording that starts
+    /// mid-run).
+    pub fn resume_from(&mut self, targets: &[f32; NUM_JOINTS]) {
+        self.last = Some(*targets);
+    }
+
     pub fn limits(&self) -> ([f32; NUM_JOINTS], [f32; NUM_JOINTS]) {
         (self.lower, self.upper)
     }

@@ -6,6 +6,10 @@
 //! like rosbag2's: `NAME_0.mcap`, `NAME_1.mcap` … (split by size or duration) and a
 //! `metadata.yaml` that lists them, rewritten at every split and at the end.
 //!
+//! The graph's iceoryx2 topics are stored losslessly as `daji_msgs` types under `/daji/iox/…`
+//! (`bag play` and `bag replay-act` read them back bit for bit); `/diagnostics`,
+//! `/robot_description`, `/tf` and `/joint_states` are standard ROS types.
+//!
 //! Log time is when the recorder received the message; publish time is the message's own
 //! stamp (`Header::stamp_ns`).
 
@@ -16,11 +20,11 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use daji_msgs::ros::{
-    DiagnosticArray, ExecutedIntentMsg, IntentChunkMsg, InstructionMsg, JointCommandMsg,
-    RobotStateMsg, RosMessage, StringMsg, TfMessage, VelocityCommandMsg,
-};
 use daji_msgs::ros::EStopMsg;
+use daji_msgs::ros::{
+    DiagnosticArray, ExecutedIntentMsg, InstructionMsg, IntentChunkMsg, JointCommandMsg,
+    JointState, RobotStateMsg, RosMessage, StringMsg, TfMessage, VelocityCommandMsg,
+};
 use daji_runtime::transport::topics;
 use serde::{de::DeserializeOwned, Serialize};
 
@@ -45,20 +49,24 @@ const fn spec<M: RosMessage>(daji_topic: &'static str, ros_topic: &'static str) 
 
 /// Every channel a daji bag can hold, in a fixed order (channel ids follow it).
 pub const CHANNELS: &[ChannelSpec] = &[
-    spec::<RobotStateMsg>(topics::ROBOT_STATE, "/daji/robot_state"),
-    spec::<JointCommandMsg>(topics::JOINT_COMMAND, "/daji/joint_command_full"),
-    spec::<IntentChunkMsg>(topics::INTENT_CHUNK, "/daji/intent"),
-    spec::<ExecutedIntentMsg>(topics::EXECUTED_INTENT, "/daji/executed_intent"),
-    spec::<InstructionMsg>(topics::INSTRUCTION, "/daji/instruction_full"),
+    spec::<RobotStateMsg>(topics::ROBOT_STATE, "/daji/iox/robot_state"),
+    spec::<JointCommandMsg>(topics::JOINT_COMMAND, "/daji/iox/joint_command"),
+    spec::<IntentChunkMsg>(topics::INTENT_CHUNK, "/daji/iox/intent_chunk"),
+    spec::<ExecutedIntentMsg>(topics::EXECUTED_INTENT, "/daji/iox/executed_intent"),
+    spec::<InstructionMsg>(topics::INSTRUCTION, "/daji/iox/instruction"),
     spec::<DiagnosticArray>(topics::DIAGNOSTICS, "/diagnostics"),
-    spec::<VelocityCommandMsg>(topics::VELOCITY_COMMAND, "/daji/velocity_command"),
-    spec::<EStopMsg>(topics::ESTOP, "/daji/estop_full"),
+    spec::<VelocityCommandMsg>(topics::VELOCITY_COMMAND, "/daji/iox/velocity_command"),
+    spec::<EStopMsg>(topics::ESTOP, "/daji/iox/estop"),
+    // Views the recorder derives, for Foxglove and ROS tools.
     spec::<StringMsg>("", "/robot_description"),
     spec::<TfMessage>("", "/tf"),
+    spec::<JointState>("", "/joint_states"),
 ];
 
 pub fn channel_by_daji_topic(t: &str) -> Option<usize> {
-    CHANNELS.iter().position(|c| c.daji_topic == t && !t.is_empty())
+    CHANNELS
+        .iter()
+        .position(|c| c.daji_topic == t && !t.is_empty())
 }
 
 pub fn channel_by_ros_topic(t: &str) -> Option<usize> {
@@ -89,7 +97,10 @@ impl From<CdrError> for String {
 /// Inverse of [`to_cdr`]; big-endian CDR is accepted too.
 pub fn from_cdr<M: DeserializeOwned>(data: &[u8]) -> Result<M, CdrError> {
     if data.len() < 4 {
-        return Err(CdrError(format!("{} bytes is shorter than a CDR header", data.len())));
+        return Err(CdrError(format!(
+            "{} bytes is shorter than a CDR header",
+            data.len()
+        )));
     }
     let r = match data[1] {
         1 => cdr_encoding::from_bytes::<M, byteorder::LittleEndian>(&data[4..]),
@@ -204,6 +215,17 @@ pub struct BagError {
     pub detail: String,
 }
 
+/// An error with its causes ("I/O error …: No space left on device").
+fn chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut src = e.source();
+    while let Some(c) = src {
+        s += &format!(": {c}");
+        src = c.source();
+    }
+    s
+}
+
 impl BagWriter {
     /// Creates `dir` (which must not hold a bag already) and its first file.
     pub fn create(dir: &Path, channels: Vec<usize>, opts: BagOptions) -> Result<Self, BagError> {
@@ -213,7 +235,10 @@ impl BagWriter {
             detail: e.to_string(),
         };
         if dir.join("metadata.yaml").exists() {
-            return Err(err("creating", &"a bag is already there; choose another --out"));
+            return Err(err(
+                "creating",
+                &"a bag is already there; choose another --out",
+            ));
         }
         std::fs::create_dir_all(dir).map_err(|e| err("creating the folder", &e))?;
         let name = dir
@@ -236,11 +261,11 @@ impl BagWriter {
         Ok(w)
     }
 
-    fn err(&self, what: &'static str, e: impl std::fmt::Display) -> BagError {
+    fn err(&self, what: &'static str, e: impl std::error::Error) -> BagError {
         BagError {
             path: self.dir.display().to_string(),
             what,
-            detail: e.to_string(),
+            detail: chain(&e),
         }
     }
 
@@ -285,9 +310,19 @@ impl BagWriter {
     }
 
     /// Appends a message on channel `c` (index into [`CHANNELS`]); splits first when due.
-    pub fn write(&mut self, c: usize, log_ns: u64, publish_ns: u64, data: &[u8]) -> Result<(), BagError> {
+    pub fn write(
+        &mut self,
+        c: usize,
+        log_ns: u64,
+        publish_ns: u64,
+        data: &[u8],
+    ) -> Result<(), BagError> {
         let Some(&id) = self.ids.get(&c) else {
-            return Err(self.err("writing", format!("channel {} is not in this bag", CHANNELS[c].ros_topic)));
+            return Err(BagError {
+                path: self.dir.display().to_string(),
+                what: "writing",
+                detail: format!("channel {} is not in this bag", CHANNELS[c].ros_topic),
+            });
         };
         if self.split_due(log_ns) {
             self.close_file()?;
@@ -314,7 +349,7 @@ impl BagWriter {
         .map_err(|e| BagError {
             path: self.dir.display().to_string(),
             what: "writing a message",
-            detail: e.to_string(),
+            detail: chain(&e),
         })
     }
 
@@ -336,7 +371,7 @@ impl BagWriter {
             w.flush().map_err(|e| BagError {
                 path: self.dir.display().to_string(),
                 what: "flushing",
-                detail: e.to_string(),
+                detail: chain(&e),
             })?;
         }
         Ok(())
@@ -368,7 +403,12 @@ impl BagWriter {
     }
 
     fn write_metadata(&self) -> Result<(), BagError> {
-        let text = metadata_yaml(&self.files, &self.channels, &self.counts, self.opts.compression);
+        let text = metadata_yaml(
+            &self.files,
+            &self.channels,
+            &self.counts,
+            self.opts.compression,
+        );
         let tmp = self.dir.join("metadata.yaml.tmp");
         std::fs::write(&tmp, text)
             .and_then(|_| std::fs::rename(&tmp, self.dir.join("metadata.yaml")))
@@ -389,7 +429,10 @@ fn metadata_yaml(
     let total: u64 = counts.values().sum();
     let mut y = String::new();
     y += "rosbag2_bagfile_information:\n  version: 5\n  storage_identifier: mcap\n";
-    y += &format!("  duration:\n    nanoseconds: {}\n", end.saturating_sub(start));
+    y += &format!(
+        "  duration:\n    nanoseconds: {}\n",
+        end.saturating_sub(start)
+    );
     y += &format!("  starting_time:\n    nanoseconds_since_epoch: {start}\n");
     y += &format!("  message_count: {total}\n  topics_with_message_count:\n");
     for &c in channels {
@@ -409,7 +452,11 @@ fn metadata_yaml(
     }
     y += "  files:\n";
     for f in files {
-        let s = if f.start_ns == u64::MAX { 0 } else { f.start_ns };
+        let s = if f.start_ns == u64::MAX {
+            0
+        } else {
+            f.start_ns
+        };
         y += &format!(
             "    - path: {}\n      starting_time:\n        nanoseconds_since_epoch: {s}\n      duration:\n        nanoseconds: {}\n      message_count: {}\n",
             f.path,

@@ -81,7 +81,10 @@ pub fn bag_files(path: &Path) -> Result<Vec<PathBuf>, ReadError> {
         }
     }
     if files.is_empty() {
-        return Err(rerr(path, "no MCAP files (and no metadata.yaml) in this folder"));
+        return Err(rerr(
+            path,
+            "no MCAP files (and no metadata.yaml) in this folder",
+        ));
     }
     Ok(files)
 }

@@ -189,7 +189,6 @@ impl FlowGenerator {
     }
 }
 
-
 fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigError> {
     let p: FlowParams = parse_params(file, index, params)?;
     let err = |key: &str, message: String| ConfigError {
@@ -207,7 +206,8 @@ fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigEr
             format!("expected > 0, found {}", p.control_hz),
         ));
     }
-    FlowModel::load(&crate::graph_dir(file).join(&p.model)).map_err(|e| err("model", e.to_string()))?;
+    FlowModel::load(&crate::graph_dir(file).join(&p.model))
+        .map_err(|e| err("model", e.to_string()))?;
     Ok(())
 }
 

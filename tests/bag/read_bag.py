@@ -1,0 +1,56 @@
+#!/usr/bin/env python3
+"""Independent readers of daji bags for tests/bag.rs.
+
+  read_bag.py read BAG_DIR     decode every message with PyPI mcap + mcap-ros2-support (each
+                               .mcap file) and with rosbags (the folder, via metadata.yaml);
+                               print per-topic counts of each, and gaps in the daji seq numbers
+  read_bag.py stream FILE      stream a (possibly truncated) MCAP file with mcap's
+                               NonSeekingReader; print how many messages came before it ended
+Prints one JSON line.
+"""
+import json
+import sys
+from pathlib import Path
+
+
+def read(bag):
+    from mcap_ros2.reader import read_ros2_messages
+    from rosbags.highlevel import AnyReader
+
+    out = {"mcap": {}, "rosbags": {}, "seq_gaps": {}, "types": {}, "robot_description_bytes": 0}
+    last_seq = {}
+    for f in sorted(Path(bag).glob("*.mcap")):
+        for m in read_ros2_messages(str(f)):
+            t = m.channel.topic
+            out["mcap"][t] = out["mcap"].get(t, 0) + 1
+            out["types"][t] = m.schema.name
+            seq = getattr(m.ros_msg, "seq", None)
+            if seq is not None and t != "/diagnostics":
+                if t in last_seq and seq != last_seq[t] + 1:
+                    out["seq_gaps"][t] = out["seq_gaps"].get(t, 0) + 1
+                last_seq[t] = seq
+            if t == "/robot_description":
+                out["robot_description_bytes"] = len(m.ros_msg.data)
+    with AnyReader([Path(bag)]) as r:
+        for c, _t, raw in r.messages():
+            r.deserialize(raw, c.msgtype)
+            out["rosbags"][c.topic] = out["rosbags"].get(c.topic, 0) + 1
+    print(json.dumps(out))
+
+
+def stream(path):
+    from mcap.reader import NonSeekingReader
+
+    n = 0
+    err = None
+    with open(path, "rb") as f:
+        try:
+            for _schema, _channel, _message in NonSeekingReader(f).iter_messages(log_time_order=False):
+                n += 1
+        except Exception as e:  # the truncated end
+            err = f"{type(e).__name__}: {e}"
+    print(json.dumps({"messages": n, "ended_with": err}))
+
+
+if __name__ == "__main__":
+    {"read": read, "stream": stream}[sys.argv[1]](sys.argv[2])
