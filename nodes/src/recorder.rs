@@ -6,7 +6,8 @@
 //!   simulator's ground truth when it has it, and every URDF joint at the measured angles) go
 //!   in as well, so Foxglove's 3D panel shows the robot moving.
 //! - Per topic it counts messages and drops (gaps in the publishers' sequence numbers) and
-//!   reports both in its status on `diagnostics`.
+//!   publishes, once a second, one status per topic on `diagnostics` (`NAME/TOPIC`: rate,
+//!   messages, drops), besides its own.
 //! - A write error (a full disk) stops the recording: the file is finished as far as possible,
 //!   the error is reported in the status, and the node keeps running, so the graph does too.
 
@@ -234,8 +235,10 @@ impl Recordable for NodeStatus {
     fn header(&self) -> &daji_msgs::Header {
         &self.header
     }
+    /// One sequence per publisher: a process's status publisher (its kind tells the recorder's
+    /// per-topic publisher apart from its own telemetry).
     fn seq_key(&self) -> String {
-        self.name()
+        format!("{}:{}", self.pid, self.kind())
     }
     fn cdr(&self) -> Vec<u8> {
         bag::to_cdr(&DiagnosticArray {
@@ -284,6 +287,8 @@ pub struct TopicStats {
     pub messages: u64,
     pub dropped: u64,
     last_seq: BTreeMap<String, u64>,
+    /// (messages, monotonic ns) at the last rate report.
+    last_report: Option<(u64, u64)>,
 }
 
 /// The subscribed topics (kept apart from [`Recorder`] so an event loop can hold their
@@ -485,6 +490,37 @@ impl Recorder {
         self.stats.values().map(|s| s.messages).sum()
     }
 
+    /// One status per recorded topic for the `diagnostics` topic: messages (as cycles), drops
+    /// (as deadline misses) and the rate since the last report in the message.
+    pub fn topic_statuses(&mut self, node: &str) -> Vec<NodeStatus> {
+        let now = monotonic_ns();
+        let pid = std::process::id();
+        self.stats
+            .iter_mut()
+            .map(|(c, s)| {
+                let rate = match s.last_report {
+                    Some((n, t)) if now > t => (s.messages - n) as f64 / ((now - t) as f64 / 1e9),
+                    _ => 0.0,
+                };
+                s.last_report = Some((s.messages, now));
+                let mut st = NodeStatus::new(
+                    &format!("{node}/{}", CHANNELS[*c].daji_topic),
+                    "recorder-topic",
+                    pid,
+                );
+                st.cycles = s.messages;
+                st.deadline_misses = s.dropped;
+                st.health = if s.dropped > 0 {
+                    NodeHealth::Warn
+                } else {
+                    NodeHealth::Ok
+                } as u32;
+                st.set_message(&format!("{rate:.1} Hz, {} messages, {} dropped", s.messages, s.dropped));
+                st
+            })
+            .collect()
+    }
+
     pub fn dropped(&self) -> u64 {
         self.stats.values().map(|s| s.dropped).sum()
     }
@@ -545,6 +581,8 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
     );
     ctx.ready();
     let mut last_status = 0u64;
+    let per_topic = ctx.transport.publisher::<NodeStatus>(topics::DIAGNOSTICS)?;
+    let name = ctx.name().to_string();
     event_loop(&sources.listeners(), Duration::from_millis(100), |_| {
         let t0 = monotonic_ns();
         rec.poll(&sources);
@@ -558,7 +596,15 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
             } else {
                 NodeHealth::Ok
             };
-            ctx.telemetry.set_health(health, &rec.summary());
+            let summary = if rec.failed.is_some() {
+                rec.summary()
+            } else {
+                format!("recording: {} messages, {} dropped", rec.messages(), rec.dropped())
+            };
+            ctx.telemetry.set_health(health, &summary);
+            for st in rec.topic_statuses(&name) {
+                let _ = per_topic.publish(&st);
+            }
         }
         ctx.keep_running()
     })?;
