@@ -4,28 +4,9 @@
 use std::process::ExitCode;
 use std::time::Duration;
 
-use daji_msgs::ros::{
-    BoolMsg, DiagnosticArray, ExecutedIntentMsg, Imu, IntentChunkMsg, JointState, RosMessage,
-    StringMsg, Twist,
-};
-use daji_msgs::unitree::{LowCmd, LowState};
-use daji_nodes::ros2::dds;
+use daji_msgs::ros::RosMessage;
+use daji_nodes::ros2::{dds, types};
 use futures::StreamExt;
-
-/// The ROS type of each of the bridge's default topics.
-const DEFAULT_TYPES: &[(&str, &str)] = &[
-    ("/daji/instruction", StringMsg::ROS_TYPE),
-    ("/daji/estop", BoolMsg::ROS_TYPE),
-    ("/cmd_vel", Twist::ROS_TYPE),
-    ("/joint_states", JointState::ROS_TYPE),
-    ("/daji/joint_command", JointState::ROS_TYPE),
-    ("/imu", Imu::ROS_TYPE),
-    ("/lowcmd", LowCmd::ROS_TYPE),
-    ("/lowstate", LowState::ROS_TYPE),
-    ("/diagnostics", DiagnosticArray::ROS_TYPE),
-    ("/daji/intent", IntentChunkMsg::ROS_TYPE),
-    ("/daji/executed_intent", ExecutedIntentMsg::ROS_TYPE),
-];
 
 pub struct Args<'a> {
     pub topic: &'a str,
@@ -38,39 +19,25 @@ pub struct Args<'a> {
 
 pub fn run(a: Args) -> ExitCode {
     daji_runtime::signal::install();
-    let ty = a.ros_type.map(str::to_string).or_else(|| {
-        DEFAULT_TYPES
-            .iter()
-            .find(|(t, _)| *t == a.topic)
-            .map(|(_, ty)| ty.to_string())
-    });
-    let Some(ty) = ty else {
-        eprintln!(
-            "daji: error: no known type for ROS topic {:?}; give --type (one of: {})",
-            a.topic,
-            types().join(", ")
-        );
-        return ExitCode::from(2);
+    let spec = match a.ros_type {
+        Some(t) => format!("{}:{t}", a.topic),
+        None => a.topic.to_string(),
     };
-    let r = match ty.as_str() {
-        t if t == StringMsg::ROS_TYPE => echo::<StringMsg>(&a),
-        t if t == BoolMsg::ROS_TYPE => echo::<BoolMsg>(&a),
-        t if t == Twist::ROS_TYPE => echo::<Twist>(&a),
-        t if t == JointState::ROS_TYPE => echo::<JointState>(&a),
-        t if t == Imu::ROS_TYPE => echo::<Imu>(&a),
-        t if t == LowCmd::ROS_TYPE => echo::<LowCmd>(&a),
-        t if t == LowState::ROS_TYPE => echo::<LowState>(&a),
-        t if t == DiagnosticArray::ROS_TYPE => echo::<DiagnosticArray>(&a),
-        t if t == IntentChunkMsg::ROS_TYPE => echo::<IntentChunkMsg>(&a),
-        t if t == ExecutedIntentMsg::ROS_TYPE => echo::<ExecutedIntentMsg>(&a),
-        other => {
-            eprintln!(
-                "daji: error: unknown ROS type {other:?}; expected one of: {}",
-                types().join(", ")
-            );
+    let ty = match types::parse_topic(&spec) {
+        Ok((_, ty)) => ty,
+        Err(e) => {
+            eprintln!("daji: error: {e}");
             return ExitCode::from(2);
         }
     };
+    struct Echo<'a>(&'a Args<'a>);
+    impl types::TypeVisitor for Echo<'_> {
+        type Out = anyhow::Result<u64>;
+        fn visit<M: RosMessage + std::fmt::Debug + 'static>(self) -> anyhow::Result<u64> {
+            echo::<M>(self.0)
+        }
+    }
+    let r = types::with_type(ty, Echo(&a)).expect("parse_topic returns known types");
     match r {
         Ok(n) if a.count.is_some_and(|c| n < c) => {
             eprintln!("daji: received {n} of {} messages", a.count.unwrap());
@@ -82,13 +49,6 @@ pub fn run(a: Args) -> ExitCode {
             ExitCode::FAILURE
         }
     }
-}
-
-fn types() -> Vec<&'static str> {
-    let mut v: Vec<&str> = DEFAULT_TYPES.iter().map(|(_, t)| *t).collect();
-    v.sort();
-    v.dedup();
-    v
 }
 
 fn echo<M>(a: &Args) -> anyhow::Result<u64>

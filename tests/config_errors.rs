@@ -275,3 +275,27 @@ fn every_shipped_config_passes_check() {
     }
     assert!(n >= 10, "found {n} graphs");
 }
+
+#[test]
+fn recorder_with_bad_params() {
+    let node = |params: &str| {
+        format!("[graph]\nname = \"GRAPH\"\n[[node]]\nname = \"rec\"\nkind = \"recorder\"\nparams = {{ {params} }}\n")
+    };
+    let e = launch_fails("rect", Some(&node("topics = [\"robot_stat\"]")));
+    assert!(
+        e.contains("key `node[0].params.topics[0]`: unknown topic \"robot_stat\"; expected one of: robot_state"),
+        "{e}"
+    );
+    let e = launch_fails("recr", Some(&node("ros_topics = [\"/mystery\"]")));
+    assert!(
+        e.contains("node[0].params.ros_topics[0]") && e.contains("/mystery:pkg/msg/Type"),
+        "{e}"
+    );
+    let e = launch_fails("recc", Some(&node("compression = \"gzip\"")));
+    assert!(
+        e.contains("node[0].params.compression") && e.contains("`zstd`"),
+        "{e}"
+    );
+    let e = launch_fails("recf", Some(&node("flush_s = 0.0")));
+    assert!(e.contains("node[0].params.flush_s"), "{e}");
+}

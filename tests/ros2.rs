@@ -55,12 +55,19 @@ fn an_independent_cyclone_dds_peer_drives_and_reads_the_graph() {
     let flow = init_model("flow", "ros2", &[]);
     let graph = unique_graph("ros2p");
     let _clean = CleanGraph(graph.clone());
+    // A recorder that also records two ROS 2 topics: one from the Cyclone peer, one from the
+    // bridge.
+    let bag = std::env::temp_dir()
+        .join("daji-tests")
+        .join(format!("bag-ros2-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&bag);
     let text = format!(
-        "{}{}{}{}",
+        "{}{}{}{}[[node]]\nname = \"rec\"\nkind = \"recorder\"\nrespawn = \"never\"\nparams = {{ out = \"{}\", urdf = \"\", ros_topics = [\"/daji/instruction\", \"/daji/joint_command\"] }}\n",
         sim_graph_head(&graph, "realtime"),
         act_node(&act, "\"sim\""),
         flow_node(&flow, "\"act\""),
-        bridge_node("")
+        bridge_node(""),
+        bag.display()
     );
     let file = write_graph(&graph, &text);
     let ns = Netns::loopback("p");

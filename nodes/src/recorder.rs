@@ -54,6 +54,13 @@ pub struct RecorderParams {
     pub urdf: String,
     /// `/tf` (world → pelvis, every URDF joint) and `/joint_states` from each robot state.
     pub tf: bool,
+    /// ROS 2 topics to record too: `/topic` (a type the bridge uses for that name) or
+    /// `/topic:pkg/msg/Type`.
+    pub ros_topics: Vec<String>,
+    /// DDS network for them: "lo" (default), an interface name, an IP address, or "all".
+    pub ros_interface: String,
+    /// DDS domain (default: `$ROS_DOMAIN_ID`, else 0).
+    pub ros_domain_id: Option<u16>,
 }
 
 impl Default for RecorderParams {
@@ -72,6 +79,9 @@ impl Default for RecorderParams {
             split_s: 0.0,
             urdf: "../../shared/robots/g1/g1_29dof.urdf".into(),
             tf: true,
+            ros_topics: Vec::new(),
+            ros_interface: "lo".into(),
+            ros_domain_id: None,
         }
     }
 }
@@ -109,6 +119,18 @@ impl RecorderParams {
                 format!("expected 0 < s ≤ 10, found {}", self.flush_s),
             ));
         }
+        for (i, t) in self.ros_topics.iter().enumerate() {
+            let (topic, _) =
+                crate::ros2::types::parse_topic(t).map_err(|m| (format!("ros_topics[{i}]"), m))?;
+            if bag::channel_by_ros_topic(&topic).is_some() {
+                return Err((
+                    format!("ros_topics[{i}]"),
+                    format!("{topic} is a channel the recorder writes itself; record the daji topic instead"),
+                ));
+            }
+        }
+        crate::ros2::dds::Network::resolve(&self.ros_interface)
+            .map_err(|m| ("ros_interface".to_string(), m))?;
         if !(16..=65536).contains(&self.chunk_kib) {
             return Err((
                 "chunk_kib".into(),
@@ -315,6 +337,10 @@ pub struct Recorder {
     js_channel: usize,
     /// The URDF's joints, for the link transforms on `/tf`.
     frames: Option<crate::kinematics::JointFrames>,
+    /// Messages from the ROS 2 thread: (channel, receive time, CDR).
+    ros_rx: Option<std::sync::mpsc::Receiver<(usize, u64, Vec<u8>)>>,
+    /// Names of the ROS 2 channels (numbered from `CHANNELS.len()`).
+    ros_names: Vec<String>,
 }
 
 fn wall_ns() -> u64 {
@@ -362,7 +388,28 @@ impl Recorder {
             channels.push(tf_channel);
             channels.push(js_channel);
         }
-        let mut bag = BagWriter::create(&dir, channels, p.options())?;
+        // ROS 2 topics: one channel each, fed by a thread with its own DDS participant.
+        let mut extra = Vec::new();
+        let mut ros = Vec::new();
+        for t in &p.ros_topics {
+            let (topic, ty) = crate::ros2::types::parse_topic(t).map_err(|m| anyhow::anyhow!(m))?;
+            // Bag channels name static strings; these come from the (bounded) config.
+            let topic: &'static str = Box::leak(topic.into_boxed_str());
+            extra.push(bag::ChannelSpec {
+                daji_topic: "",
+                ros_topic: topic,
+                ros_type: ty,
+                definition: crate::ros2::types::definition(ty).expect("known type"),
+            });
+            ros.push((CHANNELS.len() + ros.len(), topic, ty));
+        }
+        let ros_names = ros.iter().map(|r| r.1.to_string()).collect();
+        let ros_rx = if ros.is_empty() {
+            None
+        } else {
+            Some(ros_thread(ros, &p.ros_interface, p.ros_domain_id)?)
+        };
+        let mut bag = BagWriter::create_with(&dir, channels, extra, p.options())?;
         if let Some(u) = urdf {
             let now = wall_ns();
             bag.write(desc, now, now, &bag::to_cdr(&StringMsg { data: u }))?;
@@ -379,6 +426,8 @@ impl Recorder {
                 tf_channel,
                 js_channel,
                 frames,
+                ros_rx,
+                ros_names,
             },
             Sources(sources),
         ))
@@ -435,6 +484,17 @@ impl Recorder {
                 }
             });
         }
+        if let Some(rx) = &self.ros_rx {
+            while error.is_none() {
+                let Ok((c, at, data)) = rx.try_recv() else {
+                    break;
+                };
+                self.stats.entry(c).or_default().messages += 1;
+                if let Err(e) = bag.write(c, at, at, &data) {
+                    error = Some(e.to_string());
+                }
+            }
+        }
         let now = monotonic_ns();
         if error.is_none() && now.saturating_sub(self.last_flush_ns) >= self.flush_ns {
             self.last_flush_ns = now;
@@ -475,7 +535,7 @@ impl Recorder {
         self.stats
             .iter()
             .map(|(c, s)| {
-                let name = CHANNELS[*c].daji_topic;
+                let name = self.channel_name(*c);
                 if s.dropped > 0 {
                     format!("{name} {} ({} dropped)", s.messages, s.dropped)
                 } else {
@@ -490,24 +550,34 @@ impl Recorder {
         self.stats.values().map(|s| s.messages).sum()
     }
 
+    /// The daji topic, or the ROS 2 topic, of channel `c`.
+    pub fn channel_name(&self, c: usize) -> &str {
+        match CHANNELS.get(c) {
+            Some(s) => s.daji_topic,
+            None => &self.ros_names[c - CHANNELS.len()],
+        }
+    }
+
     /// One status per recorded topic for the `diagnostics` topic: messages (as cycles), drops
     /// (as deadline misses) and the rate since the last report in the message.
     pub fn topic_statuses(&mut self, node: &str) -> Vec<NodeStatus> {
         let now = monotonic_ns();
         let pid = std::process::id();
+        let names: Vec<(usize, String)> = self
+            .stats
+            .keys()
+            .map(|&c| (c, self.channel_name(c).to_string()))
+            .collect();
         self.stats
             .iter_mut()
-            .map(|(c, s)| {
+            .zip(names)
+            .map(|((_, s), (_, topic))| {
                 let rate = match s.last_report {
                     Some((n, t)) if now > t => (s.messages - n) as f64 / ((now - t) as f64 / 1e9),
                     _ => 0.0,
                 };
                 s.last_report = Some((s.messages, now));
-                let mut st = NodeStatus::new(
-                    &format!("{node}/{}", CHANNELS[*c].daji_topic),
-                    "recorder-topic",
-                    pid,
-                );
+                let mut st = NodeStatus::new(&format!("{node}/{topic}"), "recorder-topic", pid);
                 st.cycles = s.messages;
                 st.deadline_misses = s.dropped;
                 st.health = if s.dropped > 0 {
@@ -515,7 +585,10 @@ impl Recorder {
                 } else {
                     NodeHealth::Ok
                 } as u32;
-                st.set_message(&format!("{rate:.1} Hz, {} messages, {} dropped", s.messages, s.dropped));
+                st.set_message(&format!(
+                    "{rate:.1} Hz, {} messages, {} dropped",
+                    s.messages, s.dropped
+                ));
                 st
             })
             .collect()
@@ -524,6 +597,102 @@ impl Recorder {
     pub fn dropped(&self) -> u64 {
         self.stats.values().map(|s| s.dropped).sum()
     }
+}
+
+/// Starts the thread that subscribes to `topics` (channel, ROS topic, type) on DDS and sends
+/// every message, re-encoded to CDR, to the recorder.
+fn ros_thread(
+    topics: Vec<(usize, &'static str, &'static str)>,
+    interface: &str,
+    domain: Option<u16>,
+) -> anyhow::Result<std::sync::mpsc::Receiver<(usize, u64, Vec<u8>)>> {
+    use crate::ros2::{dds, types};
+    use futures::StreamExt;
+    use std::future::Future;
+    use std::pin::Pin;
+    type Task = Pin<Box<dyn Future<Output = ()>>>;
+    type Tx = std::sync::mpsc::Sender<(usize, u64, Vec<u8>)>;
+    struct Sub<'a> {
+        node: &'a mut ros2_client::Node,
+        topic: &'static str,
+        channel: usize,
+        tx: Tx,
+    }
+    impl types::TypeVisitor for Sub<'_> {
+        type Out = anyhow::Result<Task>;
+        fn visit<M: daji_msgs::ros::RosMessage + std::fmt::Debug + 'static>(
+            self,
+        ) -> anyhow::Result<Task> {
+            // Best-effort matches reliable and best-effort writers alike.
+            let sub = dds::subscription::<M>(self.node, self.topic, &dds::qos(false, 100))?;
+            let (tx, channel) = (self.tx, self.channel);
+            Ok(Box::pin(async move {
+                let stream = sub.async_stream();
+                futures::pin_mut!(stream);
+                while let Some(r) = stream.next().await {
+                    if let Ok((m, _)) = r {
+                        if tx
+                            .send((channel, daji_msgs::now_ns(), bag::to_cdr(&m)))
+                            .is_err()
+                        {
+                            return;
+                        }
+                    }
+                }
+            }))
+        }
+    }
+    let net =
+        dds::Network::resolve(interface).map_err(|m| anyhow::anyhow!("ros_interface: {m}"))?;
+    let domain = match domain {
+        Some(d) => d,
+        None => dds::env_domain_id().map_err(|m| anyhow::anyhow!("ROS_DOMAIN_ID: {m}"))?,
+    };
+    let (tx, rx) = std::sync::mpsc::channel();
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel::<anyhow::Result<()>>();
+    std::thread::Builder::new()
+        .name("rec-ros2".into())
+        .spawn(move || {
+            let setup = || -> anyhow::Result<_> {
+                let ctx = dds::context(domain, &net)?;
+                let mut node = dds::node(&ctx, &format!("recorder_{}", std::process::id()))?;
+                let mut tasks = Vec::new();
+                for (channel, topic, ty) in topics {
+                    let v = Sub {
+                        node: &mut node,
+                        topic,
+                        channel,
+                        tx: tx.clone(),
+                    };
+                    tasks.push(types::with_type(ty, v).expect("parsed types are known")?);
+                }
+                let spinner = node
+                    .spinner()
+                    .map_err(|e| anyhow::anyhow!("ROS 2 spinner: {e:?}"))?;
+                let rt = tokio::runtime::Builder::new_current_thread()
+                    .enable_time()
+                    .build()?;
+                Ok((ctx, node, tasks, spinner, rt))
+            };
+            match setup() {
+                Ok((_ctx, _node, tasks, spinner, rt)) => {
+                    let _ = ready_tx.send(Ok(()));
+                    rt.block_on(async {
+                        tokio::select! {
+                            _ = spinner.spin() => {}
+                            _ = futures::future::join_all(tasks) => {}
+                        }
+                    });
+                }
+                Err(e) => {
+                    let _ = ready_tx.send(Err(e));
+                }
+            }
+        })?;
+    ready_rx
+        .recv_timeout(Duration::from_secs(10))
+        .map_err(|_| anyhow::anyhow!("the recorder's ROS 2 thread did not start"))??;
+    Ok(rx)
 }
 
 /// `/tf` for one state: world → pelvis from the simulator's ground truth (when it has it), and
@@ -599,7 +768,11 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
             let summary = if rec.failed.is_some() {
                 rec.summary()
             } else {
-                format!("recording: {} messages, {} dropped", rec.messages(), rec.dropped())
+                format!(
+                    "recording: {} messages, {} dropped",
+                    rec.messages(),
+                    rec.dropped()
+                )
             };
             ctx.telemetry.set_health(health, &summary);
             for st in rec.topic_statuses(&name) {

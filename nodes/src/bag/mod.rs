@@ -196,8 +196,11 @@ pub struct BagWriter {
     dir: PathBuf,
     name: String,
     opts: BagOptions,
-    /// Channels this bag holds (indices into [`CHANNELS`]).
+    /// Channels this bag holds (indices into [`CHANNELS`], then into `extra`).
     pub channels: Vec<usize>,
+    /// Channels beyond [`CHANNELS`] (ROS 2 topics the recorder subscribes to), numbered from
+    /// `CHANNELS.len()`.
+    extra: Vec<ChannelSpec>,
     file: Option<McapFile>,
     ids: BTreeMap<usize, u16>,
     files: Vec<FileInfo>,
@@ -229,6 +232,17 @@ fn chain(e: &dyn std::error::Error) -> String {
 impl BagWriter {
     /// Creates `dir` (which must not hold a bag already) and its first file.
     pub fn create(dir: &Path, channels: Vec<usize>, opts: BagOptions) -> Result<Self, BagError> {
+        Self::create_with(dir, channels, Vec::new(), opts)
+    }
+
+    /// As [`Self::create`], with `extra` channels (all of them in the bag) after [`CHANNELS`].
+    pub fn create_with(
+        dir: &Path,
+        mut channels: Vec<usize>,
+        extra: Vec<ChannelSpec>,
+        opts: BagOptions,
+    ) -> Result<Self, BagError> {
+        channels.extend(CHANNELS.len()..CHANNELS.len() + extra.len());
         let err = |what, e: &dyn std::fmt::Display| BagError {
             path: dir.display().to_string(),
             what,
@@ -250,6 +264,7 @@ impl BagWriter {
             name,
             opts,
             channels,
+            extra,
             file: None,
             ids: BTreeMap::new(),
             files: Vec::new(),
@@ -259,6 +274,13 @@ impl BagWriter {
         };
         w.open_next(0)?;
         Ok(w)
+    }
+
+    /// The spec of channel `c`.
+    pub fn spec(&self, c: usize) -> &ChannelSpec {
+        CHANNELS
+            .get(c)
+            .unwrap_or_else(|| &self.extra[c - CHANNELS.len()])
     }
 
     fn err(&self, what: &'static str, e: impl std::error::Error) -> BagError {
@@ -287,7 +309,7 @@ impl BagWriter {
             .map_err(|e| self.err("starting MCAP", e))?;
         self.ids.clear();
         for &c in &self.channels {
-            let s = &CHANNELS[c];
+            let s = *self.spec(c);
             let schema = w
                 .add_schema(s.ros_type, "ros2msg", s.definition.as_bytes())
                 .map_err(|e| self.err("adding a schema", e))?;
@@ -321,7 +343,7 @@ impl BagWriter {
             return Err(BagError {
                 path: self.dir.display().to_string(),
                 what: "writing",
-                detail: format!("channel {} is not in this bag", CHANNELS[c].ros_topic),
+                detail: format!("channel {c} is not in this bag"),
             });
         };
         if self.split_due(log_ns) {
@@ -403,12 +425,12 @@ impl BagWriter {
     }
 
     fn write_metadata(&self) -> Result<(), BagError> {
-        let text = metadata_yaml(
-            &self.files,
-            &self.channels,
-            &self.counts,
-            self.opts.compression,
-        );
+        let topics: Vec<(ChannelSpec, u64)> = self
+            .channels
+            .iter()
+            .map(|&c| (*self.spec(c), self.counts.get(&c).copied().unwrap_or(0)))
+            .collect();
+        let text = metadata_yaml(&self.files, &topics, self.opts.compression);
         let tmp = self.dir.join("metadata.yaml.tmp");
         std::fs::write(&tmp, text)
             .and_then(|_| std::fs::rename(&tmp, self.dir.join("metadata.yaml")))
@@ -419,14 +441,13 @@ impl BagWriter {
 /// rosbag2's `metadata.yaml` (version 5) for the files written so far.
 fn metadata_yaml(
     files: &[FileInfo],
-    channels: &[usize],
-    counts: &BTreeMap<usize, u64>,
+    topics: &[(ChannelSpec, u64)],
     compression: Compression,
 ) -> String {
     let start = files.iter().map(|f| f.start_ns).min().unwrap_or(0);
     let start = if start == u64::MAX { 0 } else { start };
     let end = files.iter().map(|f| f.end_ns).max().unwrap_or(0);
-    let total: u64 = counts.values().sum();
+    let total: u64 = topics.iter().map(|t| t.1).sum();
     let mut y = String::new();
     y += "rosbag2_bagfile_information:\n  version: 5\n  storage_identifier: mcap\n";
     y += &format!(
@@ -435,13 +456,12 @@ fn metadata_yaml(
     );
     y += &format!("  starting_time:\n    nanoseconds_since_epoch: {start}\n");
     y += &format!("  message_count: {total}\n  topics_with_message_count:\n");
-    for &c in channels {
-        let s = &CHANNELS[c];
+    for (s, count) in topics {
         y += &format!(
             "    - topic_metadata:\n        name: {}\n        type: {}\n        serialization_format: cdr\n        offered_qos_profiles: \"\"\n      message_count: {}\n",
             s.ros_topic,
             s.ros_type,
-            counts.get(&c).copied().unwrap_or(0)
+            count
         );
     }
     // Chunk compression is inside MCAP; rosbag2's own file/message compression is not used.

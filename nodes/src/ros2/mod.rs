@@ -24,6 +24,7 @@
 
 pub mod dds;
 pub mod hardware;
+pub mod types;
 
 use std::collections::BTreeMap;
 use std::path::Path;
