@@ -31,18 +31,10 @@ pub fn run(
         )?,
     };
     let params = |precision| ActParams {
-        model: std::fs::canonicalize(&model).unwrap_or(model.clone()),
         urdf: "../../shared/robots/g1/g1_29dof.urdf".into(),
         trigger: Trigger::State,
         precision,
-        max_joint_speed: 10.0,
-        limit_margin: 0.0,
-        state_timeout_ms: 100,
-        intent_grace_ms: 100,
-        wait_for_intent_ms: 0,
-        damping_kd: 2.0,
-        noise_seed: 0,
-        compliance: [0.0; 3],
+        ..ActParams::new(std::fs::canonicalize(&model).unwrap_or(model.clone()))
     };
     let g = Graph::load(graph, &daji_nodes::check_node)?;
     let cfg = daji_nodes::sim::graph_sim_config(&g, None)?;

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use daji_nodes::controller::{Controller, Posture};
-use daji_nodes::eval::{rollout, summarize, RolloutOptions, RolloutResult, Scenario};
+use daji_nodes::eval::{rollout, summarize, RolloutOptions, RolloutResult, Scenario, Summary};
 use daji_nodes::policy::{PolicyController, PolicyParams};
 use daji_nodes::posture::PostureParams;
 use daji_runtime::config::{parse_params, Graph};
@@ -22,6 +22,9 @@ pub struct EvalArgs {
     pub json: Option<PathBuf>,
     pub csv: Option<PathBuf>,
     pub video: Option<PathBuf>,
+    pub behaviours: Option<String>,
+    pub teacher: bool,
+    pub walker: PathBuf,
 }
 
 fn controller(graph: &Graph, name: Option<&str>) -> anyhow::Result<Box<dyn Controller>> {
@@ -70,13 +73,132 @@ fn controller(graph: &Graph, name: Option<&str>) -> anyhow::Result<Box<dyn Contr
                 .map_err(|e| anyhow::anyhow!("{e} (node {})", sn.name))?;
             let params = parse_params(&graph.file, index, &node.params)?;
             let act = daji_nodes::act::ActController::load(params, base)?;
-            Box::new(daji_nodes::intent_script::ScriptedAct::new(act, script))
+            Box::new(daji_nodes::intent_script::ScriptedAct::new(
+                act, script, base,
+            )?)
         }
         k => anyhow::bail!(
             "node {} is a {k}, which daji eval cannot drive (onnx-policy, posture or act)",
             node.name
         ),
     })
+}
+
+fn velocity_scenarios(a: &EvalArgs) -> anyhow::Result<Vec<Scenario>> {
+    a.scenarios
+        .split(',')
+        .map(|s| {
+            Scenario::builtin(s.trim()).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "unknown scenario {s:?}; expected one of {}",
+                    Scenario::BUILTIN.join(", ")
+                )
+            })
+        })
+        .collect()
+}
+
+/// Behaviour references (built with the composite teacher's gait clock) and the controller
+/// that follows them: the composite teacher, or the graph's act node with E_ref latents.
+fn behaviour_scenarios(
+    a: &EvalArgs,
+    graph: &Graph,
+    cfg: &daji_sim::SimConfig,
+    list: &str,
+) -> anyhow::Result<(Vec<Scenario>, Box<dyn Controller>)> {
+    use daji_nodes::teacher::{behaviour, CompositeTeacher, Script, BEHAVIOURS};
+    let probe = G1Sim::new(cfg, Path::new("."))?;
+    let teacher = CompositeTeacher::load(&a.walker, &probe)?;
+    let dt = 1.0 / teacher.walker.spec.control_hz;
+    let ticks = (a.seconds / dt).round() as usize;
+    if let Some(n) = list.strip_prefix("random:") {
+        // Random switch sequences, as in training (a behaviour every 3–8 s), seeded by index.
+        let n: u64 = n.parse().map_err(|_| {
+            anyhow::anyhow!("--behaviours random:N: N must be a count, found {n:?}")
+        })?;
+        let scenarios = (0..n)
+            .map(|i| {
+                let mut rng = daji_sim::Rng::new(0x5EED_0000 + i);
+                let script = Script::random(&mut rng, a.seconds);
+                Scenario::from_reference(
+                    &format!("random{i}"),
+                    Arc::new(teacher.reference(script, ticks)),
+                )
+            })
+            .collect();
+        return Ok((scenarios, behaviour_controller(a, graph, teacher)?));
+    }
+    let names: Vec<&str> = if list == "all" {
+        BEHAVIOURS.iter().map(|b| b.name).collect()
+    } else {
+        list.split(',').map(str::trim).collect()
+    };
+    let scenarios = names
+        .iter()
+        .map(|n| {
+            let b = behaviour(n).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "unknown behaviour {n:?}; expected all or one of {}",
+                    BEHAVIOURS
+                        .iter()
+                        .map(|b| b.name)
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            })?;
+            Ok(Scenario::from_reference(
+                n,
+                Arc::new(teacher.reference(Script::constant(b), ticks)),
+            ))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    Ok((scenarios, behaviour_controller(a, graph, teacher)?))
+}
+
+/// The composite teacher (--teacher), or the graph's act node fed E_ref latents.
+fn behaviour_controller(
+    a: &EvalArgs,
+    graph: &Graph,
+    teacher: daji_nodes::teacher::CompositeTeacher,
+) -> anyhow::Result<Box<dyn Controller>> {
+    use daji_nodes::teacher::ReferenceAct;
+    let ctl: Box<dyn Controller> = if a.teacher {
+        Box::new(teacher)
+    } else {
+        let (index, node) = graph
+            .config
+            .nodes
+            .iter()
+            .enumerate()
+            .find(|(_, n)| match a.node.as_deref() {
+                Some(x) => n.name == x,
+                None => n.kind == "act",
+            })
+            .ok_or_else(|| {
+                anyhow::anyhow!(
+                    "{}: no act node to evaluate on behaviours (or pass --teacher)",
+                    graph.file.display()
+                )
+            })?;
+        anyhow::ensure!(
+            node.kind == "act",
+            "node {} is a {}; behaviour evaluation drives an act node or --teacher",
+            node.name,
+            node.kind
+        );
+        let params = parse_params(&graph.file, index, &node.params)?;
+        let base = graph.file.parent().unwrap_or(Path::new("."));
+        let act = daji_nodes::act::ActController::load(params, base)?;
+        anyhow::ensure!(
+            act.model.manifest.arch.d_ref == daji_nodes::teacher::REF_DIM,
+            "{}: arch.d_ref is {}, not the composite teacher's o_ref ({}): not a distilled model",
+            act.model.file.display(),
+            act.model.manifest.arch.d_ref,
+            daji_nodes::teacher::REF_DIM
+        );
+        Box::new(ReferenceAct::new(act))
+    };
+    Ok(ctl)
 }
 
 pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
@@ -92,23 +214,17 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
             max_velocity: v.parse()?,
         });
     }
-    let scenarios: Vec<Scenario> = a
-        .scenarios
-        .split(',')
-        .map(|s| {
-            Scenario::builtin(s.trim()).ok_or_else(|| {
-                anyhow::anyhow!(
-                    "unknown scenario {s:?}; expected one of {}",
-                    Scenario::BUILTIN.join(", ")
-                )
-            })
-        })
-        .collect::<Result<_, _>>()?;
+    let (scenarios, mut ctl): (Vec<Scenario>, Box<dyn Controller>) = match &a.behaviours {
+        Some(list) => behaviour_scenarios(a, &graph, &cfg, list)?,
+        None => (
+            velocity_scenarios(a)?,
+            controller(&graph, a.node.as_deref())?,
+        ),
+    };
     anyhow::ensure!(
         a.seeds > 0 && a.seconds > 0.0,
         "--seeds > 0 and --seconds > 0"
     );
-    let mut ctl = controller(&graph, a.node.as_deref())?;
     let opts = RolloutOptions {
         seconds: a.seconds,
         ..Default::default()
@@ -220,9 +336,35 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
             );
         }
     }
+    let behaviours = table
+        .iter()
+        .any(|s| s.arm_error_rad.is_some() || s.velocity_error.is_some());
+    if behaviours {
+        println!(
+            "{:<15} {:>6} {:>10} {:>10}",
+            "behaviour", "succ%", "vel err", "arm err"
+        );
+        for s in &table {
+            let o =
+                |v: Option<f64>, u: &str| v.map_or("—".to_string(), |x| format!("{x:.3} {u}"));
+            println!(
+                "{:<15} {:>6.0} {:>10} {:>10}",
+                s.scenario,
+                s.success_pct,
+                o(s.velocity_error, ""),
+                o(s.arm_error_rad, "rad")
+            );
+        }
+        let all = summarize_all(&results);
+        println!(
+            "all behaviours: {} rollouts, success {:.1}%, fall {:.1}%, velocity error {:.3}, arm error {:.3} rad, PJ {:.4} MJ {:.4}, latency p50 {:.1} µs p99 {:.1} µs",
+            all.rollouts, all.success_pct, all.fall_pct, all.velocity_error.unwrap_or(f64::NAN),
+            all.arm_error_rad.unwrap_or(f64::NAN), all.peak_jerk, all.mean_jerk, all.latency_p50_us, all.latency_p99_us
+        );
+    }
     println!("(velocities from t ≥ 3 s after each command change, heading frame; jerk in rad/tick³ on joint positions after t = 3 s, switch jerk within ±0.5 s of command changes; fall: pelvis < 0.5 m or gravity z > −0.8)");
     if let Some(p) = &a.json {
-        let doc = serde_json::json!({ "controller": ctl.name(), "graph": a.graph, "summary": table, "rollouts": results });
+        let doc = serde_json::json!({ "controller": ctl.name(), "graph": a.graph, "summary": table, "all": summarize_all(&results), "rollouts": results });
         std::fs::write(p, serde_json::to_string_pretty(&doc)?)?;
         println!("wrote {}", p.display());
     }
@@ -256,4 +398,13 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
         println!("wrote {}", p.display());
     }
     Ok(())
+}
+
+/// One summary over every rollout (the Table 1 row).
+fn summarize_all(results: &[RolloutResult]) -> Summary {
+    let mut all: Vec<RolloutResult> = results.to_vec();
+    for r in &mut all {
+        r.scenario = "all".into();
+    }
+    summarize(&all).remove(0)
 }

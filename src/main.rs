@@ -25,6 +25,7 @@ mod eval_cmd;
 mod flow_cmd;
 mod render_cmd;
 mod status;
+mod train_cmd;
 
 #[derive(Parser)]
 #[command(
@@ -131,7 +132,22 @@ enum Cmd {
         /// GIF of the first scenario's first rollout.
         #[arg(long)]
         video: Option<PathBuf>,
+        /// Behaviour references instead of velocity scenarios: `all`, a comma-separated list
+        /// (stand, walk_forward, wave_right, …; `daji train behaviours`), or `random:N` (N
+        /// random switch sequences, a behaviour every 3–8 s, as in training). The act node
+        /// is fed E_ref latents of the references; with --teacher the composite teacher runs.
+        #[arg(long)]
+        behaviours: Option<String>,
+        /// Evaluate the composite teacher (walker + scripted arms) on the behaviours.
+        #[arg(long, requires = "behaviours")]
+        teacher: bool,
+        /// The walker policy of the composite teacher (also the gait clock of references).
+        #[arg(long, default_value = "configs/policies/holosoma_g1_walk.toml")]
+        walker: PathBuf,
     },
+    /// Train DAJI's models (CPU, Rust, the runtime's own sim and networks).
+    #[command(subcommand)]
+    Train(train_cmd::TrainCmd),
     /// Publish a message on a running graph's topic.
     #[command(subcommand)]
     Send(SendCmd),
@@ -426,8 +442,14 @@ fn main() -> ExitCode {
             json,
             csv,
             video,
+            behaviours,
+            teacher,
+            walker,
         } => {
             let a = eval_cmd::EvalArgs {
+                behaviours,
+                teacher,
+                walker,
                 graph,
                 node,
                 scenarios,
@@ -469,6 +491,7 @@ fn main() -> ExitCode {
         }
         Cmd::Bench(b) => bench::run(b),
         Cmd::Act(a) => exit_on(act_cmd::run(a)),
+        Cmd::Train(t) => exit_on(train_cmd::run(t)),
         Cmd::Flow(f) => exit_on(flow_cmd::run(f)),
         Cmd::Record(a) => bag_cmd::record(a),
         Cmd::Bag(b) => bag_cmd::run(b),

@@ -299,3 +299,52 @@ fn recorder_with_bad_params() {
     let e = launch_fails("recf", Some(&node("flush_s = 0.0")));
     assert!(e.contains("node[0].params.flush_s"), "{e}");
 }
+
+#[test]
+fn reference_intents_with_bad_params() {
+    let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let model = repo.join("models/daji-act-g1");
+    let walker = repo.join("configs/policies/holosoma_g1_walk.toml");
+    let node = |params: &str| {
+        format!("[graph]\nname = \"GRAPH\"\n[[node]]\nname = \"intents\"\nkind = \"intent-script\"\nparams = {{ pattern = \"reference\", {params} }}\n")
+    };
+    let ok = format!(
+        "model = \"{}\", walker = \"{}\"",
+        model.display(),
+        walker.display()
+    );
+    let e = launch_fails(
+        "refb",
+        Some(&node(&format!(
+            "{ok}, behaviours = [\"stand\", \"moonwalk\"]"
+        ))),
+    );
+    assert!(
+        e.contains("node[0].params.behaviours[1]") && e.contains("unknown behaviour \"moonwalk\""),
+        "{e}"
+    );
+    let e = launch_fails("refe", Some(&node(&format!("{ok}, behaviours = []"))));
+    assert!(e.contains("node[0].params.behaviours"), "{e}");
+    let e = launch_fails(
+        "refm",
+        Some(&node(&format!(
+            "walker = \"{}\", behaviours = [\"stand\"]",
+            walker.display()
+        ))),
+    );
+    assert!(
+        e.contains("node[0].params.model") && e.contains("distilled DAJI-Act model"),
+        "{e}"
+    );
+    // The seeded model has the paper's 778-D o_ref, not this teacher's: not distilled here.
+    let seeded = repo.join(".deps/models/daji-act-seeded-untrained");
+    let e = launch_fails(
+        "refs",
+        Some(&node(&format!(
+            "model = \"{}\", walker = \"{}\", behaviours = [\"stand\"]",
+            seeded.display(),
+            walker.display()
+        ))),
+    );
+    assert!(e.contains("arch.d_ref is 778"), "{e}");
+}

@@ -25,6 +25,14 @@ pub trait Controller {
     fn reference(&self) -> Option<[f32; daji_msgs::NUM_JOINTS]> {
         None
     }
+    /// Follow a scripted behaviour reference from its tick 0 (after [`Self::reset`]):
+    /// the composite teacher and DAJI-Act with E_ref latents can.
+    fn follow(&mut self, _r: &std::sync::Arc<crate::teacher::Reference>) -> Result<(), String> {
+        Err(format!(
+            "{} cannot follow a behaviour reference (the teacher or DAJI-Act can)",
+            self.name()
+        ))
+    }
 }
 
 impl Controller for PolicyController {

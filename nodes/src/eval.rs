@@ -15,6 +15,10 @@ use crate::obs::{projected_gravity, yaw};
 pub struct Scenario {
     pub name: String,
     pub segments: Vec<(f64, [f64; 3])>,
+    /// A scripted behaviour reference (commands and arm gestures) the controller follows;
+    /// its commands are also `segments`.
+    #[serde(skip)]
+    pub reference: Option<std::sync::Arc<crate::teacher::Reference>>,
 }
 
 impl Scenario {
@@ -22,6 +26,21 @@ impl Scenario {
         Self {
             name: name.into(),
             segments: vec![(0.0, cmd)],
+            reference: None,
+        }
+    }
+
+    /// A scenario that follows a behaviour reference.
+    pub fn from_reference(name: &str, r: std::sync::Arc<crate::teacher::Reference>) -> Self {
+        Self {
+            name: name.into(),
+            segments: r
+                .script
+                .segments
+                .iter()
+                .map(|(t, b)| (*t, b.command))
+                .collect(),
+            reference: Some(r),
         }
     }
 
@@ -43,6 +62,7 @@ impl Scenario {
                     (7.0, [0.0, 0.0, 0.5]),
                     (14.0, [0.0, 0.0, 0.0]),
                 ],
+                reference: None,
             },
             _ => return None,
         })
@@ -79,6 +99,14 @@ impl Default for FallCriteria {
     }
 }
 
+impl FallCriteria {
+    /// Whether `state` counts as fallen (needs the simulator's privileged base pose).
+    pub fn fallen(&self, state: &RobotState) -> bool {
+        let g = projected_gravity(state.imu.quat_wxyz);
+        (state.privileged.base_pos[2] as f64) < self.min_height || g[2] as f64 > self.max_gravity_z
+    }
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct RolloutResult {
     pub scenario: String,
@@ -102,6 +130,10 @@ pub struct RolloutResult {
     /// (mean body-position error with the pelvis at the origin, m) against the reference.
     pub joint_error_rad: Option<f64>,
     pub local_mpjpe_m: Option<f64>,
+    /// Behaviour references: mean |q − q_ref| over the 14 arm joints and ticks (rad), and the
+    /// mean velocity tracking error ‖(vx, vy, yaw rate) − command‖ after `settle_s`.
+    pub arm_error_rad: Option<f64>,
+    pub velocity_error: Option<f64>,
     /// Controller step time, µs.
     pub latency_p50_us: f64,
     pub latency_p99_us: f64,
@@ -172,6 +204,11 @@ pub fn rollout(
         daji_sim::LocalBodies::new(std::sync::Arc::clone(sim.model()), sim.map().clone());
     let (mut jerr, mut mpjpe, mut n_ref) = (0.0f64, 0.0f64, 0usize);
     controller.reset();
+    if let Some(r) = &scenario.reference {
+        controller.follow(r).map_err(anyhow::Error::msg)?;
+    }
+    let (mut arm_err, mut n_arm) = (0.0f64, 0usize);
+    let (mut vel_err, mut n_vel) = (0.0f64, 0usize);
     let dt = cfg.physics_dt * cfg.decimation as f64;
     let ticks = (opts.seconds / dt).round() as usize;
     let mut state = sim.state();
@@ -217,6 +254,14 @@ pub fn rollout(
             n_ref += 1;
         }
 
+        if let Some(r) = &scenario.reference {
+            let a = &r.arms[(k + 1).min(r.ticks())];
+            arm_err += (0..crate::teacher::ARM_JOINTS)
+                .map(|i| (state.joints.q[crate::teacher::ARM_START + i] - a[i]).abs() as f64)
+                .sum::<f64>()
+                / crate::teacher::ARM_JOINTS as f64;
+            n_arm += 1;
+        }
         let p = &state.privileged;
         let y = yaw(p.base_quat_wxyz);
         let mut dy = y - prev_yaw;
@@ -229,15 +274,18 @@ pub fn rollout(
             acc[0] += c * vx + s * vy;
             acc[1] += -s * vx + c * vy;
             acc[2] += dy / dt;
+            let b = [c * vx + s * vy, -s * vx + c * vy, dy / dt];
+            vel_err += (0..3)
+                .map(|i| (b[i] - current[i]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            n_vel += 1;
             for i in 0..3 {
                 cmd_acc[i] += current[i];
             }
             n_acc += 1;
         }
-        let g = projected_gravity(state.imu.quat_wxyz);
-        let down =
-            (p.base_pos[2] as f64) < opts.fall.min_height || g[2] as f64 > opts.fall.max_gravity_z;
-        if down && fall_time.is_none() {
+        if opts.fall.fallen(&state) && fall_time.is_none() {
             fall_time = Some((k + 1) as f64 * dt);
             if opts.stop_on_fall {
                 break;
@@ -280,6 +328,8 @@ pub fn rollout(
         switch_mean_jerk: smj,
         joint_error_rad: (n_ref > 0).then(|| jerr / n_ref as f64),
         local_mpjpe_m: (n_ref > 0).then(|| mpjpe / n_ref as f64),
+        arm_error_rad: (n_arm > 0).then(|| arm_err / n_arm as f64),
+        velocity_error: (scenario.reference.is_some() && n_vel > 0).then(|| vel_err / n_vel as f64),
         latency_p50_us: pct(0.5),
         latency_p99_us: pct(0.99),
     })
@@ -300,6 +350,8 @@ pub struct Summary {
     pub switch_mean_jerk: Option<f64>,
     pub joint_error_rad: Option<f64>,
     pub local_mpjpe_m: Option<f64>,
+    pub arm_error_rad: Option<f64>,
+    pub velocity_error: Option<f64>,
     pub latency_p50_us: f64,
     pub latency_p99_us: f64,
 }
@@ -342,6 +394,8 @@ pub fn summarize(results: &[RolloutResult]) -> Vec<Summary> {
                 switch_mean_jerk: mean_opt(&|r| r.switch_mean_jerk),
                 joint_error_rad: mean_opt(&|r| r.joint_error_rad),
                 local_mpjpe_m: mean_opt(&|r| r.local_mpjpe_m),
+                arm_error_rad: mean_opt(&|r| r.arm_error_rad),
+                velocity_error: mean_opt(&|r| r.velocity_error),
                 latency_p50_us: mean(&|r| r.latency_p50_us),
                 latency_p99_us: rs.iter().map(|r| r.latency_p99_us).fold(0.0, f64::max),
             }

@@ -4,10 +4,14 @@
 //! ([`ChunkSchedule`]), so Act's buffer never runs dry.
 //!
 //! Patterns: `gaussian` — a seeded AR(1) sequence z_t = ρ z_{t−1} + √(1−ρ²)·σ·ε (smooth,
-//! stationary with std σ); `zeros`.
+//! stationary with std σ); `zeros`; `reference` — the ground-truth latents of a distilled
+//! DAJI-Act model: E_ref's mean over the composite teacher's reference of `behaviours` (each
+//! `segment_s` long, then the last one holds), what Flow is trained to generate. Latent k is
+//! for robot time k·dt.
 
 use std::ops::ControlFlow;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Duration;
 
 use daji_msgs::{ExecutedIntent, IntentChunk, Message, LATENT_DIM};
@@ -31,6 +35,7 @@ pub const INTENT_SCRIPT: NodeKind = NodeKind {
 pub enum Pattern {
     Gaussian,
     Zeros,
+    Reference,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -53,6 +58,59 @@ pub struct ScriptParams {
     /// Stamped into every chunk.
     #[serde(default)]
     pub instruction_id: u64,
+    /// `reference`: the distilled DAJI-Act model whose E_ref encodes the references
+    /// (relative to the graph file).
+    #[serde(default)]
+    pub model: Option<PathBuf>,
+    /// `reference`: the walker policy config (its gait clock and default pose).
+    #[serde(default = "walker")]
+    pub walker: PathBuf,
+    /// `reference`: behaviour names (`daji train behaviours`), in order.
+    #[serde(default)]
+    pub behaviours: Vec<String>,
+    #[serde(default = "ten")]
+    pub segment_s: f64,
+}
+
+fn walker() -> PathBuf {
+    "policies/holosoma_g1_walk.toml".into()
+}
+fn ten() -> f64 {
+    10.0
+}
+
+/// Ticks of reference latents precomputed (10 min; after it the last one holds).
+const REFERENCE_TICKS: usize = 30_000;
+
+/// The `reference` pattern's latents, one per control tick from robot time 0.
+pub fn reference_latents(
+    p: &ScriptParams,
+    base: &Path,
+) -> anyhow::Result<Option<Arc<Vec<[f32; LATENT_DIM]>>>> {
+    if p.pattern != Pattern::Reference {
+        return Ok(None);
+    }
+    let model = p
+        .model
+        .as_ref()
+        .ok_or_else(|| anyhow::anyhow!("pattern = \"reference\" needs params.model"))?;
+    let mut m = crate::act::ActModel::load(&base.join(model))?;
+    let spec = crate::policy::PolicySpec::load(&base.join(&p.walker))?;
+    let mut segments = Vec::new();
+    for (i, name) in p.behaviours.iter().enumerate() {
+        let b = crate::teacher::behaviour(name)
+            .ok_or_else(|| anyhow::anyhow!("params.behaviours[{i}]: unknown behaviour {name:?}"))?;
+        segments.push((i as f64 * p.segment_s, b));
+    }
+    anyhow::ensure!(!segments.is_empty(), "params.behaviours is empty");
+    let r = crate::teacher::reference_from_spec(
+        &spec,
+        crate::teacher::Script { segments },
+        REFERENCE_TICKS,
+    );
+    Ok(Some(Arc::new(crate::teacher::encode_reference(
+        &mut m, &r,
+    )?)))
 }
 
 fn gaussian() -> Pattern {
@@ -94,6 +152,60 @@ fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigEr
             format!("expected > 0, found {}", p.control_hz),
         ));
     }
+    if p.pattern == Pattern::Reference {
+        if !(p.segment_s.is_finite() && p.segment_s > 0.0) {
+            return Err(bad(
+                "segment_s",
+                format!("expected > 0, found {}", p.segment_s),
+            ));
+        }
+        if p.behaviours.is_empty() {
+            return Err(bad(
+                "behaviours",
+                "pattern = \"reference\" needs at least one behaviour".into(),
+            ));
+        }
+        for (i, n) in p.behaviours.iter().enumerate() {
+            if crate::teacher::behaviour(n).is_none() {
+                return Err(bad(
+                    &format!("behaviours[{i}]"),
+                    format!(
+                        "unknown behaviour {n:?}; expected one of {}",
+                        crate::teacher::BEHAVIOURS
+                            .iter()
+                            .map(|b| b.name)
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                ));
+            }
+        }
+        let base = crate::graph_dir(file);
+        let Some(m) = &p.model else {
+            return Err(bad(
+                "model",
+                "pattern = \"reference\" needs a distilled DAJI-Act model".into(),
+            ));
+        };
+        match crate::act::ActModel::load(&base.join(m)) {
+            Ok(model) if model.manifest.arch.d_ref == crate::teacher::REF_DIM => {}
+            Ok(model) => {
+                return Err(bad(
+                    "model",
+                    format!(
+                        "{}: arch.d_ref is {}, not the composite teacher's o_ref ({})",
+                        model.file.display(),
+                        model.manifest.arch.d_ref,
+                        crate::teacher::REF_DIM
+                    ),
+                ))
+            }
+            Err(e) => return Err(bad("model", e.to_string())),
+        }
+        if let Err(e) = crate::policy::PolicySpec::load(&base.join(&p.walker)) {
+            return Err(bad("walker", e.to_string()));
+        }
+    }
     Ok(())
 }
 
@@ -102,6 +214,7 @@ pub struct Script {
     p: ScriptParams,
     rng: daji_sim::Rng,
     z: [f32; LATENT_DIM],
+    reference: Option<Arc<Vec<[f32; LATENT_DIM]>>>,
 }
 
 impl Script {
@@ -110,6 +223,7 @@ impl Script {
             rng: daji_sim::Rng::new(p.seed),
             z: [0.0; LATENT_DIM],
             p,
+            reference: None,
         };
         if s.p.pattern == Pattern::Gaussian {
             let sigma = s.p.scale;
@@ -120,12 +234,26 @@ impl Script {
         s
     }
 
+    /// Uses precomputed reference latents ([`reference_latents`]).
+    pub fn with_reference(mut self, r: Option<Arc<Vec<[f32; LATENT_DIM]>>>) -> Self {
+        self.reference = r;
+        self
+    }
+
     /// The chunk `due`: the next CHUNK_LEN latents of the sequence.
     pub fn chunk(&mut self, due: ChunkDue) -> IntentChunk {
         let mut c = IntentChunk::zeroed();
         c.chunk_index = due.chunk_index;
         c.first_frame_ns = due.first_frame_ns;
         c.instruction_id = self.p.instruction_id;
+        if let Some(r) = &self.reference {
+            let dt = (1e9 / self.p.control_hz).round() as u64;
+            let k0 = ((due.first_frame_ns + dt / 2) / dt) as usize;
+            for (j, row) in c.latents.iter_mut().enumerate() {
+                *row = r[(k0 + j).min(r.len() - 1)];
+            }
+            return c;
+        }
         for row in &mut c.latents {
             *row = self.next_latent();
         }
@@ -149,7 +277,8 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
     let p: ScriptParams = ctx.params()?;
     let dt_ns = (1e9 / p.control_hz).round() as u64;
     let mut schedule = ChunkSchedule::new(dt_ns, p.lead_chunks);
-    let mut script = Script::new(p);
+    let reference = reference_latents(&p, crate::graph_dir(&ctx.graph.file))?;
+    let mut script = Script::new(p).with_reference(reference);
     let executed = ctx
         .transport
         .subscriber::<ExecutedIntent>(topics::EXECUTED_INTENT)?;
@@ -189,17 +318,25 @@ pub struct ScriptedAct {
     params: ScriptParams,
     script: Script,
     schedule: ChunkSchedule,
+    reference: Option<Arc<Vec<[f32; LATENT_DIM]>>>,
 }
 
 impl ScriptedAct {
-    pub fn new(act: crate::act::ActController, params: ScriptParams) -> Self {
+    /// `base`: the graph file's folder (the `reference` pattern's paths).
+    pub fn new(
+        act: crate::act::ActController,
+        params: ScriptParams,
+        base: &Path,
+    ) -> anyhow::Result<Self> {
         let dt = act.dt_ns();
-        Self {
+        let reference = reference_latents(&params, base)?;
+        Ok(Self {
             act,
-            script: Script::new(params.clone()),
+            script: Script::new(params.clone()).with_reference(reference.clone()),
             schedule: ChunkSchedule::new(dt, params.lead_chunks),
             params,
-        }
+            reference,
+        })
     }
 }
 
@@ -214,7 +351,7 @@ impl crate::controller::Controller for ScriptedAct {
     }
     fn reset(&mut self) {
         self.act.reset_episode();
-        self.script = Script::new(self.params.clone());
+        self.script = Script::new(self.params.clone()).with_reference(self.reference.clone());
         self.schedule.reset();
     }
     fn set_command(&mut self, _cmd: [f64; 3]) -> Result<(), String> {

@@ -43,6 +43,8 @@ pub mod reference;
 pub mod renderer;
 pub mod ros2;
 pub mod sim;
+pub mod teacher;
+pub mod train;
 
 /// One kind of node.
 pub struct NodeKind {

@@ -254,6 +254,12 @@ impl ActObservation {
         self.actions_seen += 1;
     }
 
+    /// Replaces the newest recorded action: the action actually executed this tick was
+    /// another one (teacher-driven ticks of distillation).
+    pub fn replace_newest_action(&mut self, action: &[f32; NUM_JOINTS]) {
+        self.actions[0] = *action;
+    }
+
     /// The frame `offset` ticks before the newest (clamped to the first one).
     fn frame(&self, offset: usize) -> &[f32; FRAME] {
         let back = offset.min(self.seen - 1);

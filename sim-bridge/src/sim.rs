@@ -261,6 +261,25 @@ impl LocalBodies {
         out.extend(self.data.xpos().iter().skip(1).copied());
     }
 
+    /// Joint torques (motor order, N·m) that hold pose `q` still against gravity with the
+    /// pelvis upright: MuJoCo's bias force at zero velocity. Scripted arm targets add τ/kp to
+    /// their PD targets so the arms reach the pose instead of sagging under their weight.
+    pub fn gravity_torques(&mut self, q: &[f32; NUM_JOINTS]) -> [f64; NUM_JOINTS] {
+        let b = self.map.base_qpos;
+        {
+            let qp = self.data.qpos_mut();
+            qp[b..b + 3].copy_from_slice(&[0.0, 0.0, 0.8]);
+            qp[b + 3..b + 7].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
+            for i in 0..NUM_JOINTS {
+                qp[self.map.qpos[i]] = q[i] as f64;
+            }
+        }
+        self.data.qvel_mut().iter_mut().for_each(|v| *v = 0.0);
+        self.data.forward();
+        let bias = self.data.qfrc_bias();
+        std::array::from_fn(|i| bias[self.map.qvel[i]])
+    }
+
     /// Mean distance (m) between corresponding bodies of two poses.
     pub fn mpjpe(&mut self, a: &[f32; NUM_JOINTS], b: &[f32; NUM_JOINTS]) -> f64 {
         let (mut pa, mut pb) = (Vec::new(), Vec::new());

@@ -111,6 +111,17 @@ impl ActNetCandle {
         Self::new(arch, vb)
     }
 
+    /// Sets the observation normalisation (training computes it from its first data).
+    pub fn set_obs_norm(&mut self, mean: &[f32], std: &[f32]) -> Result<()> {
+        let d = self.arch.d_prop;
+        let dev = self.freqs.device().clone();
+        self.obs_norm = Some((
+            Tensor::from_slice(mean, (1, d), &dev)?,
+            Tensor::from_slice(std, (1, d), &dev)?,
+        ));
+        Ok(())
+    }
+
     /// E_prop: [B, d_prop] → [B, d_feat].
     pub fn e_prop(&self, obs: &Tensor) -> Result<Tensor> {
         match &self.obs_norm {

@@ -124,6 +124,24 @@ fn two() -> f32 {
 }
 
 impl ActParams {
+    /// The node's defaults for `model` (what a graph file with only `model` gets).
+    pub fn new(model: PathBuf) -> Self {
+        Self {
+            model,
+            urdf: default_urdf(),
+            trigger: periodic(),
+            precision: f16(),
+            max_joint_speed: ten(),
+            limit_margin: 0.0,
+            state_timeout_ms: hundred(),
+            intent_grace_ms: hundred(),
+            wait_for_intent_ms: 0,
+            damping_kd: two(),
+            noise_seed: 0,
+            compliance: [0.0; 3],
+        }
+    }
+
     pub fn check(&self) -> Result<(), (String, String)> {
         if !(self.max_joint_speed.is_finite() && self.max_joint_speed > 0.0) {
             return Err((
@@ -384,6 +402,24 @@ impl ActController {
             frame: h.frame,
             latent: h.z,
         }
+    }
+
+    /// The observation the last tick decoded from (valid after a tick that had a latent).
+    pub fn observation(&self) -> &[f32; ACT_OBS_DIM] {
+        &self.obs_buf
+    }
+
+    /// This tick executed `action` (model units) and the command `c` instead of DAJI-Act's
+    /// own: its history and rate limiter continue from them (teacher-driven distillation).
+    pub fn executed_instead(&mut self, action: &[f32; NUM_JOINTS], c: &JointCommand) {
+        let a = action.map(|v| v.clamp(-self.clip, self.clip));
+        self.obs.replace_newest_action(&a);
+        self.resume_from(c);
+    }
+
+    /// Model units of joint targets q: (q − default) / scale (unclipped).
+    pub fn targets_to_action(&self, q: &[f32; NUM_JOINTS]) -> [f32; NUM_JOINTS] {
+        std::array::from_fn(|i| (q[i] - self.default_q[i]) / self.scale[i])
     }
 
     /// A new episode: history, intents and the previous target are forgotten.

@@ -71,6 +71,9 @@ pub struct PolicyController {
     action: [f32; NUM_JOINTS],
     command: [f64; 3],
     tracking: Option<Tracking>,
+    /// Joints the policy is shown at their default pose with zero velocity (their PD targets
+    /// come from elsewhere: the composite teacher's scripted arms).
+    hidden: [bool; NUM_JOINTS],
 }
 
 impl PolicyController {
@@ -147,15 +150,7 @@ impl PolicyController {
                 })
             }
         };
-        let gait = spec.gait.as_ref().map(|g| {
-            GaitPhase::new(
-                g.period_s,
-                1.0 / spec.control_hz,
-                g.initial_phase,
-                g.stand_phase,
-                g.stand_threshold,
-            )
-        });
+        let gait = spec.gait_clock();
         Ok(Self {
             default_q: std::array::from_fn(|i| spec.default_q[i] as f32),
             scale: spec.action_scales(),
@@ -169,6 +164,7 @@ impl PolicyController {
             action: [0.0; NUM_JOINTS],
             command: [0.0; 3],
             tracking,
+            hidden: [false; NUM_JOINTS],
         })
     }
 
@@ -217,14 +213,8 @@ impl PolicyController {
     /// Back to the state of a fresh start (new episode).
     pub fn reset(&mut self) {
         self.last_action = [0.0; NUM_JOINTS];
-        if let Some(g) = &self.spec.gait {
-            self.gait = Some(GaitPhase::new(
-                g.period_s,
-                1.0 / self.spec.control_hz,
-                g.initial_phase,
-                g.stand_phase,
-                g.stand_threshold,
-            ));
+        if self.spec.gait.is_some() {
+            self.gait = self.spec.gait_clock();
         }
         if let Some(t) = self.tracking.as_mut() {
             t.motion = t.motion0;
@@ -277,10 +267,20 @@ impl PolicyController {
                 Term::LastAction => self.last_action.iter().for_each(|&a| put(a)),
                 Term::BaseAngVel => state.imu.gyro.iter().for_each(|&w| put(w)),
                 Term::ProjectedGravity => grav.iter().for_each(|&g| put(g)),
-                Term::JointPosRel => {
-                    (0..NUM_JOINTS).for_each(|i| put(state.joints.q[i] - self.default_q[i]))
-                }
-                Term::JointVel => state.joints.dq.iter().for_each(|&v| put(v)),
+                Term::JointPosRel => (0..NUM_JOINTS).for_each(|i| {
+                    put(if self.hidden[i] {
+                        0.0
+                    } else {
+                        state.joints.q[i] - self.default_q[i]
+                    })
+                }),
+                Term::JointVel => (0..NUM_JOINTS).for_each(|i| {
+                    put(if self.hidden[i] {
+                        0.0
+                    } else {
+                        state.joints.dq[i]
+                    })
+                }),
                 Term::CommandLinVelXy => self.command[..2].iter().for_each(|&c| put(c as f32)),
                 Term::CommandYawRate => put(self.command[2] as f32),
                 Term::GaitPhaseSin => phase.iter().for_each(|&p| put(p.sin() as f32)),
@@ -362,6 +362,16 @@ impl PolicyController {
         }
         let q = action_to_targets(&self.action, clip, &self.scale, &self.default_q);
         Ok(position_command(state, &q, &self.kp, &self.kd))
+    }
+
+    /// Shows `mask`ed joints to the policy at their default pose, at rest.
+    pub fn hide_joints(&mut self, mask: [bool; NUM_JOINTS]) {
+        self.hidden = mask;
+    }
+
+    /// The raw action of the last step (before clipping, scaling and the default pose).
+    pub fn raw_action(&self) -> &[f32; NUM_JOINTS] {
+        &self.action
     }
 
     pub fn observation(&self) -> &[f32] {

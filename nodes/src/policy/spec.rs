@@ -146,6 +146,19 @@ pub struct SpecError {
 }
 
 impl PolicySpec {
+    /// A fresh gait clock of this policy (None without a `[gait]`).
+    pub fn gait_clock(&self) -> Option<crate::obs::GaitPhase> {
+        self.gait.as_ref().map(|g| {
+            crate::obs::GaitPhase::new(
+                g.period_s,
+                1.0 / self.control_hz,
+                g.initial_phase,
+                g.stand_phase,
+                g.stand_threshold,
+            )
+        })
+    }
+
     /// Reads and checks a policy config.
     pub fn load(file: &Path) -> Result<Self, SpecError> {
         let err = |key: &str, message: String| SpecError {

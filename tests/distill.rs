@@ -1,0 +1,248 @@
+//! DAJI-Act distillation: the composite teacher, `daji train act` (checkpoint, resume,
+//! reproducibility), `daji train extract`, and the committed distilled model, all on the real
+//! MuJoCo G1 with the holosoma walker.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use common::*;
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn tmp(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("daji-distill-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// `daji ARGS` from the repository root; panics with its output unless it succeeds.
+fn run_ok(args: &[&str]) -> String {
+    let out = daji().current_dir(repo()).args(args).output().unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "daji {}:\n{text}", args.join(" "));
+    text
+}
+
+fn eval_json(args: &[&str], tag: &str) -> serde_json::Value {
+    let f = tmp(tag).with_extension("json");
+    let mut a: Vec<&str> = args.to_vec();
+    let fs = f.display().to_string();
+    a.extend(["--json", &fs]);
+    run_ok(&a);
+    let v = serde_json::from_str(&std::fs::read_to_string(&f).unwrap()).unwrap();
+    let _ = std::fs::remove_file(&f);
+    v
+}
+
+fn summary<'a>(v: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
+    v["summary"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["scenario"] == name)
+        .unwrap_or_else(|| panic!("no {name} in {v}"))
+}
+
+#[test]
+fn composite_teacher_keeps_every_behaviour_up_under_pushes_and_tracks_it() {
+    let v = eval_json(
+        &[
+            "eval",
+            "configs/g1_act_lockstep.toml",
+            "--behaviours",
+            "all",
+            "--teacher",
+            "--seeds",
+            "1",
+            "--seconds",
+            "10",
+            "--push",
+            "4:0.4",
+        ],
+        "teacher",
+    );
+    assert_eq!(v["all"]["success_pct"], 100.0, "{}", v["all"]);
+    for s in v["summary"].as_array().unwrap() {
+        let name = s["scenario"].as_str().unwrap();
+        let arm = s["arm_error_rad"].as_f64().unwrap();
+        let vel = s["velocity_error"].as_f64().unwrap();
+        // Arms follow the script (gravity offset included), the walker its command.
+        assert!(arm < 0.06, "{name}: arm error {arm}");
+        assert!(vel < 0.35, "{name}: velocity error {vel}");
+    }
+    // Walking forward goes forward, turning turns.
+    let fwd = summary(&v, "walk_forward")["achieved"][0].as_f64().unwrap();
+    let yaw = summary(&v, "turn_left")["achieved"][2].as_f64().unwrap();
+    assert!(fwd > 0.3 && yaw > 0.3, "vx {fwd}, yaw {yaw}");
+}
+
+fn log_rows(dir: &Path) -> Vec<Vec<String>> {
+    std::fs::read_to_string(dir.join("train_log.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect()
+}
+
+#[test]
+fn distillation_trains_checkpoints_resumes_and_is_reproducible() {
+    let (a, b) = (tmp("runa"), tmp("runb"));
+    let small = [
+        "--ticks-per-iter",
+        "1200",
+        "--steps-per-iter",
+        "12",
+        "--batch",
+        "256",
+    ];
+    let args = |dir: &Path, it: &str| -> Vec<String> {
+        let mut v: Vec<String> = ["train", "act", "--out"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        v.push(dir.display().to_string());
+        v.extend(["--iterations".into(), it.into()]);
+        v.extend(small.iter().map(|s| s.to_string()));
+        v
+    };
+    let s = |v: &[String]| v.iter().map(String::as_str).collect::<Vec<_>>().join(" ");
+    let run = |v: Vec<String>| run_ok(&v.iter().map(String::as_str).collect::<Vec<_>>());
+    // Two iterations, then resumed for a third.
+    let out = run(args(&a, "2"));
+    assert!(out.contains("iter   2/2"), "{}: {out}", s(&args(&a, "2")));
+    let mut resume = args(&a, "3");
+    resume.push("--resume".into());
+    let out = run(resume);
+    assert!(
+        out.contains("resuming") && out.contains("iter   3/3"),
+        "{out}"
+    );
+    let rows = log_rows(&a);
+    assert_eq!(rows.len(), 3, "one log line per iteration");
+    // β: teacher-driven warm start, then half the ticks, then a quarter.
+    let betas: Vec<f64> = rows.iter().map(|r| r[1].parse().unwrap()).collect();
+    assert_eq!(betas, vec![1.0, 0.5, 0.25]);
+    // The denoising loss falls from the zero-initialised network's while the data is still
+    // mostly the teacher's (later iterations of so short a run see the falls of a student
+    // trained for seconds).
+    let mse: Vec<f64> = rows.iter().map(|r| r[6].parse().unwrap()).collect();
+    assert!(
+        mse.iter().all(|m| m.is_finite()) && mse[1] < 0.9 * mse[0],
+        "mse per iteration {mse:?}"
+    );
+    // The result is a trained model the deployment loader reads.
+    let m = std::fs::read_to_string(a.join("manifest.toml")).unwrap();
+    assert!(
+        m.contains("trained = true") && m.contains("daji train act"),
+        "{m}"
+    );
+    let info = run_ok(&["act", "info", &a.display().to_string()]);
+    assert!(info.contains("mean/std from the weights file"), "{info}");
+
+    // Same seed, same command: the same weights, bit for bit.
+    run(args(&b, "2"));
+    let mut b3 = args(&b, "3");
+    b3.push("--resume".into());
+    run(b3);
+    let wa = std::fs::read(a.join("weights.safetensors")).unwrap();
+    let wb = std::fs::read(b.join("weights.safetensors")).unwrap();
+    assert!(wa == wb, "two runs with seed 1 differ");
+    for d in [a, b] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+#[test]
+fn the_distilled_model_walks_turns_and_waves_from_reference_latents() {
+    let v = eval_json(
+        &[
+            "eval",
+            "configs/g1_act_lockstep.toml",
+            "--behaviours",
+            "walk_forward,turn_left,wave_right,raise_arms",
+            "--seeds",
+            "1",
+            "--seconds",
+            "10",
+        ],
+        "student",
+    );
+    assert_eq!(v["all"]["success_pct"], 100.0, "{}", v["all"]);
+    let fwd = summary(&v, "walk_forward")["achieved"][0].as_f64().unwrap();
+    let yaw = summary(&v, "turn_left")["achieved"][2].as_f64().unwrap();
+    assert!(fwd > 0.25 && yaw > 0.25, "vx {fwd}, yaw {yaw}");
+    for g in ["wave_right", "raise_arms"] {
+        let arm = summary(&v, g)["arm_error_rad"].as_f64().unwrap();
+        assert!(arm < 0.15, "{g}: arm error {arm}");
+    }
+}
+
+#[test]
+fn extracted_latents_are_labelled_finite_and_tell_behaviours_apart() {
+    let out = tmp("latents");
+    run_ok(&[
+        "train",
+        "extract",
+        "--model",
+        "models/daji-act-g1",
+        "--out",
+        &out.display().to_string(),
+        "--seconds",
+        "4",
+        "--switch-sequences",
+        "2",
+    ]);
+    let index: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("index.json")).unwrap()).unwrap();
+    let behaviours = index["behaviours"].as_array().unwrap();
+    let seqs = index["sequences"].as_array().unwrap();
+    assert_eq!(seqs.len(), behaviours.len() + 2);
+    let bytes = std::fs::read(out.join("latents.safetensors")).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let lat = st.tensor("latents").unwrap();
+    let lab = st.tensor("labels").unwrap();
+    let rows = seqs.len() * 200;
+    assert_eq!(lat.shape(), &[rows, 64]);
+    assert_eq!(lab.shape(), &[rows]);
+    let f = |b: &[u8]| -> Vec<f32> {
+        b.chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+            .collect()
+    };
+    let (z, l) = (f(lat.data()), f(lab.data()));
+    assert!(z.iter().all(|v| v.is_finite()));
+    // The constant sequences carry their own label on every row.
+    for (i, s) in seqs.iter().take(behaviours.len()).enumerate() {
+        let r0 = s["first_row"].as_u64().unwrap() as usize;
+        assert!(
+            l[r0..r0 + 200].iter().all(|&x| x == i as f32),
+            "sequence {i}"
+        );
+    }
+    // Mean latents: standing and walking forward are far apart, compared with the spread
+    // of standing's latents over time.
+    let mean = |i: usize| -> Vec<f32> {
+        let r0 = i * 200;
+        (0..64)
+            .map(|d| (r0..r0 + 200).map(|r| z[r * 64 + d]).sum::<f32>() / 200.0)
+            .collect()
+    };
+    let name = |n: &str| behaviours.iter().position(|b| b == n).unwrap();
+    let (stand, walk) = (mean(name("stand")), mean(name("walk_forward")));
+    let gap: f32 = stand
+        .iter()
+        .zip(&walk)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum::<f32>()
+        .sqrt();
+    assert!(gap > 0.5, "stand vs walk_forward mean latents {gap}");
+    let _ = std::fs::remove_dir_all(out);
+}
