@@ -167,7 +167,7 @@ fn the_distilled_model_walks_turns_and_waves_from_reference_latents() {
             "eval",
             "configs/g1_act_lockstep.toml",
             "--behaviours",
-            "walk_forward,turn_left,wave_right,raise_arms",
+            "walk_forward,turn_left,wave_left,walk_and_wave",
             "--seeds",
             "1",
             "--seconds",
@@ -179,7 +179,7 @@ fn the_distilled_model_walks_turns_and_waves_from_reference_latents() {
     let fwd = summary(&v, "walk_forward")["achieved"][0].as_f64().unwrap();
     let yaw = summary(&v, "turn_left")["achieved"][2].as_f64().unwrap();
     assert!(fwd > 0.25 && yaw > 0.25, "vx {fwd}, yaw {yaw}");
-    for g in ["wave_right", "raise_arms"] {
+    for g in ["wave_left", "walk_and_wave"] {
         let arm = summary(&v, g)["arm_error_rad"].as_f64().unwrap();
         assert!(arm < 0.15, "{g}: arm error {arm}");
     }
