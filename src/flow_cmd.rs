@@ -193,6 +193,9 @@ pub fn say_ros(
                     )
                     .await
                     .map_err(|_| anyhow::anyhow!("no subscriber on {topic} within {wait_s} s (is the ros2 bridge running, on this domain and network?)"))?;
+                    // Discovery is two-sided: the subscriber may not know this writer yet when
+                    // its reader shows up here, and a volatile sample sent before that is lost.
+                    tokio::time::sleep(std::time::Duration::from_millis(250)).await;
                     publisher.publish(msg).map_err(|e| anyhow::anyhow!("publish: {e}"))?;
                     // Reliable delivery: let the acknowledgement come back before leaving.
                     tokio::time::sleep(std::time::Duration::from_millis(300)).await;
