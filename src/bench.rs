@@ -87,6 +87,19 @@ pub enum BenchCmd {
         #[arg(long, default_value_t = 500.0)]
         rate_hz: f64,
     },
+    /// End to end on the realtime DAJI graph: instruction on ROS 2 /daji/instruction → first
+    /// joint command from a latent of it, over many switches, against the same switches on
+    /// iceoryx2. As root it runs in a private network namespace.
+    E2e {
+        #[arg(long, default_value = "configs/g1_daji.toml")]
+        graph: std::path::PathBuf,
+        /// Switches measured per path (after 2 warm-up ones).
+        #[arg(long, default_value_t = 50)]
+        switches: usize,
+        /// Seconds between switches (plus a jitter of up to one chunk, 0.3 s).
+        #[arg(long, default_value_t = 1.5)]
+        gap: f64,
+    },
     /// Bag writer throughput (zstd, lz4, none) against plain file writes, and the recorder's
     /// CPU share while it records a running graph.
     Record {
@@ -150,6 +163,11 @@ pub fn run(cmd: BenchCmd) -> ExitCode {
             crate::bench_flow::run(chunks, paper_chunks)
         }
         BenchCmd::Ros2 { samples, rate_hz } => crate::bench_ros2::run(samples, rate_hz),
+        BenchCmd::E2e {
+            graph,
+            switches,
+            gap,
+        } => crate::bench_e2e::run(&graph, switches, gap),
         BenchCmd::Record {
             ticks,
             graph,

@@ -25,6 +25,12 @@ pub struct EvalArgs {
     pub behaviours: Option<String>,
     pub teacher: bool,
     pub walker: PathBuf,
+    /// Phrasings DAJI-Flow is instructed with (graphs with a flow node).
+    pub phrasings: daji_nodes::phrases::Split,
+    /// random:N sequences switch behaviour every this many seconds (else 3–8 s at random).
+    pub switch_every: Option<f64>,
+    /// Replaces the flow node's model (an ablation on the same graph).
+    pub flow_model: Option<PathBuf>,
 }
 
 fn controller(graph: &Graph, name: Option<&str>) -> anyhow::Result<Box<dyn Controller>> {
@@ -111,6 +117,21 @@ fn behaviour_scenarios(
     let teacher = CompositeTeacher::load(&a.walker, &probe)?;
     let dt = 1.0 / teacher.walker.spec.control_hz;
     let ticks = (a.seconds / dt).round() as usize;
+    if let Some(seq) = list.strip_prefix("seq:") {
+        // One scripted instruction sequence: these behaviours in order, each for
+        // --switch-every seconds (5 by default).
+        let period = a.switch_every.unwrap_or(5.0);
+        let mut segments = Vec::new();
+        for (i, n) in seq.split(',').map(str::trim).enumerate() {
+            let b =
+                behaviour(n).ok_or_else(|| anyhow::anyhow!("unknown behaviour {n:?} in seq:"))?;
+            segments.push((i as f64 * period, b));
+        }
+        anyhow::ensure!(!segments.is_empty(), "seq: names no behaviour");
+        let script = Script { segments };
+        let sc = Scenario::from_reference("sequence", Arc::new(teacher.reference(script, ticks)));
+        return Ok((vec![sc], behaviour_controller(a, graph, teacher)?));
+    }
     if let Some(n) = list.strip_prefix("random:") {
         // Random switch sequences, as in training (a behaviour every 3–8 s), seeded by index.
         let n: u64 = n.parse().map_err(|_| {
@@ -119,7 +140,10 @@ fn behaviour_scenarios(
         let scenarios = (0..n)
             .map(|i| {
                 let mut rng = daji_sim::Rng::new(0x5EED_0000 + i);
-                let script = Script::random(&mut rng, a.seconds);
+                let script = match a.switch_every {
+                    Some(p) => Script::every(&mut rng, a.seconds, p),
+                    None => Script::random(&mut rng, a.seconds),
+                };
                 Scenario::from_reference(
                     &format!("random{i}"),
                     Arc::new(teacher.reference(script, ticks)),
@@ -189,19 +213,48 @@ fn behaviour_controller(
         let params = parse_params(&graph.file, index, &node.params)?;
         let base = graph.file.parent().unwrap_or(Path::new("."));
         let act = daji_nodes::act::ActController::load(params, base)?;
-        anyhow::ensure!(
-            act.model.manifest.arch.d_ref == daji_nodes::teacher::REF_DIM,
-            "{}: arch.d_ref is {}, not the composite teacher's o_ref ({}): not a distilled model",
-            act.model.file.display(),
-            act.model.manifest.arch.d_ref,
-            daji_nodes::teacher::REF_DIM
-        );
-        Box::new(ReferenceAct::new(act))
+        let flow = graph
+            .config
+            .nodes
+            .iter()
+            .enumerate()
+            .find(|(_, n)| n.kind == "flow");
+        if let Some((fi, fnode)) = flow {
+            // DAJI-Flow generates the latents from the behaviours' phrasings.
+            let mut fp: daji_nodes::flow::FlowParams =
+                parse_params(&graph.file, fi, &fnode.params)?;
+            if let Some(m) = &a.flow_model {
+                // Relative to the working directory, as a command-line path.
+                fp.model = std::path::absolute(m)?;
+            }
+            let gen = daji_nodes::flow::FlowGenerator::load(&fp, base)?;
+            Box::new(daji_nodes::flow::driven::FlowAct::new(
+                act,
+                gen,
+                a.phrasings,
+                fp.seed,
+            ))
+        } else {
+            anyhow::ensure!(
+                act.model.manifest.arch.d_ref == daji_nodes::teacher::REF_DIM,
+                "{}: arch.d_ref is {}, not the composite teacher's o_ref ({}): not a distilled model",
+                act.model.file.display(),
+                act.model.manifest.arch.d_ref,
+                daji_nodes::teacher::REF_DIM
+            );
+            Box::new(ReferenceAct::new(act))
+        }
     };
     Ok(ctl)
 }
 
 pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
+    if let Some(p) = a.switch_every {
+        anyhow::ensure!(
+            p.is_finite() && p > 0.0,
+            "--switch-every must be > 0 s, found {p}"
+        );
+    }
     let graph = Graph::load(&a.graph, &daji_nodes::check_node)?;
     let mut cfg = daji_nodes::sim::graph_sim_config(&graph, None)?;
     cfg.initial_q_noise = a.noise;
@@ -341,26 +394,43 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
         .any(|s| s.arm_error_rad.is_some() || s.velocity_error.is_some());
     if behaviours {
         println!(
-            "{:<15} {:>6} {:>10} {:>10}",
-            "behaviour", "succ%", "vel err", "arm err"
+            "{:<15} {:>6} {:>6} {:>10} {:>10} {:>7}",
+            "behaviour", "succ%", "acc%", "vel err", "arm err", "hand r"
         );
         for s in &table {
             let o =
                 |v: Option<f64>, u: &str| v.map_or("—".to_string(), |x| format!("{x:.3} {u}"));
             println!(
-                "{:<15} {:>6.0} {:>10} {:>10}",
+                "{:<15} {:>6.0} {:>6} {:>10} {:>10} {:>7}",
                 s.scenario,
                 s.success_pct,
+                s.accuracy_pct
+                    .map_or("—".to_string(), |x| format!("{x:.0}")),
                 o(s.velocity_error, ""),
-                o(s.arm_error_rad, "rad")
+                o(s.arm_error_rad, "rad"),
+                s.hand_correlation
+                    .map_or("—".to_string(), |x| format!("{x:.2}"))
             );
         }
         let all = summarize_all(&results);
         println!(
-            "all behaviours: {} rollouts, success {:.1}%, fall {:.1}%, velocity error {:.3}, arm error {:.3} rad, PJ {:.4} MJ {:.4}, latency p50 {:.1} µs p99 {:.1} µs",
-            all.rollouts, all.success_pct, all.fall_pct, all.velocity_error.unwrap_or(f64::NAN),
-            all.arm_error_rad.unwrap_or(f64::NAN), all.peak_jerk, all.mean_jerk, all.latency_p50_us, all.latency_p99_us
+            "all behaviours: {} rollouts, success {:.1}%, fall {:.1}%, accuracy {}, velocity error {:.3}, arm error {:.3} rad, PJ {:.4} MJ {:.4}, switch PJ {} MJ {}, latency p50 {:.1} µs p99 {:.1} µs",
+            all.rollouts, all.success_pct, all.fall_pct,
+            all.accuracy_pct.map_or("—".to_string(), |x| format!("{x:.1}%")),
+            all.velocity_error.unwrap_or(f64::NAN),
+            all.arm_error_rad.unwrap_or(f64::NAN), all.peak_jerk, all.mean_jerk,
+            all.switch_peak_jerk.map_or("—".to_string(), |x| format!("{x:.4}")),
+            all.switch_mean_jerk.map_or("—".to_string(), |x| format!("{x:.4}")),
+            all.latency_p50_us, all.latency_p99_us
         );
+        if let Some(acc) = all.accuracy_pct {
+            println!(
+                "(accuracy: no fall; walking within ±{:.0} % of each nominal velocity component with its sign, zero components within ±{} m/s or rad/s; gestures: hand-trajectory correlation ≥ {} at the best lag within ±1 s) → {acc:.1}%",
+                daji_nodes::eval::VELOCITY_TOLERANCE * 100.0,
+                daji_nodes::eval::ZERO_TOLERANCE,
+                daji_nodes::eval::HAND_CORRELATION_MIN
+            );
+        }
     }
     println!("(velocities from t ≥ 3 s after each command change, heading frame; jerk in rad/tick³ on joint positions after t = 3 s, switch jerk within ±0.5 s of command changes; fall: pelvis < 0.5 m or gravity z > −0.8)");
     if let Some(p) = &a.json {

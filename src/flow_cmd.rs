@@ -174,12 +174,7 @@ pub fn say_ros(
         let mut node = dds::node(&ctx, &format!("say_{}", std::process::id()))?;
         let publisher =
             dds::publisher::<daji_msgs::ros::StringMsg>(&mut node, topic, &dds::qos(true, 10))?;
-        let spinner = node
-            .spinner()
-            .map_err(|e| anyhow::anyhow!("ROS 2 spinner: {e:?}"))?;
-        let rt = tokio::runtime::Builder::new_current_thread()
-            .enable_time()
-            .build()?;
+        let (spinner, rt) = dds::spinner_runtime(&mut node)?;
         let msg = daji_msgs::ros::StringMsg {
             data: text.trim().to_string(),
         };

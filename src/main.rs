@@ -13,6 +13,7 @@ mod act_cmd;
 mod bag_cmd;
 mod bench;
 mod bench_act;
+mod bench_e2e;
 mod bench_flow;
 mod bench_flow_ort;
 mod bench_policy;
@@ -133,9 +134,11 @@ enum Cmd {
         #[arg(long)]
         video: Option<PathBuf>,
         /// Behaviour references instead of velocity scenarios: `all`, a comma-separated list
-        /// (stand, walk_forward, wave_right, …; `daji train behaviours`), or `random:N` (N
-        /// random switch sequences, a behaviour every 3–8 s, as in training). The act node
-        /// is fed E_ref latents of the references; with --teacher the composite teacher runs.
+        /// (stand, walk_forward, wave_right, …; `daji train behaviours`), `random:N` (N
+        /// random switch sequences, a behaviour every 3–8 s, as in training), or `seq:A,B,…`
+        /// (one sequence, a behaviour every --switch-every s). The act node is fed E_ref
+        /// latents of the references, or, when the graph has a flow node, DAJI-Flow's latents
+        /// for the behaviours' phrasings; with --teacher the composite teacher runs.
         #[arg(long)]
         behaviours: Option<String>,
         /// Evaluate the composite teacher (walker + scripted arms) on the behaviours.
@@ -144,6 +147,17 @@ enum Cmd {
         /// The walker policy of the composite teacher (also the gait clock of references).
         #[arg(long, default_value = "configs/policies/holosoma_g1_walk.toml")]
         walker: PathBuf,
+        /// With a flow node in the graph, DAJI-Flow drives the act node from instructions:
+        /// the behaviours' held-out phrasings (never seen in training) or the training ones.
+        #[arg(long, default_value = "held-out", value_parser = ["held-out", "train"])]
+        phrasings: String,
+        /// With --behaviours random:N: a new behaviour every this many seconds (streaming
+        /// instruction switches) instead of every 3–8 s; with seq: its period (5 s).
+        #[arg(long, requires = "behaviours")]
+        switch_every: Option<f64>,
+        /// Evaluate this DAJI-Flow model in place of the graph's (e.g. an ablation).
+        #[arg(long)]
+        flow_model: Option<PathBuf>,
     },
     /// Train DAJI's models (CPU, Rust, the runtime's own sim and networks).
     #[command(subcommand)]
@@ -445,8 +459,18 @@ fn main() -> ExitCode {
             behaviours,
             teacher,
             walker,
+            phrasings,
+            switch_every,
+            flow_model,
         } => {
             let a = eval_cmd::EvalArgs {
+                phrasings: if phrasings == "train" {
+                    daji_nodes::phrases::Split::Train
+                } else {
+                    daji_nodes::phrases::Split::HeldOut
+                },
+                switch_every,
+                flow_model,
                 behaviours,
                 teacher,
                 walker,

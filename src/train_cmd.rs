@@ -1,10 +1,11 @@
-//! `daji train …`: distillation of DAJI-Act, and the latent dataset for DAJI-Flow.
+//! `daji train …`: distillation of DAJI-Act, the latent dataset for DAJI-Flow, and DAJI-Flow.
 
 use std::path::PathBuf;
 
 use clap::Subcommand;
 use daji_nodes::teacher::BEHAVIOURS;
 use daji_nodes::train::act::{train, ActTrainConfig};
+use daji_nodes::train::flow::FlowTrainConfig;
 
 #[derive(Subcommand)]
 pub enum TrainCmd {
@@ -58,6 +59,48 @@ pub enum TrainCmd {
         switch_sequences: usize,
         #[arg(long, default_value_t = 1)]
         seed: u64,
+    },
+    /// Train DAJI-Flow on the extracted latents paired with the training phrasings (flow
+    /// matching, scheduled self-conditioning); checkpoints, --resume goes on.
+    Flow {
+        /// Output of `daji train extract`.
+        #[arg(long, default_value = "models/latents")]
+        data: PathBuf,
+        #[arg(long, default_value = "models/daji-flow-g1")]
+        out: PathBuf,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long)]
+        steps: Option<u64>,
+        #[arg(long)]
+        batch: Option<usize>,
+        #[arg(long)]
+        lr: Option<f64>,
+        /// Chunks unrolled per self-conditioned step (K_sc).
+        #[arg(long)]
+        sc_depth: Option<usize>,
+        /// Sequences per self-conditioned step.
+        #[arg(long)]
+        sc_batch: Option<usize>,
+        /// Teacher-forced training only (the paper's w/o Self-Cond. ablation).
+        #[arg(long)]
+        no_self_conditioning: bool,
+        /// Steps between checkpoints (and validation).
+        #[arg(long)]
+        checkpoint_every: Option<u64>,
+        /// The all-MiniLM-L6-v2 folder.
+        #[arg(long)]
+        text_dir: Option<PathBuf>,
+        /// Continue the run in OUT from its last checkpoint.
+        #[arg(long)]
+        resume: bool,
+        /// Start OUT from another run's snapshot (its checkpoint/before-self-conditioning)
+        /// and finish that run's schedule; with --no-self-conditioning this is the ablation.
+        #[arg(long, conflicts_with = "resume")]
+        branch_from: Option<PathBuf>,
+        /// Checkpoint and stop after this step (--resume goes on).
+        #[arg(long)]
+        stop_after: Option<u64>,
     },
     /// List the behaviours of the composite teacher.
     Behaviours,
@@ -136,6 +179,60 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 seed,
             )?;
             println!("wrote {}", file.display());
+            Ok(())
+        }
+        TrainCmd::Flow {
+            data,
+            out,
+            seed,
+            steps,
+            batch,
+            lr,
+            sc_depth,
+            sc_batch,
+            no_self_conditioning,
+            checkpoint_every,
+            text_dir,
+            resume,
+            branch_from,
+            stop_after,
+        } => {
+            let d = FlowTrainConfig::default();
+            let cfg = FlowTrainConfig {
+                data,
+                seed,
+                steps: steps.unwrap_or(d.steps),
+                batch: batch.unwrap_or(d.batch),
+                lr: lr.unwrap_or(d.lr),
+                sc_depth: sc_depth.unwrap_or(d.sc_depth),
+                sc_batch: sc_batch.unwrap_or(d.sc_batch),
+                self_conditioning: !no_self_conditioning,
+                checkpoint_every: checkpoint_every.unwrap_or(d.checkpoint_every),
+                text_dir: text_dir.unwrap_or(d.text_dir.clone()),
+                ..d
+            };
+            anyhow::ensure!(
+                cfg.steps > 0 && cfg.batch > 0 && cfg.sc_batch > 0 && cfg.checkpoint_every > 0,
+                "--steps, --batch, --sc-batch and --checkpoint-every must be > 0"
+            );
+            anyhow::ensure!(cfg.sc_depth >= 2, "--sc-depth must be ≥ 2");
+            anyhow::ensure!(
+                cfg.lr.is_finite() && cfg.lr > 0.0,
+                "--lr must be > 0, found {}",
+                cfg.lr
+            );
+            use daji_nodes::train::flow::Start;
+            let start = match (branch_from, resume) {
+                (Some(snapshot), _) => Start::Branch {
+                    snapshot,
+                    self_conditioning: !no_self_conditioning,
+                },
+                (None, true) => Start::Resume { steps },
+                (None, false) => Start::Fresh,
+            };
+            if let Some(file) = daji_nodes::train::flow::train(cfg, &out, start, stop_after)? {
+                println!("wrote {}", file.display());
+            }
             Ok(())
         }
         TrainCmd::Behaviours => {

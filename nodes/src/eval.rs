@@ -134,9 +134,73 @@ pub struct RolloutResult {
     /// mean velocity tracking error ‖(vx, vy, yaw rate) − command‖ after `settle_s`.
     pub arm_error_rad: Option<f64>,
     pub velocity_error: Option<f64>,
+    /// Behaviour references with a gesture: cosine similarity of the achieved hand
+    /// trajectory with the scripted one (both hands, pelvis frame, displacement from the
+    /// default pose), at the best lag within ±1 s.
+    pub hand_correlation: Option<f64>,
+    /// Single-behaviour references: whether the behaviour was done ([`behaviour_accuracy`]).
+    pub accurate: Option<bool>,
     /// Controller step time, µs.
     pub latency_p50_us: f64,
     pub latency_p99_us: f64,
+}
+
+/// Walking accuracy: each nonzero command component within this fraction of its nominal
+/// value, with the right sign.
+pub const VELOCITY_TOLERANCE: f64 = 0.3;
+/// Components the behaviour leaves at zero stay within this (m/s, rad/s): 30 % of the
+/// largest nominal speed of any behaviour (0.5).
+pub const ZERO_TOLERANCE: f64 = 0.15;
+/// Gesture accuracy: hand-trajectory correlation at least this.
+pub const HAND_CORRELATION_MIN: f64 = 0.7;
+
+/// Whether rollout `r` of behaviour `b` did it: no fall; walking behaviours (and standing)
+/// at the commanded velocity ([`VELOCITY_TOLERANCE`], [`ZERO_TOLERANCE`]); gestures with
+/// the hand trajectory correlated ≥ [`HAND_CORRELATION_MIN`] with the script.
+pub fn behaviour_accuracy(b: &crate::teacher::Behaviour, r: &RolloutResult) -> bool {
+    if r.fell {
+        return false;
+    }
+    let walking = b.gesture.is_none() || b.command != [0.0; 3];
+    let vel_ok = r.achieved.is_some_and(|a| {
+        (0..3).all(|i| {
+            let c = b.command[i];
+            if c.abs() < 1e-9 {
+                a[i].abs() <= ZERO_TOLERANCE
+            } else {
+                a[i].signum() == c.signum() && (a[i] - c).abs() <= VELOCITY_TOLERANCE * c.abs()
+            }
+        })
+    });
+    let gesture_ok = b.gesture.is_none()
+        || r.hand_correlation
+            .is_some_and(|c| c >= HAND_CORRELATION_MIN);
+    (!walking || vel_ok) && gesture_ok
+}
+
+/// Cosine similarity of two trajectories at the best lag of `a` within ±`max_lag` ticks.
+fn best_lag_similarity(a: &[[f64; 6]], b: &[[f64; 6]], max_lag: usize) -> Option<f64> {
+    let n = a.len().min(b.len());
+    let dot = |x: &[f64; 6], y: &[f64; 6]| (0..6).map(|i| x[i] * y[i]).sum::<f64>();
+    let mut best: Option<f64> = None;
+    for lag in -(max_lag as i64)..=max_lag as i64 {
+        let (mut ab, mut aa, mut bb) = (0.0, 0.0, 0.0);
+        for (k, y) in b.iter().enumerate().take(n) {
+            let j = k as i64 + lag;
+            if j < 0 || j as usize >= n {
+                continue;
+            }
+            let x = &a[j as usize];
+            ab += dot(x, y);
+            aa += dot(x, x);
+            bb += dot(y, y);
+        }
+        if aa > 1e-12 && bb > 1e-12 {
+            let c = ab / (aa * bb).sqrt();
+            best = Some(best.map_or(c, |v: f64| v.max(c)));
+        }
+    }
+    best
 }
 
 /// Jerk magnitudes ‖x_{t+3} − 3x_{t+2} + 3x_{t+1} − x_t‖₂ of a joint-position sequence.
@@ -208,6 +272,32 @@ pub fn rollout(
         controller.follow(r).map_err(anyhow::Error::msg)?;
     }
     let (mut arm_err, mut n_arm) = (0.0f64, 0usize);
+    // Hand trajectories (achieved, scripted) for gesture references.
+    let hand_ids = match (
+        bodies.body_index("left_wrist_yaw_link"),
+        bodies.body_index("right_wrist_yaw_link"),
+    ) {
+        (Some(l), Some(r)) => Some((l, r)),
+        _ => None,
+    };
+    let gesture = scenario
+        .reference
+        .as_ref()
+        .is_some_and(|r| r.script.segments.iter().any(|(_, b)| b.gesture.is_some()));
+    let hand = |arms: &[f32], bodies: &mut daji_sim::LocalBodies| -> [f64; 6] {
+        let mut q = [0.0f32; daji_msgs::NUM_JOINTS];
+        q[crate::teacher::ARM_START..crate::teacher::ARM_START + crate::teacher::ARM_JOINTS]
+            .copy_from_slice(arms);
+        let mut p = Vec::new();
+        bodies.positions(&q, &mut p);
+        let (l, r) = hand_ids.unwrap_or((0, 0));
+        [p[l][0], p[l][1], p[l][2], p[r][0], p[r][1], p[r][2]]
+    };
+    let hand0 = match (&scenario.reference, hand_ids) {
+        (Some(r), Some(_)) if gesture => Some(hand(r.default_arms(), &mut bodies)),
+        _ => None,
+    };
+    let (mut hands_got, mut hands_ref) = (Vec::new(), Vec::new());
     let (mut vel_err, mut n_vel) = (0.0f64, 0usize);
     let dt = cfg.physics_dt * cfg.decimation as f64;
     let ticks = (opts.seconds / dt).round() as usize;
@@ -261,6 +351,13 @@ pub fn rollout(
                 .sum::<f64>()
                 / crate::teacher::ARM_JOINTS as f64;
             n_arm += 1;
+            if let Some(h0) = hand0 {
+                let arms = &state.joints.q[crate::teacher::ARM_START
+                    ..crate::teacher::ARM_START + crate::teacher::ARM_JOINTS];
+                let (g, w) = (hand(arms, &mut bodies), hand(a, &mut bodies));
+                hands_got.push(std::array::from_fn(|i| g[i] - h0[i]));
+                hands_ref.push(std::array::from_fn(|i| w[i] - h0[i]));
+            }
         }
         let p = &state.privileged;
         let y = yaw(p.base_quat_wxyz);
@@ -311,7 +408,8 @@ pub fn rollout(
     latency.sort_unstable();
     let pct = |q: f64| daji_runtime::telemetry::percentile(&latency, q) as f64 / 1e3;
     let n = n_acc as f64;
-    Ok(RolloutResult {
+    let hand_correlation = best_lag_similarity(&hands_got, &hands_ref, (1.0 / dt) as usize);
+    let mut result = RolloutResult {
         scenario: scenario.name.clone(),
         seed,
         fell: fall_time.is_some(),
@@ -330,9 +428,17 @@ pub fn rollout(
         local_mpjpe_m: (n_ref > 0).then(|| mpjpe / n_ref as f64),
         arm_error_rad: (n_arm > 0).then(|| arm_err / n_arm as f64),
         velocity_error: (scenario.reference.is_some() && n_vel > 0).then(|| vel_err / n_vel as f64),
+        hand_correlation,
+        accurate: None,
         latency_p50_us: pct(0.5),
         latency_p99_us: pct(0.99),
-    })
+    };
+    if let Some(r) = &scenario.reference {
+        if let [(_, b)] = r.script.segments.as_slice() {
+            result.accurate = Some(behaviour_accuracy(b, &result));
+        }
+    }
+    Ok(result)
 }
 
 /// Per-scenario aggregate over seeds.
@@ -352,6 +458,9 @@ pub struct Summary {
     pub local_mpjpe_m: Option<f64>,
     pub arm_error_rad: Option<f64>,
     pub velocity_error: Option<f64>,
+    pub hand_correlation: Option<f64>,
+    /// Share of rollouts that did their behaviour (single-behaviour references).
+    pub accuracy_pct: Option<f64>,
     pub latency_p50_us: f64,
     pub latency_p99_us: f64,
 }
@@ -396,6 +505,8 @@ pub fn summarize(results: &[RolloutResult]) -> Vec<Summary> {
                 local_mpjpe_m: mean_opt(&|r| r.local_mpjpe_m),
                 arm_error_rad: mean_opt(&|r| r.arm_error_rad),
                 velocity_error: mean_opt(&|r| r.velocity_error),
+                hand_correlation: mean_opt(&|r| r.hand_correlation),
+                accuracy_pct: mean_opt(&|r| r.accurate.map(|a| if a { 100.0 } else { 0.0 })),
                 latency_p50_us: mean(&|r| r.latency_p50_us),
                 latency_p99_us: rs.iter().map(|r| r.latency_p99_us).fold(0.0, f64::max),
             }

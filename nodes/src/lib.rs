@@ -36,6 +36,7 @@ pub mod kinematics;
 pub mod model_file;
 pub mod nn;
 pub mod obs;
+pub mod phrases;
 pub mod policy;
 pub mod posture;
 pub mod recorder;

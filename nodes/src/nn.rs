@@ -564,7 +564,7 @@ pub fn read_shapes(path: &Path) -> Result<HashMap<String, (String, Vec<usize>)>,
     Ok(out)
 }
 
-/// Checks a file's tensors against `expected` (name, shape): all present, F32, right shape,
+/// Checks a file's tensors against `expected` (name, shape): all present, F32 or F16, right shape,
 /// nothing else.
 pub fn check_shapes(path: &Path, expected: &[(String, Vec<usize>)]) -> Result<(), WeightsError> {
     let mut have = read_shapes(path)?;
@@ -575,9 +575,9 @@ pub fn check_shapes(path: &Path, expected: &[(String, Vec<usize>)]) -> Result<()
     for (name, shape) in expected {
         match have.remove(name) {
             None => return Err(err(format!("missing tensor '{name}' (shape {shape:?})"))),
-            Some((d, _)) if d != "F32" => {
+            Some((d, _)) if d != "F32" && d != "F16" => {
                 return Err(err(format!(
-                    "tensor '{name}' is {d}; only F32 is supported"
+                    "tensor '{name}' is {d}; only F32 and F16 are supported"
                 )))
             }
             Some((_, s)) if &s != shape => {

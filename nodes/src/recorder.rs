@@ -666,12 +666,7 @@ fn ros_thread(
                     };
                     tasks.push(types::with_type(ty, v).expect("parsed types are known")?);
                 }
-                let spinner = node
-                    .spinner()
-                    .map_err(|e| anyhow::anyhow!("ROS 2 spinner: {e:?}"))?;
-                let rt = tokio::runtime::Builder::new_current_thread()
-                    .enable_time()
-                    .build()?;
+                let (spinner, rt) = dds::spinner_runtime(&mut node)?;
                 Ok((ctx, node, tasks, spinner, rt))
             };
             match setup() {

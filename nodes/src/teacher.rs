@@ -191,6 +191,22 @@ impl Script {
         Self { segments }
     }
 
+    /// A streaming sequence: a new behaviour (never the one before) every `period` s, drawn
+    /// uniformly (the instruction-switch protocol of `daji eval --switch-every`).
+    pub fn every(rng: &mut daji_sim::Rng, seconds: f64, period: f64) -> Self {
+        let mut segments: Vec<(f64, &'static Behaviour)> = Vec::new();
+        let mut t = 0.0;
+        while t < seconds {
+            let prev = segments.last().map(|s| s.1.name);
+            let choices: Vec<&'static Behaviour> =
+                BEHAVIOURS.iter().filter(|b| Some(b.name) != prev).collect();
+            let k = ((rng.uniform() * choices.len() as f64) as usize).min(choices.len() - 1);
+            segments.push((t, choices[k]));
+            t += period.max(0.1);
+        }
+        Self { segments }
+    }
+
     fn segment_at(&self, t: f64) -> usize {
         self.segments
             .iter()
@@ -225,6 +241,11 @@ pub struct Reference {
 }
 
 impl Reference {
+    /// The arm joints of the default pose (what the arms return to without a gesture).
+    pub fn default_arms(&self) -> &[f32; ARM_JOINTS] {
+        &self.default_arms
+    }
+
     /// `ticks` control ticks of `script` for a walker with gait clock `gait` (fresh).
     pub fn new(
         script: Script,

@@ -245,6 +245,15 @@ impl LocalBodies {
         }
     }
 
+    /// Index of body `name` in what [`Self::positions`] returns.
+    pub fn body_index(&self, name: &str) -> Option<usize> {
+        self.data
+            .model()
+            .name_to_id(mujoco_rs::wrappers::mj_model::MjtObjBase::mjOBJ_BODY, name)
+            .filter(|&id| id >= 1)
+            .map(|id| id - 1)
+    }
+
     /// Positions (m) of every body but the world, pelvis-relative, for joint angles `q`.
     pub fn positions(&mut self, q: &[f32; NUM_JOINTS], out: &mut Vec<[f64; 3]>) {
         let b = self.map.base_qpos;

@@ -1,6 +1,7 @@
 //! `flow`: DAJI-Flow, the low-rate generator (paper Sec. 3.3): instruction text + executed
 //! intent history → the next intent chunk, on the robot clock Act reports.
 
+pub mod driven;
 pub mod model;
 pub mod net;
 pub mod text;
@@ -115,6 +116,11 @@ impl FlowGenerator {
 
     pub fn dt_ns(&self) -> u64 {
         self.dt_ns
+    }
+
+    /// Seed of the start noise from now on (a new evaluation episode).
+    pub fn set_seed(&mut self, seed: u64) {
+        self.seed = seed;
     }
 
     pub fn instruction(&self) -> (u64, &str) {

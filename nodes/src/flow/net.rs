@@ -486,6 +486,155 @@ impl FlowNet {
     }
 }
 
+/// A training batch for [`FlowNet::velocity_batch`]: B samples, text padded to the longest
+/// phrase, history left-padded to `max_obs` frames (newest last, as inference places it).
+pub struct FlowBatch {
+    /// Noisy chunks X_s [B, chunk_len, d_z].
+    pub x: Tensor,
+    /// Flow time of every sample.
+    pub s: Vec<f64>,
+    /// H_text [B, L_text, d_text].
+    pub text: Tensor,
+    /// History [B, max_obs, d_z].
+    pub hist: Tensor,
+    /// Additive cross-attention mask [B, 1, 1, L_text + max_obs]: 0 where a token is real,
+    /// −1e9 on padding.
+    pub mask: Tensor,
+}
+
+/// GELU for training: the fast kernel with its backward (candle's own GELU calls libm's powf
+/// and tanh per element and its backward more, a third of a training step).
+fn gelu_train(x: &Tensor) -> Result<Tensor> {
+    if x.device().is_cpu() && x.dtype() == DType::F32 {
+        x.contiguous()?.apply_op1(fast::Op::Gelu)
+    } else {
+        x.gelu()
+    }
+}
+
+/// `l` on x [B, N, in] as one [B·N, in] matmul.
+fn lin3(l: &Linear, x: &Tensor) -> Result<Tensor> {
+    let (b, n, i) = x.dims3()?;
+    let y = l.forward(&x.reshape((b * n, i))?)?;
+    let o = y.dim(1)?;
+    y.reshape((b, n, o))
+}
+
+/// Differentiable AdaLN with per-sample modulation: x [B, N, w], shift/scale [B, 1, w].
+fn adaln_b(x: &Tensor, shift: &Tensor, scale: &Tensor, eps: f64) -> Result<Tensor> {
+    plain_ln(x, eps)?
+        .broadcast_mul(&(scale + 1.0)?)?
+        .broadcast_add(shift)
+}
+
+impl Attention {
+    /// [B, N, w] → [B, heads, N, w/heads].
+    fn split_b(&self, x: &Tensor) -> Result<Tensor> {
+        let (b, n, w) = x.dims3()?;
+        x.reshape((b, n, self.heads, w / self.heads))?
+            .transpose(1, 2)?
+            .contiguous()
+    }
+
+    /// Batched multi-head attention of x [B, N, w] over src [B, M, d_kv] with an optional
+    /// additive mask [B, 1, 1, M]; candle's own (differentiable) ops.
+    fn forward_b(&self, x: &Tensor, src: &Tensor, mask: Option<&Tensor>) -> Result<Tensor> {
+        let (b, n, w) = x.dims3()?;
+        let dh = w / self.heads;
+        let q = (self.split_b(&lin3(&self.q, x)?)? * (1.0 / (dh as f64).sqrt()))?;
+        let k = self.split_b(&lin3(&self.k, src)?)?;
+        let v = self.split_b(&lin3(&self.v, src)?)?;
+        let mut att = q.matmul(&k.transpose(2, 3)?.contiguous()?)?;
+        if let Some(m) = mask {
+            att = att.broadcast_add(m)?;
+        }
+        let att = candle_nn::ops::softmax(&att, D::Minus1)?;
+        let y = att
+            .matmul(&v)?
+            .transpose(1, 2)?
+            .contiguous()?
+            .reshape((b, n, w))?;
+        lin3(&self.o, &y)
+    }
+}
+
+impl FlowNet {
+    /// The velocity of a whole batch with candle's differentiable ops (training, and the
+    /// self-conditioning rollouts of training): the same network as [`Self::velocity`], which
+    /// the parity test checks. Returns [B, chunk_len, d_z].
+    pub fn velocity_batch(&self, b: &FlowBatch) -> Result<Tensor> {
+        let a = &self.arch;
+        let w = a.width;
+        let eps = a.ln_eps;
+        let (n_b, _, _) = b.x.dims3()?;
+        // Flow-time modulation per sample.
+        let mut f = vec![0.0f32; n_b * a.time_dim];
+        for (i, s) in b.s.iter().enumerate() {
+            crate::act::net::timestep_features(
+                a.time_scale * s,
+                a.time_dim,
+                &mut f[i * a.time_dim..(i + 1) * a.time_dim],
+            );
+        }
+        let feats = Tensor::from_vec(f, (n_b, a.time_dim), &self.device)?;
+        let t = self.t_mlp[1].forward(&self.t_mlp[0].forward(&feats)?.silu()?)?;
+        let st = t.silu()?;
+        // E_obs on the padded history; padded frames are masked out of the attention.
+        let hist = b.hist.narrow(1, b.hist.dim(1)? - a.max_obs, a.max_obs)?;
+        let h = lin3(&self.obs_fc2, &gelu_train(&lin3(&self.obs_fc1, &hist)?)?)?;
+        let h = h.broadcast_add(&self.obs_pos.unsqueeze(0)?)?;
+        let ln_w = self.obs_ln.weight();
+        let ln_b = self
+            .obs_ln
+            .bias()
+            .ok_or_else(|| candle_core::Error::Msg("e_obs.ln has no bias".into()))?;
+        let h_obs = plain_ln(&h, eps)?
+            .broadcast_mul(ln_w)?
+            .broadcast_add(ln_b)?;
+        let c = Tensor::cat(&[&b.text, &h_obs], 1)?;
+        let lat = lin3(&self.x_in, &b.x)?.broadcast_add(&self.lat_pos.unsqueeze(0)?)?;
+        let q = self.queries.unsqueeze(0)?.repeat((n_b, 1, 1))?;
+        let mut h = Tensor::cat(&[&q, &lat], 1)?;
+        for blk in &self.blocks {
+            let m = blk.modulation.forward(&st)?.unsqueeze(1)?;
+            let part = |i: usize| m.narrow(2, i * w, w);
+            let n = adaln_b(&h, &part(0)?, &part(1)?, eps)?;
+            h = (&h + part(2)?.broadcast_mul(&blk.self_attn.forward_b(&n, &n, None)?)?)?;
+            let n = adaln_b(&h, &part(3)?, &part(4)?, eps)?;
+            h = (&h
+                + part(5)?.broadcast_mul(&blk.cross_attn.forward_b(&n, &c, Some(&b.mask))?)?)?;
+            let n = adaln_b(&h, &part(6)?, &part(7)?, eps)?;
+            let y = lin3(&blk.fc2, &gelu_train(&lin3(&blk.fc1, &n)?)?)?;
+            h = (&h + part(8)?.broadcast_mul(&y)?)?;
+        }
+        let m = self.final_mod.forward(&st)?.unsqueeze(1)?;
+        let lat = h.narrow(1, a.n_query, a.chunk_len)?;
+        let mut y = adaln_b(&lat, &m.narrow(2, 0, w)?, &m.narrow(2, w, w)?, eps)?;
+        let last = self.out.len() - 1;
+        for (k, l) in self.out.iter().enumerate() {
+            y = lin3(l, &y)?;
+            if k < last {
+                y = gelu_train(&y)?;
+            }
+        }
+        Ok(y)
+    }
+
+    /// Euler sampling of a whole batch from `noise` [B, chunk_len, d_z] (the batch's `x` and
+    /// `s` are replaced), as [`Self::sample`] does for one chunk.
+    pub fn sample_batch(&self, noise: &Tensor, b: &mut FlowBatch) -> Result<Tensor> {
+        let m = self.arch.euler_steps;
+        let n_b = noise.dim(0)?;
+        b.x = noise.clone();
+        for k in 0..m {
+            b.s = vec![k as f64 / m as f64; n_b];
+            let v = self.velocity_batch(b)?;
+            b.x = (&b.x + (v * (1.0 / m as f64))?)?;
+        }
+        Ok(b.x.clone())
+    }
+}
+
 /// Elementwise kernels as candle ops for inference (candle's CPU GELU, SiLU and softmax call
 /// libm per element and cost more than the matmuls here). Training uses candle's own ops
 /// (same formulas, differentiable).
@@ -563,15 +712,27 @@ mod fast {
 
     pub enum Op {
         Gelu,
+        /// d GELU(x) / dx (the backward of [`Op::Gelu`]).
+        GeluGrad,
         Silu,
         /// Softmax over the last dimension.
         Softmax,
+    }
+
+    /// d/dx of the tanh-form GELU.
+    fn gelu_grad(x: f32) -> f32 {
+        const C: f32 = 0.797_884_6;
+        const A: f32 = 0.044_715;
+        let u = C * (x + A * x * x * x);
+        let t = 1.0 - 2.0 / (crate::nn::exp_fast(2.0 * u) + 1.0);
+        0.5 * (1.0 + t) + 0.5 * x * (1.0 - t * t) * C * (1.0 + 3.0 * A * x * x)
     }
 
     impl CustomOp1 for Op {
         fn name(&self) -> &'static str {
             match self {
                 Op::Gelu => "fast-gelu",
+                Op::GeluGrad => "fast-gelu-grad",
                 Op::Silu => "fast-silu",
                 Op::Softmax => "fast-softmax",
             }
@@ -588,6 +749,7 @@ mod fast {
                 Op::Gelu => out
                     .iter_mut()
                     .for_each(|x| *x = crate::nn::gelu_tanh_fast(*x)),
+                Op::GeluGrad => out.iter_mut().for_each(|x| *x = gelu_grad(*x)),
                 Op::Silu => out.iter_mut().for_each(|x| *x = crate::nn::silu_fast(*x)),
                 Op::Softmax => {
                     let n = *l.shape().dims().last().unwrap_or(&1);
@@ -596,5 +758,135 @@ mod fast {
             }
             Ok((CpuStorage::F32(out), l.shape().clone()))
         }
+
+        /// Training backward of GELU (the other ops run forward only).
+        fn bwd(
+            &self,
+            arg: &candle_core::Tensor,
+            _res: &candle_core::Tensor,
+            grad_res: &candle_core::Tensor,
+        ) -> Result<Option<candle_core::Tensor>> {
+            match self {
+                Op::Gelu => {
+                    let d = arg.contiguous()?.apply_op1_no_bwd(&Op::GeluGrad)?;
+                    Ok(Some(grad_res.mul(&d)?))
+                }
+                _ => candle_core::bail!("{}: no backward", self.name()),
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The batched training path and the fused inference path are one network: same
+    /// velocity for the same input, with text and history padding masked out.
+    #[test]
+    fn batched_training_forward_matches_the_inference_path() {
+        let arch = FlowArch {
+            blocks: 2,
+            width: 64,
+            heads: 4,
+            d_text: 48,
+            obs_hidden: 32,
+            time_dim: 32,
+            out_hidden: vec![40],
+            ..FlowArch::small()
+        };
+        let file = std::env::temp_dir().join(format!("daji-flow-parity-{}.st", std::process::id()));
+        super::super::model::seeded_weights(&arch, 3, true)
+            .write(&file)
+            .unwrap();
+        let net = FlowNet::load(arch.clone(), &file, &Device::Cpu).unwrap();
+        std::fs::remove_file(&file).ok();
+        let dev = Device::Cpu;
+        let mut rng = daji_sim::Rng::new(5);
+        let mut randn = |shape: &[usize]| {
+            let n: usize = shape.iter().product();
+            let v: Vec<f32> = (0..n).map(|_| rng.gaussian() as f32).collect();
+            Tensor::from_vec(v, shape, &dev).unwrap()
+        };
+        // Two samples: (text tokens, history frames, flow time).
+        let cases = [(5usize, 37usize, 0.25), (3, 0, 0.6)];
+        let (l_text, l_obs) = (5, arch.max_obs);
+        let mut want = Vec::new();
+        let (mut xs, mut texts, mut hists, mut mask) = (vec![], vec![], vec![], vec![]);
+        for &(lt, lh, s) in &cases {
+            let x = randn(&[arch.chunk_len, arch.d_z]);
+            let text = randn(&[lt, arch.d_text]);
+            let hist = randn(&[lh.max(1), arch.d_z]);
+            let prep = net.prepare(&text, (lh > 0).then_some(&hist)).unwrap();
+            want.push(net.velocity(&x, s, &prep).unwrap());
+            xs.push(x);
+            let pad_t = Tensor::zeros((l_text - lt, arch.d_text), DType::F32, &dev).unwrap();
+            texts.push(Tensor::cat(&[&text, &pad_t], 0).unwrap());
+            let mut h = Tensor::zeros((l_obs - lh, arch.d_z), DType::F32, &dev).unwrap();
+            if lh > 0 {
+                h = Tensor::cat(&[&h, &hist], 0).unwrap();
+            }
+            hists.push(h);
+            let mut m = vec![0.0f32; l_text + l_obs];
+            m[lt..l_text].iter_mut().for_each(|v| *v = -1e9);
+            m[l_text..l_text + l_obs - lh]
+                .iter_mut()
+                .for_each(|v| *v = -1e9);
+            mask.extend(m);
+        }
+        let b = FlowBatch {
+            x: Tensor::stack(&xs, 0).unwrap(),
+            s: cases.iter().map(|c| c.2).collect(),
+            text: Tensor::stack(&texts, 0).unwrap(),
+            hist: Tensor::stack(&hists, 0).unwrap(),
+            mask: Tensor::from_vec(mask, (2, 1, 1, l_text + l_obs), &dev).unwrap(),
+        };
+        let got = net.velocity_batch(&b).unwrap();
+        for (i, w) in want.iter().enumerate() {
+            let g = got.get(i).unwrap();
+            let diff = (g - w).unwrap().abs().unwrap().max_all().unwrap();
+            let diff = diff.to_scalar::<f32>().unwrap();
+            let scale = w
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert!(scale > 1e-2, "the test network outputs something");
+            assert!(diff < 1e-4 * scale.max(1.0), "sample {i}: max |Δv| {diff}");
+        }
+    }
+
+    #[test]
+    fn fast_gelu_backward_matches_candles_gelu() {
+        let dev = Device::Cpu;
+        let v: Vec<f32> = (0..200).map(|i| (i as f32 - 100.0) / 20.0).collect();
+        let x = candle_core::Var::from_vec(v, 200, &dev).unwrap();
+        let g_fast = gelu_train(x.as_tensor())
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let g_ref = x
+            .as_tensor()
+            .gelu()
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let a = g_fast.get(x.as_tensor()).unwrap();
+        let b = g_ref.get(x.as_tensor()).unwrap();
+        let d = (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!(d < 1e-4, "max |Δ grad| {d}");
     }
 }

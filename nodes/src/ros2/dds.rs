@@ -114,6 +114,21 @@ pub fn node(ctx: &Context, name: &str) -> anyhow::Result<Node> {
         .map_err(|e| anyhow::anyhow!("ROS 2 node {name:?}: {e:?}"))
 }
 
+/// The node's spinner and a current-thread tokio runtime (with timers) to drive it and the
+/// endpoint's own futures: what every daji ROS 2 endpoint needs (bridge, recorder,
+/// `daji say --ros`, benchmarks).
+pub fn spinner_runtime(
+    node: &mut Node,
+) -> anyhow::Result<(ros2_client::Spinner, tokio::runtime::Runtime)> {
+    let spinner = node
+        .spinner()
+        .map_err(|e| anyhow::anyhow!("ROS 2 spinner: {e:?}"))?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_time()
+        .build()?;
+    Ok((spinner, rt))
+}
+
 /// QoS of a sensor stream (best-effort) or a command / intent stream (reliable), keep-last.
 pub fn qos(reliable: bool, depth: usize) -> QosProfile {
     let q = QosProfile::subscription_default()

@@ -1,0 +1,256 @@
+//! Natural-language phrasings of every teacher behaviour: the text half of DAJI-Flow's
+//! text–intent pairs. Each behaviour has training phrasings and held-out ones that training
+//! never sees; `daji eval flow` instructs the robot with the held-out ones.
+
+use crate::teacher::BEHAVIOURS;
+
+/// (behaviour, training phrasings, held-out phrasings).
+pub const PHRASES: [(&str, &[&str], &[&str]); 14] = [
+    (
+        "stand",
+        &[
+            "stand still",
+            "stand",
+            "stay where you are",
+            "hold still",
+            "don't move",
+            "a person stands still",
+            "remain standing in place",
+        ],
+        &["just stand there", "keep still and wait"],
+    ),
+    (
+        "walk_forward",
+        &[
+            "walk forward",
+            "go straight ahead",
+            "walk straight",
+            "move forward",
+            "a person walks forward",
+            "step forward and keep walking",
+            "walk ahead",
+        ],
+        &["head forward at a steady pace", "go forwards"],
+    ),
+    (
+        "walk_backward",
+        &[
+            "walk backward",
+            "walk backwards",
+            "step back",
+            "go backwards",
+            "a person walks backward",
+            "move back",
+            "back up",
+        ],
+        &["reverse slowly", "retreat a few steps backwards"],
+    ),
+    (
+        "turn_left",
+        &[
+            "turn left",
+            "turn to the left",
+            "rotate left",
+            "spin left in place",
+            "a person turns left",
+            "face left",
+            "turn counterclockwise",
+        ],
+        &["rotate to your left", "turn around to the left"],
+    ),
+    (
+        "turn_right",
+        &[
+            "turn right",
+            "turn to the right",
+            "rotate right",
+            "spin right in place",
+            "a person turns right",
+            "face right",
+            "turn clockwise",
+        ],
+        &["rotate to your right", "turn around to the right"],
+    ),
+    (
+        "sidestep_left",
+        &[
+            "sidestep left",
+            "step to the left",
+            "move sideways to the left",
+            "shuffle left",
+            "a person side steps to the left",
+            "strafe left",
+            "walk sideways left",
+        ],
+        &["slide over to the left", "take side steps to your left"],
+    ),
+    (
+        "sidestep_right",
+        &[
+            "sidestep right",
+            "step to the right",
+            "move sideways to the right",
+            "shuffle right",
+            "a person side steps to the right",
+            "strafe right",
+            "walk sideways right",
+        ],
+        &["slide over to the right", "take side steps to your right"],
+    ),
+    (
+        "walk_circle",
+        &[
+            "walk in a circle",
+            "walk around in a circle",
+            "go in circles",
+            "circle around",
+            "a person walks in a circle",
+            "walk in a loop",
+            "walk forward while turning left",
+        ],
+        &["make a circle while walking", "walk a round loop"],
+    ),
+    (
+        "wave_right",
+        &[
+            "wave your right hand",
+            "wave with the right hand",
+            "wave right hand",
+            "raise your right hand and wave",
+            "a person waves with the right hand",
+            "say hello with your right hand",
+            "wave hello with the right arm",
+        ],
+        &[
+            "greet someone with your right hand",
+            "give a wave using the right arm",
+        ],
+    ),
+    (
+        "wave_left",
+        &[
+            "wave your left hand",
+            "wave with the left hand",
+            "wave left hand",
+            "raise your left hand and wave",
+            "a person waves with the left hand",
+            "say hello with your left hand",
+            "wave hello with the left arm",
+        ],
+        &[
+            "greet someone with your left hand",
+            "give a wave using the left arm",
+        ],
+    ),
+    (
+        "raise_arms",
+        &[
+            "raise both arms",
+            "put your hands up",
+            "lift your arms over your head",
+            "raise your arms",
+            "a person raises both arms",
+            "arms up",
+            "reach up high with both hands",
+        ],
+        &["hands in the air", "stretch both arms upwards"],
+    ),
+    (
+        "clap",
+        &[
+            "clap your hands",
+            "clap",
+            "applaud",
+            "clap hands together",
+            "a person claps",
+            "give a round of applause",
+            "keep clapping",
+        ],
+        &["clap your hands in front of you", "start applauding"],
+    ),
+    (
+        "t_pose",
+        &[
+            "t pose",
+            "do a t pose",
+            "spread your arms out to the sides",
+            "hold your arms out sideways",
+            "a person stands in a t pose",
+            "arms out wide",
+            "stretch your arms out horizontally",
+        ],
+        &[
+            "make a t shape with your arms",
+            "extend both arms to the side",
+        ],
+    ),
+    (
+        "walk_and_wave",
+        &[
+            "walk forward and wave",
+            "wave while walking",
+            "walk ahead waving your right hand",
+            "walk and wave your hand",
+            "a person walks forward while waving",
+            "go forward and wave hello",
+            "keep walking and waving",
+        ],
+        &[
+            "wave your right hand as you walk forward",
+            "stroll ahead while waving",
+        ],
+    ),
+];
+
+/// Which phrasings: those training uses, or those it never sees.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Split {
+    Train,
+    HeldOut,
+}
+
+/// The phrasings of `behaviour` in `split` (empty for an unknown behaviour).
+pub fn phrasings(behaviour: &str, split: Split) -> &'static [&'static str] {
+    PHRASES
+        .iter()
+        .find(|(b, _, _)| *b == behaviour)
+        .map_or(&[], |(_, t, h)| match split {
+            Split::Train => t,
+            Split::HeldOut => h,
+        })
+}
+
+/// Every behaviour has phrasings and the table names no behaviour the teacher lacks.
+pub fn check() -> Result<(), String> {
+    for b in BEHAVIOURS.iter() {
+        if phrasings(b.name, Split::Train).is_empty()
+            || phrasings(b.name, Split::HeldOut).is_empty()
+        {
+            return Err(format!("behaviour {} has no phrasings", b.name));
+        }
+    }
+    for (b, _, _) in PHRASES.iter() {
+        if !BEHAVIOURS.iter().any(|x| x.name == *b) {
+            return Err(format!("phrasings for unknown behaviour {b}"));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_behaviour_has_disjoint_train_and_held_out_phrasings() {
+        check().unwrap();
+        let mut all: Vec<&str> = Vec::new();
+        for (_, t, h) in PHRASES.iter() {
+            all.extend(t.iter().chain(h.iter()));
+        }
+        let n = all.len();
+        all.sort();
+        all.dedup();
+        assert_eq!(all.len(), n, "a phrasing appears twice");
+    }
+}

@@ -1,0 +1,106 @@
+#!/usr/bin/env python3
+"""Markdown tables of the DAJI-Flow report from `scripts/flow_report.sh`'s JSON files.
+
+  scripts/flow_report_md.py MODEL_DIR
+
+Accuracy comes from `daji eval` (against each behaviour's nominal command). A second column
+re-scores the same rollouts against the velocity the teacher actually reaches for the
+behaviour (the demonstrations DAJI learned from; the holosoma walker sidesteps at about half
+its 0.3 m/s command), with the same tolerances.
+"""
+import json
+import sys
+from pathlib import Path
+
+TOL, ZERO, HAND = 0.3, 0.15, 0.7
+
+
+def load(p):
+    return json.load(open(p)) if Path(p).exists() else None
+
+
+def teacher_velocity(teacher):
+    return {s["scenario"]: s["achieved"] for s in teacher["summary"]}
+
+
+def accurate_vs(r, nominal):
+    if r["fell"] or r["achieved"] is None:
+        return False
+    cmd, a = r["commanded"], r["achieved"]
+    gesture = r["hand_correlation"] is not None
+    walking = (not gesture) or any(abs(c) > 1e-9 for c in cmd)
+    ok_v = True
+    for i in range(3):
+        if abs(cmd[i]) < 1e-9:
+            ok_v &= abs(a[i]) <= ZERO
+        else:
+            n = nominal[i]
+            ok_v &= (a[i] > 0) == (n > 0) and abs(a[i] - n) <= TOL * abs(n)
+    ok_g = (not gesture) or r["hand_correlation"] >= HAND
+    return (ok_v or not walking) and ok_g
+
+
+def pct(xs):
+    return 100.0 * sum(xs) / len(xs) if xs else float("nan")
+
+
+def follow_row(label, doc, tv):
+    a = doc["all"]
+    rel = pct([accurate_vs(r, tv[r["scenario"]]) for r in doc["rollouts"]])
+    hand = [r["hand_correlation"] for r in doc["rollouts"] if r["hand_correlation"] is not None]
+    return (f"| {label} | {a['rollouts']} | {a['success_pct']:.1f} | {a['accuracy_pct']:.1f} | {rel:.1f} | "
+            f"{a['velocity_error']:.3f} | {sum(hand) / len(hand):.2f} | {a['peak_jerk']:.3f} / {a['mean_jerk']:.4f} |")
+
+
+def stream_row(label, doc):
+    a = doc["all"]
+    return (f"| {label} | {a['rollouts']} | {a['success_pct']:.1f} | {a['switch_peak_jerk']:.3f} / {a['switch_mean_jerk']:.4f} | "
+            f"{a['peak_jerk']:.3f} / {a['mean_jerk']:.4f} | {a['velocity_error']:.3f} | {a['arm_error_rad']:.3f} |")
+
+
+def main():
+    rep = Path(sys.argv[1]) / "report"
+    tf, ff, nf = (load(rep / f"{k}_follow.json") for k in ("teacher", "flow", "nosc"))
+    ts, fs, ns = (load(rep / f"{k}_stream.json") for k in ("teacher", "flow", "nosc"))
+    tv = teacher_velocity(tf)
+    print("### Instruction following (held-out phrasings)\n")
+    print(f"{ff['all']['rollouts']} lockstep rollouts of 20 s per row: every behaviour × 5 seeds, ±0.05 rad initial "
+          "joint noise, no pushes. DAJI is instructed with the behaviour's held-out phrasings (never seen in training, "
+          "alternating between its two); the teacher row is the composite teacher on the scripted reference itself "
+          "(no language), the upper bound.\n")
+    print("| row | rollouts | success % | accuracy % (nominal) | accuracy % (teacher's velocity) | velocity error | hand r (gestures) | PJ / MJ |")
+    print("|---|---|---|---|---|---|---|---|")
+    print(follow_row("teacher (scripted reference)", tf, tv))
+    print(follow_row("DAJI: Flow + Act (ours)", ff, tv))
+    if nf:
+        print(follow_row("DAJI w/o self-conditioning", nf, tv))
+    print()
+    print("Per behaviour, success % / accuracy % (nominal) / accuracy % (teacher's velocity):\n")
+    heads = ["teacher", "DAJI"] + (["w/o self-cond."] if nf else [])
+    print("| behaviour | " + " | ".join(heads) + " |")
+    print("|---|" + "---|" * len(heads))
+    docs = [tf, ff] + ([nf] if nf else [])
+    for s in tf["summary"]:
+        k = s["scenario"]
+        cells = []
+        for d in docs:
+            su = {x["scenario"]: x for x in d["summary"]}[k]
+            rel = pct([accurate_vs(r, tv[k]) for r in d["rollouts"] if r["scenario"] == k])
+            cells.append(f"{su['success_pct']:.0f} / {su['accuracy_pct']:.0f} / {rel:.0f}")
+        print(f"| {k} | " + " | ".join(cells) + " |")
+    print()
+    print("### Streaming: a new instruction every 5 s\n")
+    print(f"{fs['all']['rollouts']} lockstep rollouts of 60 s per row (12 segments each, random behaviours, never the same "
+          "twice in a row; the same sequences for every row). Each segment is generated for its duration from the history "
+          "of what was executed, then the next instruction follows (held-out phrasings). The teacher switches its command "
+          "and arm script hard at the same times. Switch PJ / MJ: jerk within ±0.5 s of the switches (rad/tick³).\n")
+    print("| row | rollouts | success % | switch PJ / MJ | PJ / MJ | velocity error | arm error (rad) |")
+    print("|---|---|---|---|---|---|---|")
+    print(stream_row("teacher, hard switches", ts))
+    print(stream_row("DAJI: Flow + Act (ours)", fs))
+    if ns:
+        print(stream_row("DAJI w/o self-conditioning", ns))
+
+
+if __name__ == "__main__":
+    main()
