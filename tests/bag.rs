@@ -150,7 +150,8 @@ fn a_60_s_recording_is_read_back_by_two_independent_readers_and_replays_bit_for_
         .unwrap();
     assert!(compared >= 2800 && text.contains(", 0 differ"), "{text}");
 
-    // Play the states back onto another graph, 20× faster.
+    // Play the states back onto another graph, 5× faster (250 states/s: a loaded CI machine
+    // once lost 2 of 3045 to the subscriber's buffer at 20×).
     let g2 = unique_graph("play");
     let _c2 = CleanGraph(g2.clone());
     let t = Transport::new(&g2, "test-observer").unwrap();
@@ -158,11 +159,11 @@ fn a_60_s_recording_is_read_back_by_two_independent_readers_and_replays_bit_for_
     let mut play = daji()
         .args(["bag", "play"])
         .arg(&dir)
-        .args(["--graph", &g2, "--rate", "20", "--topics", "robot_state"])
+        .args(["--graph", &g2, "--rate", "5", "--topics", "robot_state"])
         .spawn()
         .unwrap();
     let mut got = 0u64;
-    let deadline = Instant::now() + Duration::from_secs(30);
+    let deadline = Instant::now() + Duration::from_secs(60);
     while got < n("/daji/iox/robot_state") && Instant::now() < deadline {
         sub.wait(Duration::from_millis(50));
         while let Ok(Some(_)) = sub.receive() {
