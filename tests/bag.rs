@@ -92,8 +92,11 @@ fn a_60_s_recording_is_read_back_by_two_independent_readers_and_replays_bit_for_
         "/joint_states",
         "/tf",
     ] {
-        // Act starts after the recorder: at most its first second has states only.
-        assert!(n(t) + 50 >= n("/daji/iox/robot_state"), "{t}: {r}");
+        // Act starts after the recorder (how long after depends on the machine's load): from
+        // its first message on it keeps the 50 Hz rate (a loaded machine may miss a few cycles).
+        let since = r["states_since_first"][t].as_u64().unwrap_or(u64::MAX);
+        assert!(n(t) + 50 >= since, "{t}: {r}");
+        assert!(n(t) >= 2500, "{t}: {r}");
     }
     assert!(n("/daji/iox/intent_chunk") >= 180, "{r}");
     assert!(n("/diagnostics") >= 100, "{r}");

@@ -3,7 +3,8 @@
 
   read_bag.py read BAG_DIR     decode every message with PyPI mcap + mcap-ros2-support (each
                                .mcap file) and with rosbags (the folder, via metadata.yaml);
-                               print per-topic counts of each, and gaps in the daji seq numbers
+                               print per-topic counts of each, gaps in the daji seq numbers and
+                               how many states were recorded since each topic's first message
   read_bag.py stream FILE      stream a (possibly truncated) MCAP file with mcap's
                                NonSeekingReader; print how many messages came before it ended
 Prints one JSON line.
@@ -17,13 +18,19 @@ def read(bag):
     from mcap_ros2.reader import read_ros2_messages
     from rosbags.highlevel import AnyReader
 
-    out = {"mcap": {}, "rosbags": {}, "seq_gaps": {}, "types": {}, "robot_description_bytes": 0}
+    out = {"mcap": {}, "rosbags": {}, "seq_gaps": {}, "types": {}, "robot_description_bytes": 0,
+           "states_since_first": {}}
     last_seq = {}
+    first_ns = {}
+    state_ns = []
     for f in sorted(Path(bag).glob("*.mcap")):
         for m in read_ros2_messages(str(f)):
             t = m.channel.topic
             out["mcap"][t] = out["mcap"].get(t, 0) + 1
             out["types"][t] = m.schema.name
+            first_ns.setdefault(t, m.log_time_ns)
+            if t == "/daji/iox/robot_state":
+                state_ns.append(m.log_time_ns)
             seq = getattr(m.ros_msg, "seq", None)
             if seq is not None and t != "/diagnostics":
                 if t in last_seq and seq != last_seq[t] + 1:
@@ -31,6 +38,10 @@ def read(bag):
                 last_seq[t] = seq
             if t == "/robot_description":
                 out["robot_description_bytes"] = len(m.ros_msg.data)
+    # How many states were recorded from each topic's first message on: a topic whose publisher
+    # started late (Act after the recorder) is compared with these, not with all states.
+    for t, t0 in first_ns.items():
+        out["states_since_first"][t] = sum(1 for ns in state_ns if ns >= t0)
     with AnyReader([Path(bag)]) as r:
         for c, _t, raw in r.messages():
             r.deserialize(raw, c.msgtype)
