@@ -2,13 +2,18 @@
 # Re-measures the DAJI-Flow report (models/daji-flow-g1/REPORT.md) with `daji eval` in
 # lockstep, fixed seeds: instruction following on held-out phrasings (every behaviour × 5
 # seeds × 20 s), streaming (10 rollouts of 60 s, a new instruction every 5 s) beside the
-# composite teacher with hard switches, the no-self-conditioning ablation on both, the
-# figure and the video. About 15 minutes on 2 cores (25 with the ablation).
-#   scripts/flow_report.sh [MODEL_DIR] [ABLATION_DIR]
+# composite teacher with hard switches, the model unguided (w = 1) if it has a guidance, the
+# no-self-conditioning ablation on both, the figure and the video. About 25 minutes on 2
+# cores (35 with the ablation).
+# Stage 1 (the paper's recipe) and its no-self-conditioning branch are evaluated too when
+# scripts/train_flow.sh's folders for them exist (the Table 5 ablation at stage 1).
+#   scripts/flow_report.sh [MODEL_DIR] [ABLATION_DIR] [STAGE1_DIR] [ABLATION_STAGE1_DIR]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 model=${1:-models/daji-flow-g1}
 ablation=${2:-models/daji-flow-g1-nosc}
+stage1=${3:-models/daji-flow-g1-stage1}
+ablation1=${4:-models/daji-flow-g1-nosc-stage1}
 out=$model/report
 mkdir -p "$out"
 daji=target/release/daji
@@ -17,12 +22,26 @@ follow=(--behaviours all --seeds 5 --seconds 20)
 stream=(--behaviours random:10 --switch-every 5 --seconds 60 --seeds 1)
 $daji eval "$graph" "${follow[@]}" --teacher --json "$out/teacher_follow.json" | tee "$out/teacher_follow.txt"
 $daji eval "$graph" "${follow[@]}" --flow-model "$model" --json "$out/flow_follow.json" | tee "$out/flow_follow.txt"
+# The same model unguided (w = 1, the paper's sampling), when its manifest sets a guidance.
+if grep -q '^null_text' "$model/manifest.toml"; then
+  $daji eval "$graph" "${follow[@]}" --flow-model "$model" --guidance 1 --json "$out/flow_w1_follow.json" | tee "$out/flow_w1_follow.txt"
+fi
 $daji eval "$graph" "${stream[@]}" --teacher --json "$out/teacher_stream.json" | tee "$out/teacher_stream.txt"
 $daji eval "$graph" "${stream[@]}" --flow-model "$model" --json "$out/flow_stream.json" | tee "$out/flow_stream.txt"
 if [ -f "$ablation/manifest.toml" ]; then
   $daji eval "$graph" "${follow[@]}" --flow-model "$ablation" --json "$out/nosc_follow.json" | tee "$out/nosc_follow.txt"
   $daji eval "$graph" "${stream[@]}" --flow-model "$ablation" --json "$out/nosc_stream.json" | tee "$out/nosc_stream.txt"
   cp "$ablation/train_log.csv" "$out/nosc_train_log.csv"
+  [ ! -f "$ablation/train_log_stage1.csv" ] || cp "$ablation/train_log_stage1.csv" "$out/nosc_train_log_stage1.csv"
+fi
+if [ -f "$stage1/manifest.toml" ]; then
+  $daji eval "$graph" "${follow[@]}" --flow-model "$stage1" --json "$out/stage1_follow.json" | tee "$out/stage1_follow.txt"
+  $daji eval "$graph" "${stream[@]}" --flow-model "$stage1" --json "$out/stage1_stream.json" | tee "$out/stage1_stream.txt"
+fi
+if [ -f "$ablation1/manifest.toml" ]; then
+  $daji eval "$graph" "${follow[@]}" --flow-model "$ablation1" --json "$out/nosc_stage1_follow.json" | tee "$out/nosc_stage1_follow.txt"
+  $daji eval "$graph" "${stream[@]}" --flow-model "$ablation1" --json "$out/nosc_stage1_stream.json" | tee "$out/nosc_stage1_stream.txt"
+  cp "$ablation1/train_log.csv" "$out/nosc_stage1_train_log.csv"
 fi
 # The video: a scripted instruction sequence, one instruction every 5 s (held-out phrasings).
 $daji eval "$graph" --flow-model "$model" --seeds 1 --seconds 15 --switch-every 5 \

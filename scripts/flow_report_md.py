@@ -40,6 +40,12 @@ def accurate_vs(r, nominal):
     return (ok_v or not walking) and ok_g
 
 
+def guidance(doc):
+    """The guidance weight in the controller's name ("… (guidance W) + DAJI-Act …")."""
+    c = doc["controller"]
+    return c.split("(guidance ", 1)[1].split(")", 1)[0] if "(guidance " in c else "1"
+
+
 def pct(xs):
     return 100.0 * sum(xs) / len(xs) if xs else float("nan")
 
@@ -71,7 +77,13 @@ def main():
     print("| row | rollouts | success % | accuracy % (nominal) | accuracy % (teacher's velocity) | velocity error | hand r (gestures) | PJ / MJ |")
     print("|---|---|---|---|---|---|---|---|")
     print(follow_row("teacher (scripted reference)", tf, tv))
-    print(follow_row("DAJI: Flow + Act (ours)", ff, tv))
+    print(follow_row(f"DAJI: Flow + Act (ours), guidance w = {guidance(ff)}", ff, tv))
+    w1 = load(rep / "flow_w1_follow.json")
+    if w1:
+        print(follow_row("DAJI, unguided (w = 1, the paper's sampling)", w1, tv))
+    for f in sorted(rep.glob("sweep_w*_follow.json")):
+        d = load(f)
+        print(follow_row(f"sweep: guidance w = {guidance(d)}", d, tv))
     if nf:
         print(follow_row("DAJI w/o self-conditioning", nf, tv))
     print()
@@ -97,9 +109,29 @@ def main():
     print("| row | rollouts | success % | switch PJ / MJ | PJ / MJ | velocity error | arm error (rad) |")
     print("|---|---|---|---|---|---|---|")
     print(stream_row("teacher, hard switches", ts))
-    print(stream_row("DAJI: Flow + Act (ours)", fs))
+    print(stream_row(f"DAJI: Flow + Act (ours), guidance w = {guidance(fs)}", fs))
     if ns:
         print(stream_row("DAJI w/o self-conditioning", ns))
+    s1f, s1s = load(rep / "stage1_follow.json"), load(rep / "stage1_stream.json")
+    a1f, a1s = load(rep / "nosc_stage1_follow.json"), load(rep / "nosc_stage1_stream.json")
+    if s1f and a1f:
+        print()
+        print("### Ablation: self-conditioning (the paper's Table 5), at stage 1\n")
+        print("Stage 1 is the paper's recipe alone (2000 steps, no text dropout, unguided sampling). The ablation branches "
+              "from its step-1000 snapshot and finishes the same schedule teacher-forced only. Instruction following on "
+              "held-out phrasings (70 rollouts of 20 s) and streaming (10 rollouts of 60 s), as above.\n")
+        print("| row | success % | accuracy % (nominal) | accuracy % (teacher's velocity) | velocity error | hand r | streaming success % | switch PJ / MJ |")
+        print("|---|---|---|---|---|---|---|---|")
+        for label, f, st in [("stage 1, scheduled self-conditioning", s1f, s1s),
+                             ("stage 1 w/o self-conditioning", a1f, a1s)]:
+            a = f["all"]
+            rel = pct([accurate_vs(r, tv[r["scenario"]]) for r in f["rollouts"]])
+            hand = [r["hand_correlation"] for r in f["rollouts"] if r["hand_correlation"] is not None]
+            sa = st["all"] if st else None
+            stream = (f"{sa['success_pct']:.1f} | {sa['switch_peak_jerk']:.3f} / {sa['switch_mean_jerk']:.4f}"
+                      if sa else "— | —")
+            print(f"| {label} | {a['success_pct']:.1f} | {a['accuracy_pct']:.1f} | {rel:.1f} | {a['velocity_error']:.3f} | "
+                  f"{sum(hand) / len(hand):.2f} | {stream} |")
 
 
 if __name__ == "__main__":

@@ -4,8 +4,9 @@
   scripts/plot_flow_report.py MODEL_DIR OUT.svg
 
 Panels: (a) training flow-matching loss, (b) held-out-phrasing sampled-chunk MSE, both for
-the self-conditioned run and the ablation, (c) per-behaviour accuracy of the teacher, DAJI
-(Flow + Act) and the ablation on held-out phrasings.
+the self-conditioned run (stage 1, then stage 2 from its weights) and the ablation, (c)
+per-behaviour accuracy of the teacher, DAJI (Flow + Act, guided and unguided) and the
+ablation on held-out phrasings.
 """
 import csv
 import json
@@ -19,17 +20,32 @@ from plot_act_report import PANEL_H, PANEL_W, TOP, axes, esc, line  # noqa: E402
 W, H = 1100, 400
 
 
-def curve(path, key):
-    if not Path(path).exists():
+def rows(path):
+    """A training log, preceded by its first stage's (train_log_stage1.csv beside it), whose
+    steps come first: a second stage starts from the first one's weights."""
+    path = Path(path)
+    if not path.exists():
         return []
-    return [(int(r["step"]), float(r[key])) for r in csv.DictReader(open(path)) if r[key] not in ("", "NaN")]
+    first = path.with_name(path.stem + "_stage1.csv")
+    out, offset = [], 0
+    if first.exists():
+        out = list(csv.DictReader(open(first)))
+        offset = int(out[-1]["step"]) if out else 0
+    for r in csv.DictReader(open(path)):
+        out.append(dict(r, step=str(int(r["step"]) + offset)))
+    return out
+
+
+def curve(path, key):
+    return [(int(r["step"]), float(r[key])) for r in rows(path) if r[key] not in ("", "NaN")]
 
 
 def main():
     model, out_path = Path(sys.argv[1]), sys.argv[2]
     rep = model / "report"
-    runs = [(model / "train_log.csv", "#1f77b4", "self-conditioning"),
-            (rep / "nosc_train_log.csv", "#ff7f0e", "w/o self-cond.")]
+    runs = [(model / "train_log.csv", "#1f77b4", "self-conditioning (stages 1 + 2)"),
+            (rep / "nosc_train_log.csv", "#ff7f0e", "w/o self-cond."),
+            (rep / "nosc_stage1_train_log.csv", "#ff7f0e", "w/o self-cond. (stage 1)")]
     out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" font-family="sans-serif">',
            f'<rect width="{W}" height="{H}" fill="white"/>']
     for x0, key, title, ylabel in [(70, "loss", "(a) training loss", "flow-matching loss"),
@@ -45,8 +61,10 @@ def main():
             if c:
                 line(out, [(tx(s), ty(v)) for s, v in c], color)
                 out.append(f'<text x="{x0 + PANEL_W - 5}" y="{TOP + 14 + 13 * i}" text-anchor="end" font-size="10" fill="{color}">{esc(name)}</text>')
-    series = [("teacher_follow.json", "#999", "teacher (scripted)"), ("flow_follow.json", "#1f77b4", "DAJI (Flow + Act)"),
-              ("nosc_follow.json", "#ff7f0e", "w/o self-cond.")]
+    series = [("teacher_follow.json", "#999", "teacher (scripted)"), ("flow_follow.json", "#1f77b4", "DAJI (Flow + Act), guided"),
+              ("flow_w1_follow.json", "#2ca02c", "DAJI unguided (w = 1)"),
+              ("nosc_follow.json", "#ff7f0e", "w/o self-cond."),
+              ("nosc_stage1_follow.json", "#ff7f0e", "w/o self-cond. (stage 1)")]
     docs = [(json.load(open(rep / f)), c, n) for f, c, n in series if (rep / f).exists()]
     if docs:
         x0 = 790

@@ -130,6 +130,36 @@ pub enum BenchCmd {
 
 pub(crate) const WARMUP: usize = 200;
 
+const NETNS_ENV: &str = "DAJI_BENCH_NETNS";
+
+/// Whether this process runs in the private network namespace [`in_private_netns`] made.
+pub fn in_netns() -> bool {
+    std::env::var_os(NETNS_ENV).is_some()
+}
+
+/// A benchmark that starts DDS: as root, re-runs this very command in a private network
+/// namespace with only loopback (with a multicast route on it) and returns `true` once it has
+/// finished there; otherwise (not root, or already inside) returns `false` and the caller goes
+/// on, with DDS restricted to loopback.
+pub fn in_private_netns() -> anyhow::Result<bool> {
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 || in_netns() {
+        return Ok(false);
+    }
+    let status = std::process::Command::new("unshare")
+        .args(["-n", "sh", "-c"])
+        .arg("ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec \"$0\" \"$@\"")
+        .arg(std::env::current_exe()?)
+        .args(std::env::args_os().skip(1))
+        .env(NETNS_ENV, "1")
+        .status()?;
+    anyhow::ensure!(
+        status.success(),
+        "benchmark in the private network namespace failed"
+    );
+    Ok(true)
+}
+
 pub fn run(cmd: BenchCmd) -> ExitCode {
     daji_runtime::signal::install();
     let r = match cmd {

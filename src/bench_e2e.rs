@@ -15,7 +15,6 @@ use daji_runtime::executor::monotonic_ns;
 use daji_runtime::telemetry::percentile;
 use daji_runtime::transport::{topics, Transport};
 
-const NETNS_ENV: &str = "DAJI_BENCH_NETNS";
 const WARMUP: usize = 2;
 
 /// Distinct instructions, cycled (each switch changes the text).
@@ -83,27 +82,7 @@ pub fn run(graph: &Path, switches: usize, gap_s: f64) -> anyhow::Result<()> {
         switches > 0 && gap_s >= 0.5,
         "--switches > 0 and --gap ≥ 0.5 s"
     );
-    // SAFETY: geteuid has no preconditions.
-    if unsafe { libc::geteuid() } == 0 && std::env::var_os(NETNS_ENV).is_none() {
-        let exe = std::env::current_exe()?;
-        let status = std::process::Command::new("unshare")
-            .args(["-n", "sh", "-c"])
-            .arg("ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec \"$0\" \"$@\"")
-            .arg(&exe)
-            .args(["bench", "e2e", "--graph"])
-            .arg(graph)
-            .args([
-                "--switches",
-                &switches.to_string(),
-                "--gap",
-                &gap_s.to_string(),
-            ])
-            .env(NETNS_ENV, "1")
-            .status()?;
-        anyhow::ensure!(
-            status.success(),
-            "benchmark in the private network namespace failed"
-        );
+    if crate::bench::in_private_netns()? {
         return Ok(());
     }
     let (file, name) = bench_graph(graph)?;
@@ -129,7 +108,7 @@ pub fn run(graph: &Path, switches: usize, gap_s: f64) -> anyhow::Result<()> {
         "e2e: {} launched as graph {name} (realtime; log {}), {}",
         graph.display(),
         log.display(),
-        if std::env::var_os(NETNS_ENV).is_some() {
+        if crate::bench::in_netns() {
             "in a private network namespace (loopback only)"
         } else {
             "DDS restricted to loopback"

@@ -78,6 +78,13 @@ pub fn run(small_chunks: usize, paper_chunks: usize) -> anyhow::Result<()> {
         }
     }
     let small = chunks(&mut gen, small_chunks)?;
+    // Classifier-free guidance: two network passes per Euler step (the seeded model gets a
+    // null text for this; the time does not depend on the weights).
+    gen.model.manifest.null_text = Some(String::new());
+    gen.set_guidance(2.0)?;
+    gen.clear_history();
+    let guided = chunks(&mut gen, small_chunks)?;
+    gen.set_guidance(1.0)?;
     // Switch: a new instruction arrives → encoded → the next chunk generated with it.
     let mut switch = Vec::new();
     for (i, p) in PHRASES.iter().cycle().take(24).enumerate() {
@@ -113,6 +120,8 @@ pub fn run(small_chunks: usize, paper_chunks: usize) -> anyhow::Result<()> {
                 d_text: arch.d_text,
             },
             arch: arch.clone(),
+            guidance: 1.0,
+            null_text: None,
         },
         net,
     };
@@ -140,6 +149,10 @@ pub fn run(small_chunks: usize, paper_chunks: usize) -> anyhow::Result<()> {
         &format!("chunk, small preset ({small_chunks} chunks)"),
         small,
     );
+    let p_guided = row(
+        "chunk, small preset, guided (w = 2: two passes per step)",
+        guided,
+    );
     row("text encoding per instruction (all-MiniLM-L6-v2)", enc);
     row(
         "instruction switch: encode + first chunk with it (small)",
@@ -150,8 +163,10 @@ pub fn run(small_chunks: usize, paper_chunks: usize) -> anyhow::Result<()> {
         paper,
     );
     println!(
-        "budget: a chunk lasts 300 ms; goal small ≤ 60 ms p50: {}",
-        if p_small <= 60.0 { "met" } else { "NOT met" }
+        "budget: a chunk lasts 300 ms; goal small ≤ 60 ms p50: {} (guided: {}; guided / plain {:.2}×)",
+        if p_small <= 60.0 { "met" } else { "NOT met" },
+        if p_guided <= 60.0 { "met" } else { "NOT met" },
+        p_guided / p_small
     );
     match engines {
         None => println!(

@@ -14,7 +14,6 @@ use futures::StreamExt;
 use crate::bench::{read_line, spawn_self, us, WARMUP};
 
 const TOPIC: &str = "/daji/bench_intent";
-const NETNS_ENV: &str = "DAJI_BENCH_NETNS";
 
 fn endpoint() -> anyhow::Result<(ros2_client::Context, ros2_client::Node)> {
     let ctx = dds::context(0, &Network::Loopback)?;
@@ -27,27 +26,7 @@ pub fn run(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
         samples > 0 && rate_hz > 0.0 && rate_hz <= 20_000.0,
         "samples > 0 and 0 < rate_hz ≤ 20000"
     );
-    // SAFETY: geteuid has no preconditions.
-    if unsafe { libc::geteuid() } == 0 && std::env::var_os(NETNS_ENV).is_none() {
-        let exe = std::env::current_exe()?;
-        let status = std::process::Command::new("unshare")
-            .args(["-n", "sh", "-c"])
-            .arg("ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec \"$0\" \"$@\"")
-            .arg(&exe)
-            .args([
-                "bench",
-                "ros2",
-                "--samples",
-                &samples.to_string(),
-                "--rate-hz",
-                &rate_hz.to_string(),
-            ])
-            .env(NETNS_ENV, "1")
-            .status()?;
-        anyhow::ensure!(
-            status.success(),
-            "benchmark in the private network namespace failed"
-        );
+    if crate::bench::in_private_netns()? {
         return Ok(());
     }
     let total = samples + WARMUP;
@@ -55,7 +34,7 @@ pub fn run(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
     println!(
         "ros2: IntentChunk ({} bytes; 15 × 64 latents as daji_msgs/msg/IntentChunk in CDR), {samples} samples after {WARMUP} warm-up, {rate_hz} Hz, process → process, {}",
         std::mem::size_of::<IntentChunk>(),
-        if std::env::var_os(NETNS_ENV).is_some() {
+        if crate::bench::in_netns() {
             "in a private network namespace (loopback only)"
         } else {
             "DDS restricted to loopback"

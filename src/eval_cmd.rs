@@ -31,6 +31,8 @@ pub struct EvalArgs {
     pub switch_every: Option<f64>,
     /// Replaces the flow node's model (an ablation on the same graph).
     pub flow_model: Option<PathBuf>,
+    /// Replaces the flow model's classifier-free guidance weight.
+    pub guidance: Option<f64>,
 }
 
 fn controller(graph: &Graph, name: Option<&str>) -> anyhow::Result<Box<dyn Controller>> {
@@ -226,6 +228,9 @@ fn behaviour_controller(
             if let Some(m) = &a.flow_model {
                 // Relative to the working directory, as a command-line path.
                 fp.model = std::path::absolute(m)?;
+            }
+            if a.guidance.is_some() {
+                fp.guidance = a.guidance;
             }
             let gen = daji_nodes::flow::FlowGenerator::load(&fp, base)?;
             Box::new(daji_nodes::flow::driven::FlowAct::new(

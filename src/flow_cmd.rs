@@ -86,6 +86,8 @@ pub fn init(
         ),
         arch: arch.clone(),
         text,
+        guidance: 1.0,
+        null_text: None,
     };
     save(&manifest, &seeded_weights(&arch, seed, random_output), out)
 }

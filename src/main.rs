@@ -158,6 +158,9 @@ enum Cmd {
         /// Evaluate this DAJI-Flow model in place of the graph's (e.g. an ablation).
         #[arg(long)]
         flow_model: Option<PathBuf>,
+        /// DAJI-Flow's classifier-free guidance weight (1: unguided) instead of the model's.
+        #[arg(long)]
+        guidance: Option<f64>,
     },
     /// Train DAJI's models (CPU, Rust, the runtime's own sim and networks).
     #[command(subcommand)]
@@ -462,6 +465,7 @@ fn main() -> ExitCode {
             phrasings,
             switch_every,
             flow_model,
+            guidance,
         } => {
             let a = eval_cmd::EvalArgs {
                 phrasings: if phrasings == "train" {
@@ -471,6 +475,7 @@ fn main() -> ExitCode {
                 },
                 switch_every,
                 flow_model,
+                guidance,
                 behaviours,
                 teacher,
                 walker,

@@ -101,6 +101,25 @@ pub enum TrainCmd {
         /// Checkpoint and stop after this step (--resume goes on).
         #[arg(long)]
         stop_after: Option<u64>,
+        /// Probability of training a sample on the null text (the empty instruction) instead
+        /// of its phrasing, for classifier-free guidance at deployment.
+        #[arg(long)]
+        text_dropout: Option<f64>,
+        /// The guidance weight the model's manifest gets (needs --text-dropout).
+        #[arg(long)]
+        guidance: Option<f64>,
+        /// Start from this model's weights (its folder or a weights.safetensors) instead of
+        /// the seeded initialisation: a second training stage on its own schedule.
+        #[arg(long, conflicts_with_all = ["resume", "branch_from"])]
+        init_from: Option<PathBuf>,
+        /// Fractions of the run where p_sc starts rising from 0, and where it reaches 1.
+        #[arg(long)]
+        sc_start: Option<f64>,
+        #[arg(long)]
+        sc_full: Option<f64>,
+        /// Warm-up steps of the learning rate.
+        #[arg(long)]
+        warmup: Option<u64>,
     },
     /// List the behaviours of the composite teacher.
     Behaviours,
@@ -196,6 +215,12 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             resume,
             branch_from,
             stop_after,
+            text_dropout,
+            guidance,
+            init_from,
+            sc_start,
+            sc_full,
+            warmup,
         } => {
             let d = FlowTrainConfig::default();
             let cfg = FlowTrainConfig {
@@ -209,8 +234,30 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 self_conditioning: !no_self_conditioning,
                 checkpoint_every: checkpoint_every.unwrap_or(d.checkpoint_every),
                 text_dir: text_dir.unwrap_or(d.text_dir.clone()),
+                text_dropout: text_dropout.unwrap_or(d.text_dropout),
+                guidance: guidance.unwrap_or(d.guidance),
+                init_from,
+                sc_start: sc_start.unwrap_or(d.sc_start),
+                sc_full: sc_full.unwrap_or(d.sc_full),
+                warmup: warmup.unwrap_or(d.warmup),
                 ..d
             };
+            anyhow::ensure!(
+                (0.0..1.0).contains(&cfg.text_dropout),
+                "--text-dropout must be in [0, 1), found {}",
+                cfg.text_dropout
+            );
+            daji_nodes::flow::model::check_guidance(
+                cfg.guidance,
+                (cfg.text_dropout > 0.0).then_some(""),
+            )
+            .map_err(|e| anyhow::anyhow!("--guidance: {e}"))?;
+            anyhow::ensure!(
+                (0.0..=1.0).contains(&cfg.sc_start)
+                    && (0.0..=1.0).contains(&cfg.sc_full)
+                    && cfg.sc_start <= cfg.sc_full,
+                "--sc-start and --sc-full must satisfy 0 ≤ start ≤ full ≤ 1"
+            );
             anyhow::ensure!(
                 cfg.steps > 0 && cfg.batch > 0 && cfg.sc_batch > 0 && cfg.checkpoint_every > 0,
                 "--steps, --batch, --sc-batch and --checkpoint-every must be > 0"

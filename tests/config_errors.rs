@@ -227,6 +227,29 @@ fn act_node_with_a_missing_or_broken_model() {
 }
 
 #[test]
+fn flow_node_with_a_bad_guidance() {
+    let flow = |model: &std::path::Path, guidance: &str| {
+        format!(
+            "[graph]\nname = \"GRAPH\"\n[[node]]\nname = \"flow\"\nkind = \"flow\"\nparams = {{ model = \"{}\", guidance = {guidance} }}\n",
+            model.display()
+        )
+    };
+    let shipped = repo().join("models/daji-flow-g1");
+    let e = launch_fails("flowg", Some(&flow(&shipped, "-1.0")));
+    assert!(
+        e.contains("node[0].params.guidance") && e.contains("finite number ≥ 0, found -1"),
+        "{e}"
+    );
+    // A model trained without text dropout has no null text to guide from.
+    let seeded = init_model("flow", "guid", &["--text", "hashed"]);
+    let e = launch_fails("flowg2", Some(&flow(&seeded, "2.0")));
+    assert!(
+        e.contains("node[0].params.guidance") && e.contains("trained with text dropout"),
+        "{e}"
+    );
+}
+
+#[test]
 fn ros2_bridge_with_bad_params() {
     let node = |params: &str| {
         format!("[graph]\nname = \"GRAPH\"\n[[node]]\nname = \"ros2\"\nkind = \"ros2\"\nparams = {{ {params} }}\n")

@@ -4,51 +4,9 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use common::*;
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn tmp(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("daji-distill-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
-
-/// `daji ARGS` from the repository root; panics with its output unless it succeeds.
-fn run_ok(args: &[&str]) -> String {
-    let out = daji().current_dir(repo()).args(args).output().unwrap();
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(out.status.success(), "daji {}:\n{text}", args.join(" "));
-    text
-}
-
-fn eval_json(args: &[&str], tag: &str) -> serde_json::Value {
-    let f = tmp(tag).with_extension("json");
-    let mut a: Vec<&str> = args.to_vec();
-    let fs = f.display().to_string();
-    a.extend(["--json", &fs]);
-    run_ok(&a);
-    let v = serde_json::from_str(&std::fs::read_to_string(&f).unwrap()).unwrap();
-    let _ = std::fs::remove_file(&f);
-    v
-}
-
-fn summary<'a>(v: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
-    v["summary"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|s| s["scenario"] == name)
-        .unwrap_or_else(|| panic!("no {name} in {v}"))
-}
 
 #[test]
 fn composite_teacher_keeps_every_behaviour_up_under_pushes_and_tracks_it() {
@@ -94,7 +52,7 @@ fn log_rows(dir: &Path) -> Vec<Vec<String>> {
 
 #[test]
 fn distillation_trains_checkpoints_resumes_and_is_reproducible() {
-    let (a, b) = (tmp("runa"), tmp("runb"));
+    let (a, b) = (tmp("distill-runa"), tmp("distill-runb"));
     let small = [
         "--ticks-per-iter",
         "1200",
@@ -187,7 +145,7 @@ fn the_distilled_model_walks_turns_and_waves_from_reference_latents() {
 
 #[test]
 fn extracted_latents_are_labelled_finite_and_tell_behaviours_apart() {
-    let out = tmp("latents");
+    let out = tmp("distill-latents");
     run_ok(&[
         "train",
         "extract",

@@ -11,10 +11,6 @@ use common::*;
 use daji_msgs::RobotState;
 use daji_runtime::transport::{topics, Transport};
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
 fn walk_policy() -> PathBuf {
     repo().join("configs/policies/holosoma_g1_walk.toml")
 }

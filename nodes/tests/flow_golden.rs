@@ -39,6 +39,8 @@ fn manifest(arch: FlowArch) -> FlowManifest {
             d_text: arch.d_text,
         },
         arch,
+        guidance: 1.0,
+        null_text: None,
     }
 }
 

@@ -250,3 +250,49 @@ pub fn init_model(kind: &str, tag: &str, extra: &[&str]) -> PathBuf {
     );
     dir.join("manifest.toml")
 }
+
+/// The repository root (tests run `daji` from there, as the README does).
+pub fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A fresh scratch path for this test process: `$TMP/daji-{tag}-{pid}` (removed first).
+pub fn tmp(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("daji-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// `daji ARGS` from the repository root; panics with its output unless it succeeds.
+pub fn run_ok(args: &[&str]) -> String {
+    let out = daji().current_dir(repo()).args(args).output().unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "daji {}:\n{text}", args.join(" "));
+    text
+}
+
+/// `daji eval ARGS --json FILE`, and the JSON it wrote.
+pub fn eval_json(args: &[&str], tag: &str) -> serde_json::Value {
+    let f = tmp(tag).with_extension("json");
+    let mut a: Vec<&str> = args.to_vec();
+    let fs = f.display().to_string();
+    a.extend(["--json", &fs]);
+    run_ok(&a);
+    let v = serde_json::from_str(&std::fs::read_to_string(&f).unwrap()).unwrap();
+    let _ = std::fs::remove_file(&f);
+    v
+}
+
+/// The summary row of scenario `name` in an eval JSON.
+pub fn summary<'a>(v: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
+    v["summary"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["scenario"] == name)
+        .unwrap_or_else(|| panic!("no {name} in {v}"))
+}

@@ -74,8 +74,9 @@ impl FlowAct {
 impl Controller for FlowAct {
     fn name(&self) -> String {
         format!(
-            "DAJI-Flow {} + DAJI-Act {} ({} phrasings)",
+            "DAJI-Flow {} (guidance {}) + DAJI-Act {} ({} phrasings)",
             self.gen.model.manifest.name,
+            self.gen.guidance(),
             self.act.model.manifest.name,
             match self.split {
                 Split::Train => "training",

@@ -49,6 +49,9 @@ pub struct FlowParams {
     pub lead_chunks: u64,
     #[serde(default = "fifty")]
     pub control_hz: f64,
+    /// Classifier-free guidance weight; the model's own (its manifest's `guidance`) if absent.
+    #[serde(default)]
+    pub guidance: Option<f64>,
 }
 
 fn stand_still() -> String {
@@ -77,6 +80,8 @@ pub struct FlowGenerator {
     seed: u64,
     dt_ns: u64,
     instruction: (u64, String, Tensor),
+    /// Guidance weight and H_text of the model's null text (None: unguided sampling).
+    guide: Option<(f64, Tensor)>,
     /// Frame index (robot time / dt) → latent; executed latents overwrite planned ones.
     frames: BTreeMap<u64, [f32; LATENT_DIM]>,
 }
@@ -97,21 +102,45 @@ impl FlowGenerator {
             model.manifest.arch.d_text
         );
         let h = text.encode(default_instruction)?;
-        Ok(Self {
+        let mut g = Self {
             model,
             text,
             seed,
             dt_ns: (1e9 / control_hz).round() as u64,
             instruction: (0, default_instruction.to_string(), h),
+            guide: None,
             frames: BTreeMap::new(),
-        })
+        };
+        g.set_guidance(g.model.manifest.guidance)?;
+        Ok(g)
     }
 
     pub fn load(p: &FlowParams, base: &Path) -> anyhow::Result<Self> {
         let model = FlowModel::load(&base.join(&p.model))?;
         let dir = model.file.parent().unwrap_or(Path::new(".")).to_path_buf();
         let text = text::load(&model.manifest.text, &dir)?;
-        Self::new(model, text, &p.default_instruction, p.seed, p.control_hz)
+        let mut g = Self::new(model, text, &p.default_instruction, p.seed, p.control_hz)?;
+        if let Some(w) = p.guidance {
+            g.set_guidance(w)?;
+        }
+        Ok(g)
+    }
+
+    /// Classifier-free guidance weight from now on (1: unguided, one network pass per Euler
+    /// step; otherwise two).
+    pub fn set_guidance(&mut self, w: f64) -> anyhow::Result<()> {
+        let null = self.model.manifest.null_text.clone();
+        model::check_guidance(w, null.as_deref())
+            .map_err(|e| anyhow::anyhow!("{}: {e}", self.model.file.display()))?;
+        self.guide = match null {
+            Some(t) if w != 1.0 => Some((w, self.text.encode(&t)?)),
+            _ => None,
+        };
+        Ok(())
+    }
+
+    pub fn guidance(&self) -> f64 {
+        self.guide.as_ref().map_or(1.0, |g| g.0)
     }
 
     pub fn dt_ns(&self) -> u64 {
@@ -163,16 +192,20 @@ impl FlowGenerator {
         let hist_t = (!hist.is_empty())
             .then(|| Tensor::from_vec(hist.clone(), (hist.len() / a.d_z, a.d_z), &dev))
             .transpose()?;
-        let prep = self
-            .model
-            .net
-            .prepare(&self.instruction.2, hist_t.as_ref())?;
+        let net = &self.model.net;
+        let prep = net.prepare(&self.instruction.2, hist_t.as_ref())?;
+        let null = match &self.guide {
+            Some((w, h)) => Some((net.prepare(h, hist_t.as_ref())?, *w)),
+            None => None,
+        };
         let mut rng = daji_sim::Rng::new(self.seed ^ first.wrapping_mul(0x9E37_79B9_7F4A_7C15));
         let noise: Vec<f32> = (0..a.chunk_len * a.d_z)
             .map(|_| rng.gaussian() as f32)
             .collect();
         let noise = Tensor::from_vec(noise, (a.chunk_len, a.d_z), &dev)?;
-        let x0 = self.model.net.sample(&noise, &prep)?.to_vec2::<f32>()?;
+        let x0 = net
+            .sample_guided(&noise, &prep, null.as_ref().map(|(u, w)| (u, *w)))?
+            .to_vec2::<f32>()?;
         let mut c = IntentChunk::zeroed();
         c.chunk_index = due.chunk_index;
         c.first_frame_ns = due.first_frame_ns;
@@ -212,8 +245,12 @@ fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigEr
             format!("expected > 0, found {}", p.control_hz),
         ));
     }
-    FlowModel::load(&crate::graph_dir(file).join(&p.model))
+    let m = FlowModel::load(&crate::graph_dir(file).join(&p.model))
         .map_err(|e| err("model", e.to_string()))?;
+    if let Some(w) = p.guidance {
+        model::check_guidance(w, m.manifest.null_text.as_deref())
+            .map_err(|e| err("guidance", format!("{e} ({})", m.file.display())))?;
+    }
     Ok(())
 }
 
@@ -226,9 +263,10 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
         log::warn!("model {} — it has not been trained", gen.model.describe());
     }
     log::info!(
-        "text encoder {}; default instruction {:?}",
+        "text encoder {}; default instruction {:?}; guidance {}",
         gen.text.name(),
-        p.default_instruction
+        p.default_instruction,
+        gen.guidance()
     );
     let instructions = ctx
         .transport

@@ -36,6 +36,31 @@ pub struct FlowManifest {
     pub provenance: String,
     pub arch: FlowArch,
     pub text: TextSpec,
+    /// Classifier-free guidance weight w: v = v(∅) + w·(v(text) − v(∅)). 1 is plain
+    /// conditional sampling (the paper's); w > 1 needs a model trained with text dropout.
+    #[serde(default = "unit_guidance")]
+    pub guidance: f64,
+    /// The instruction whose encoding stands for ∅ ("no instruction"), as in training's text
+    /// dropout; absent for models trained without it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub null_text: Option<String>,
+}
+
+fn unit_guidance() -> f64 {
+    1.0
+}
+
+/// A guidance weight a model can use: finite, ≥ 0, and other than 1 only with a null text.
+pub fn check_guidance(w: f64, null_text: Option<&str>) -> Result<(), String> {
+    if !(w.is_finite() && w >= 0.0) {
+        return Err(format!("guidance must be a finite number ≥ 0, found {w}"));
+    }
+    if w != 1.0 && null_text.is_none() {
+        return Err(format!(
+            "guidance {w} needs a model trained with text dropout (its manifest names a null_text); this one was not: use 1"
+        ));
+    }
+    Ok(())
 }
 
 pub use crate::model_file::ModelError;
@@ -77,6 +102,7 @@ impl FlowModel {
                 )));
             }
         }
+        check_guidance(manifest.guidance, manifest.null_text.as_deref()).map_err(&err)?;
         let weights = model_file::weights_path(&file, &manifest.weights);
         // Shapes first, from the header: one clear error per wrong or missing tensor.
         crate::nn::check_shapes(&weights, &FlowNet::tensor_shapes(&manifest.arch))

@@ -476,10 +476,29 @@ impl FlowNet {
 
     /// A chunk X₀ [chunk_len, d_z] by Euler integration from `noise`.
     pub fn sample(&self, noise: &Tensor, c: &Prepared) -> Result<Tensor> {
+        self.sample_guided(noise, c, None)
+    }
+
+    /// [`Self::sample`] with classifier-free guidance: `guide` = (C with the null text, w),
+    /// v = v(∅) + w·(v(C) − v(∅)) at every Euler step (w = 1 is plain sampling).
+    pub fn sample_guided(
+        &self,
+        noise: &Tensor,
+        c: &Prepared,
+        guide: Option<(&Prepared, f64)>,
+    ) -> Result<Tensor> {
         let m = self.arch.euler_steps;
         let mut x = noise.clone();
         for k in 0..m {
-            let v = self.velocity(&x, k as f64 / m as f64, c)?;
+            let s = k as f64 / m as f64;
+            let v = self.velocity(&x, s, c)?;
+            let v = match guide {
+                Some((u, w)) if w != 1.0 => {
+                    let vu = self.velocity(&x, s, u)?;
+                    ((v * w)? + (vu * (1.0 - w))?)?
+                }
+                _ => v,
+            };
             x = (x + (v * (1.0 / m as f64))?)?;
         }
         Ok(x)
@@ -856,6 +875,66 @@ mod tests {
             assert!(scale > 1e-2, "the test network outputs something");
             assert!(diff < 1e-4 * scale.max(1.0), "sample {i}: max |Δv| {diff}");
         }
+    }
+
+    /// Guided sampling: w = 1 is plain sampling with the text, w = 0 plain sampling with the
+    /// null text, and w = 2 follows 2·v(text) − v(∅) at every Euler step.
+    #[test]
+    fn guided_sampling_extrapolates_from_the_null_text() {
+        let arch = FlowArch {
+            blocks: 1,
+            width: 32,
+            heads: 2,
+            d_text: 16,
+            obs_hidden: 16,
+            time_dim: 16,
+            out_hidden: vec![24],
+            ..FlowArch::small()
+        };
+        let file = std::env::temp_dir().join(format!("daji-flow-cfg-{}.st", std::process::id()));
+        super::super::model::seeded_weights(&arch, 4, true)
+            .write(&file)
+            .unwrap();
+        let net = FlowNet::load(arch.clone(), &file, &Device::Cpu).unwrap();
+        std::fs::remove_file(&file).ok();
+        let dev = Device::Cpu;
+        let mut rng = daji_sim::Rng::new(9);
+        let mut randn = |shape: &[usize]| {
+            let n: usize = shape.iter().product();
+            let v: Vec<f32> = (0..n).map(|_| rng.gaussian() as f32).collect();
+            Tensor::from_vec(v, shape, &dev).unwrap()
+        };
+        let hist = randn(&[20, arch.d_z]);
+        let c = net.prepare(&randn(&[4, arch.d_text]), Some(&hist)).unwrap();
+        let u = net.prepare(&randn(&[2, arch.d_text]), Some(&hist)).unwrap();
+        let noise = randn(&[arch.chunk_len, arch.d_z]);
+        let max_diff = |a: &Tensor, b: &Tensor| {
+            (a - b)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap()
+        };
+        let plain = net.sample(&noise, &c).unwrap();
+        let w1 = net.sample_guided(&noise, &c, Some((&u, 1.0))).unwrap();
+        assert_eq!(max_diff(&plain, &w1), 0.0);
+        let w0 = net.sample_guided(&noise, &c, Some((&u, 0.0))).unwrap();
+        assert!(max_diff(&w0, &net.sample(&noise, &u).unwrap()) < 1e-5);
+        let m = arch.euler_steps;
+        let mut x = noise.clone();
+        for k in 0..m {
+            let s = k as f64 / m as f64;
+            let vc = net.velocity(&x, s, &c).unwrap();
+            let vu = net.velocity(&x, s, &u).unwrap();
+            let v = ((vc * 2.0).unwrap() - vu).unwrap();
+            x = (x + (v / m as f64).unwrap()).unwrap();
+        }
+        let w2 = net.sample_guided(&noise, &c, Some((&u, 2.0))).unwrap();
+        assert!(max_diff(&w2, &x) < 1e-4, "{}", max_diff(&w2, &x));
+        assert!(max_diff(&w2, &plain) > 1e-3, "guidance changes the chunk");
     }
 
     #[test]

@@ -56,6 +56,25 @@ pub struct FlowTrainConfig {
     /// Probability that a sample starts at frame 0 (empty history, as at start-up).
     pub p_start: f64,
     pub checkpoint_every: u64,
+    /// Probability that a sample (a whole sequence in self-conditioned steps) is given the
+    /// null text instead of its phrasing, so that the network also learns v(X, ∅, history)
+    /// for classifier-free guidance. 0 (the paper) trains no null text.
+    #[serde(default)]
+    pub text_dropout: f64,
+    /// The instruction that stands for ∅.
+    #[serde(default)]
+    pub null_text: String,
+    /// Guidance weight the model's manifest gets (deployment's default; needs text dropout).
+    #[serde(default = "unit")]
+    pub guidance: f64,
+    /// Start from these weights (another run's `weights.safetensors`, any float type)
+    /// instead of the seeded initialisation: a second stage on a new schedule.
+    #[serde(default)]
+    pub init_from: Option<PathBuf>,
+}
+
+fn unit() -> f64 {
+    1.0
 }
 
 impl Default for FlowTrainConfig {
@@ -80,6 +99,10 @@ impl Default for FlowTrainConfig {
             sc_batch: 8,
             p_start: 0.05,
             checkpoint_every: 250,
+            text_dropout: 0.0,
+            null_text: String::new(),
+            guidance: 1.0,
+            init_from: None,
         }
     }
 }
@@ -293,6 +316,8 @@ struct Trainer<'a> {
     arch: FlowArch,
     data: &'a LatentData,
     train_text: &'a TextCache,
+    /// H_text of the null text.
+    null_text: Tensor,
     varmap: VarMap,
     net: FlowNet,
     adam: Adam,
@@ -372,10 +397,19 @@ impl Trainer<'_> {
         ))
     }
 
-    /// Training phrasing `pick` (mod their count) of behaviour `label`.
-    fn text_for(&self, label: usize, pick: u64) -> Tensor {
+    /// Training phrasing `pick` (mod their count) of behaviour `label`, or the null text.
+    fn text_for(&self, label: usize, pick: u64, dropped: bool) -> Tensor {
+        if dropped {
+            return self.null_text.clone();
+        }
         let p = &self.train_text.h[label];
         p[(pick % p.len() as u64) as usize].clone()
+    }
+
+    /// Whether the next sample gets the null text (draws nothing without text dropout, so
+    /// such runs keep their random streams).
+    fn drop_text(&self, rng: &mut daji_sim::Rng) -> bool {
+        self.cfg.text_dropout > 0.0 && rng.uniform() < self.cfg.text_dropout
     }
 
     /// A teacher-forced step. Returns (loss, grad norm).
@@ -388,8 +422,9 @@ impl Trainer<'_> {
             let t = self.start(rng, q, 1);
             let label = self.data.sequences[q].1[t];
             let pick = rng.next_u64();
+            let dropped = self.drop_text(rng);
             items.push(Item {
-                text: self.text_for(label, pick),
+                text: self.text_for(label, pick, dropped),
                 hist: self
                     .frames(q, t.saturating_sub(self.arch.max_obs), t)
                     .to_vec(),
@@ -412,12 +447,14 @@ impl Trainer<'_> {
         for _ in 0..nb {
             let q = (rng.uniform() * self.data.sequences.len() as f64) as usize;
             let q = q.min(self.data.sequences.len() - 1);
-            starts.push((q, self.start(rng, q, k_sc), rng.next_u64()));
+            let t = self.start(rng, q, k_sc);
+            let pick = rng.next_u64();
+            starts.push((q, t, pick, self.drop_text(rng)));
         }
         // History buffers: ground truth before t, then generated chunks (last max_obs frames).
         let mut hists: Vec<Vec<f32>> = starts
             .iter()
-            .map(|&(q, t, _)| {
+            .map(|&(q, t, _, _)| {
                 self.frames(q, t.saturating_sub(self.arch.max_obs), t)
                     .to_vec()
             })
@@ -427,11 +464,11 @@ impl Trainer<'_> {
             let chunk_items: Vec<Item> = starts
                 .iter()
                 .zip(&hists)
-                .map(|(&(q, t, pick), h)| {
+                .map(|(&(q, t, pick, dropped), h)| {
                     let a = t + k * l;
                     let label = self.data.sequences[q].1[a];
                     Item {
-                        text: self.text_for(label, pick),
+                        text: self.text_for(label, pick, dropped),
                         hist: h.clone(),
                         target: self.frames(q, a, a + l).to_vec(),
                         weight: if k == 0 {
@@ -569,6 +606,12 @@ fn manifest(cfg: &FlowTrainConfig, out: &Path, trained: bool, provenance: String
             dir: relative_path(out, &cfg.text_dir),
             max_tokens: cfg.max_tokens,
         },
+        guidance: if cfg.text_dropout > 0.0 {
+            cfg.guidance
+        } else {
+            1.0
+        },
+        null_text: (cfg.text_dropout > 0.0).then(|| cfg.null_text.clone()),
     }
 }
 
@@ -698,14 +741,40 @@ pub fn train(
         cfg.preset,
         arch.d_text
     );
+    anyhow::ensure!(
+        (0.0..1.0).contains(&cfg.text_dropout),
+        "text dropout must be in [0, 1), found {}",
+        cfg.text_dropout
+    );
+    let null_text = enc.encode(&cfg.null_text)?;
     let train_text = TextCache::new(&mut enc, &data.behaviours, Split::Train)?;
     let held_text = TextCache::new(&mut enc, &data.behaviours, Split::HeldOut)?;
     std::fs::create_dir_all(&ckpt)?;
     let weights_ckpt = ckpt.join("weights.safetensors");
     let init = ckpt.join("init.safetensors");
     if !resume {
-        // The paper's initialisation: Xavier uniform, zero final modulation and output.
-        seeded_weights(&arch, cfg.seed, false).write(&init)?;
+        match &cfg.init_from {
+            Some(from) => {
+                // A second stage: another run's weights (f16 as shipped, or f32), as f32.
+                let file = if from.is_dir() {
+                    from.join("weights.safetensors")
+                } else {
+                    from.clone()
+                };
+                crate::nn::check_shapes(&file, &FlowNet::tensor_shapes(&arch)).map_err(|e| {
+                    anyhow::anyhow!("--init-from {}: {}", file.display(), e.message)
+                })?;
+                let ts = candle_core::safetensors::load(&file, &Device::Cpu)
+                    .map_err(|e| anyhow::anyhow!("--init-from {}: {e}", file.display()))?;
+                let ts: HashMap<String, Tensor> = ts
+                    .into_iter()
+                    .map(|(k, v)| Ok((k, v.to_dtype(DType::F32)?)))
+                    .collect::<candle_core::Result<_>>()?;
+                candle_core::safetensors::save(&ts, &init)?;
+            }
+            // The paper's initialisation: Xavier uniform, zero final modulation and output.
+            None => seeded_weights(&arch, cfg.seed, false).write(&init)?,
+        }
     }
     let mut varmap = VarMap::new();
     let net = FlowNet::new(
@@ -729,6 +798,7 @@ pub fn train(
         arch: arch.clone(),
         data: &data,
         train_text: &train_text,
+        null_text,
         varmap,
         net,
         adam,
@@ -742,7 +812,7 @@ pub fn train(
     }
     let frames: usize = data.sequences.iter().map(|s| s.1.len()).sum();
     println!(
-        "daji train flow: {} preset, {} steps × batch {} (self-conditioning {}: {} chunks × {} sequences, p_sc 0 → 1 over steps {}–{}), {} sequences / {} frames, {} behaviours, seed {}",
+        "daji train flow: {} preset, {} steps × batch {} (self-conditioning {}: {} chunks × {} sequences, p_sc 0 → 1 over steps {}–{}; text dropout {}), {} sequences / {} frames, {} behaviours, seed {}{}",
         cfg.preset,
         cfg.steps,
         cfg.batch,
@@ -751,10 +821,14 @@ pub fn train(
         cfg.sc_batch,
         (cfg.sc_start * cfg.steps as f64) as u64,
         (cfg.sc_full * cfg.steps as f64) as u64,
+        cfg.text_dropout,
         data.sequences.len(),
         frames,
         data.behaviours.len(),
-        cfg.seed
+        cfg.seed,
+        cfg.init_from
+            .as_ref()
+            .map_or(String::new(), |p| format!(", from {}", p.display()))
     );
     let t_run = Instant::now();
     let elapsed0 = state.log.last().map_or(0.0, |l| l.elapsed_s);
@@ -833,7 +907,10 @@ pub fn train(
     }
     let last = state.log.last();
     let provenance = format!(
-        "trained by `daji train flow` (seed {}, {} steps of batch {}, lr {:.0e} cosine, scheduled self-conditioning {}) on {} ({} sequences, {} frames of E_ref latents of daji-act-g1) with {} training phrasings; held-out-phrasing flow loss {:.4}, sampled-chunk MSE {:.4}",
+        "trained by `daji train flow` ({}seed {}, {} steps of batch {}, lr {:.0e} cosine, scheduled self-conditioning {}{}) on {} ({} sequences, {} frames of E_ref latents of daji-act-g1) with {} training phrasings; held-out-phrasing flow loss {:.4}, sampled-chunk MSE {:.4}",
+        cfg.init_from
+            .as_ref()
+            .map_or(String::new(), |p| format!("from the weights of {}, ", p.display())),
         cfg.seed,
         state.done,
         cfg.batch,
@@ -849,6 +926,14 @@ pub fn train(
             )
         } else {
             "off".to_string()
+        },
+        if cfg.text_dropout > 0.0 {
+            format!(
+                ", text dropout {} to {:?} for classifier-free guidance (w = {} by default)",
+                cfg.text_dropout, cfg.null_text, cfg.guidance
+            )
+        } else {
+            String::new()
         },
         cfg.data.display(),
         data.sequences.len(),
