@@ -802,8 +802,8 @@ mod tests {
 
     /// The batched training path and the fused inference path are one network: same
     /// velocity for the same input, with text and history padding masked out.
-    #[test]
-    fn batched_training_forward_matches_the_inference_path() {
+    /// A small network with seeded weights (every layer random, outputs non-zero).
+    fn tiny_net(seed: u64) -> (FlowArch, FlowNet) {
         let arch = FlowArch {
             blocks: 2,
             width: 64,
@@ -814,19 +814,28 @@ mod tests {
             out_hidden: vec![40],
             ..FlowArch::small()
         };
-        let file = std::env::temp_dir().join(format!("daji-flow-parity-{}.st", std::process::id()));
-        super::super::model::seeded_weights(&arch, 3, true)
+        let file = std::env::temp_dir().join(format!("daji-flow-{seed}-{}.st", std::process::id()));
+        super::super::model::seeded_weights(&arch, seed, true)
             .write(&file)
             .unwrap();
         let net = FlowNet::load(arch.clone(), &file, &Device::Cpu).unwrap();
         std::fs::remove_file(&file).ok();
+        (arch, net)
+    }
+
+    /// A standard-normal tensor.
+    fn randn(rng: &mut daji_sim::Rng, shape: &[usize]) -> Tensor {
+        let n: usize = shape.iter().product();
+        let v: Vec<f32> = (0..n).map(|_| rng.gaussian() as f32).collect();
+        Tensor::from_vec(v, shape, &Device::Cpu).unwrap()
+    }
+
+    #[test]
+    fn batched_training_forward_matches_the_inference_path() {
+        let (arch, net) = tiny_net(3);
         let dev = Device::Cpu;
         let mut rng = daji_sim::Rng::new(5);
-        let mut randn = |shape: &[usize]| {
-            let n: usize = shape.iter().product();
-            let v: Vec<f32> = (0..n).map(|_| rng.gaussian() as f32).collect();
-            Tensor::from_vec(v, shape, &dev).unwrap()
-        };
+        let mut randn = |shape: &[usize]| randn(&mut rng, shape);
         // Two samples: (text tokens, history frames, flow time).
         let cases = [(5usize, 37usize, 0.25), (3, 0, 0.6)];
         let (l_text, l_obs) = (5, arch.max_obs);
@@ -881,29 +890,9 @@ mod tests {
     /// null text, and w = 2 follows 2·v(text) − v(∅) at every Euler step.
     #[test]
     fn guided_sampling_extrapolates_from_the_null_text() {
-        let arch = FlowArch {
-            blocks: 1,
-            width: 32,
-            heads: 2,
-            d_text: 16,
-            obs_hidden: 16,
-            time_dim: 16,
-            out_hidden: vec![24],
-            ..FlowArch::small()
-        };
-        let file = std::env::temp_dir().join(format!("daji-flow-cfg-{}.st", std::process::id()));
-        super::super::model::seeded_weights(&arch, 4, true)
-            .write(&file)
-            .unwrap();
-        let net = FlowNet::load(arch.clone(), &file, &Device::Cpu).unwrap();
-        std::fs::remove_file(&file).ok();
-        let dev = Device::Cpu;
+        let (arch, net) = tiny_net(4);
         let mut rng = daji_sim::Rng::new(9);
-        let mut randn = |shape: &[usize]| {
-            let n: usize = shape.iter().product();
-            let v: Vec<f32> = (0..n).map(|_| rng.gaussian() as f32).collect();
-            Tensor::from_vec(v, shape, &dev).unwrap()
-        };
+        let mut randn = |shape: &[usize]| randn(&mut rng, shape);
         let hist = randn(&[20, arch.d_z]);
         let c = net.prepare(&randn(&[4, arch.d_text]), Some(&hist)).unwrap();
         let u = net.prepare(&randn(&[2, arch.d_text]), Some(&hist)).unwrap();
