@@ -200,8 +200,8 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
 
 /// The committed models on held-out phrasings (never seen in training), in lockstep: the robot
 /// stays up, walks forward when told to and raises its arms when told to. The thresholds are
-/// far below what REPORT.md measures (0.26–0.34 m/s; hand correlation 0.70–0.94), because
-/// the model follows instructions only partly.
+/// below what REPORT.md measures (walk_forward 0.36 m/s, raise_arms hand correlation 0.76, 5
+/// seeds each), because the model follows instructions only partly.
 #[test]
 fn committed_flow_and_act_follow_held_out_phrasings() {
     let v = eval_json(
