@@ -120,6 +120,15 @@ pub enum TrainCmd {
         /// Warm-up steps of the learning rate.
         #[arg(long)]
         warmup: Option<u64>,
+        /// Pooled text in the AdaLN conditioning as well as in the cross-attention.
+        #[arg(long)]
+        pooled_text: bool,
+        /// Probability that a sample starts just after a behaviour switch.
+        #[arg(long)]
+        p_switch: Option<f64>,
+        /// Probability that a sample starts at frame 0 (empty history).
+        #[arg(long)]
+        p_start: Option<f64>,
     },
     /// List the behaviours of the composite teacher.
     Behaviours,
@@ -221,6 +230,9 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             sc_start,
             sc_full,
             warmup,
+            pooled_text,
+            p_switch,
+            p_start,
         } => {
             let d = FlowTrainConfig::default();
             let cfg = FlowTrainConfig {
@@ -240,8 +252,15 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 sc_start: sc_start.unwrap_or(d.sc_start),
                 sc_full: sc_full.unwrap_or(d.sc_full),
                 warmup: warmup.unwrap_or(d.warmup),
+                text_pool: pooled_text,
+                p_switch: p_switch.unwrap_or(d.p_switch),
+                p_start: p_start.unwrap_or(d.p_start),
                 ..d
             };
+            anyhow::ensure!(
+                (0.0..=1.0).contains(&cfg.p_switch) && (0.0..=1.0).contains(&cfg.p_start),
+                "--p-switch and --p-start must be in [0, 1]"
+            );
             anyhow::ensure!(
                 (0.0..1.0).contains(&cfg.text_dropout),
                 "--text-dropout must be in [0, 1), found {}",

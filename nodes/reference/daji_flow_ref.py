@@ -7,6 +7,8 @@ Written from the paper and the tensor-name contract, not from the Rust code:
   C = [H_text; E_obs(Z)]
   tokens = [queries (32); x_in(X) + lat_pos (15)]
   t = t_mlp.2(SiLU(t_mlp.0(sinusoid(1000 s))))
+  with arch.text_pool: t += text_mlp.2(SiLU(text_mlp.0(p))), p = mean of H_text over its
+    tokens divided by its root mean square
   per block: 9 modulation vectors = mod(SiLU(t));
     h += g1 * SelfAttn(AdaLN(h; sh1, sc1))
     h += g2 * CrossAttn(AdaLN(h; sh2, sc2), C)
@@ -72,7 +74,14 @@ class Flow:
         y = (s @ v).transpose(1, 0, 2).reshape(n, w)
         return self.lin(p + ".o", y)
 
-    def velocity(self, x, s, c):
+    def text_embedding(self, h_text):
+        if not self.a.get("text_pool", False):
+            return None
+        p = h_text.mean(0, keepdims=True)
+        p = p / np.sqrt((p**2).mean(-1, keepdims=True) + 1e-12)
+        return self.lin("dit.text_mlp.2", silu(self.lin("dit.text_mlp.0", p)))
+
+    def velocity(self, x, s, c, g=None):
         a = self.a
         W = a["width"]
         half = a["time_dim"] // 2
@@ -80,6 +89,8 @@ class Flow:
         ang = a["time_scale"] * s * freqs
         feats = np.concatenate([np.cos(ang), np.sin(ang)]).astype(np.float32)[None, :]
         t = self.lin("dit.t_mlp.2", silu(self.lin("dit.t_mlp.0", feats)))
+        if g is not None:
+            t = t + g
         st = silu(t)
         h = np.concatenate([self.w["dit.queries"], self.lin("dit.x_in", x) + self.w["dit.lat_pos"]], 0)
         for b in range(a["blocks"]):
@@ -101,11 +112,11 @@ class Flow:
                 y = gelu(y)
         return y
 
-    def sample(self, noise, c):
+    def sample(self, noise, c, g=None):
         M = self.a["euler_steps"]
         x = noise
         for k in range(M):
-            x = x + self.velocity(x, k / M, c) / M
+            x = x + self.velocity(x, k / M, c, g) / M
         return x
 
 
@@ -114,12 +125,13 @@ def golden(manifest, inputs, out):
     x = read_safetensors(inputs)
     h_obs = f.e_obs(x["hist"])
     c = np.concatenate([x["h_text"], h_obs], 0)
+    g = f.text_embedding(x["h_text"])
     write_safetensors(
         out,
         {
             "e_obs": h_obs,
-            "velocity": f.velocity(x["x"], float(x["s"][0]), c),
-            "sample": f.sample(x["noise"], c),
+            "velocity": f.velocity(x["x"], float(x["s"][0]), c, g),
+            "sample": f.sample(x["noise"], c, g),
         },
     )
 

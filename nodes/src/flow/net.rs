@@ -5,7 +5,7 @@
 //!   plus learned positions (the newest frame always at position 119), then LayerNorm:
 //!   H_obs [L, d_text]. Conditioning C = [H_text; H_obs].
 //! - DiT head: tokens = [32 learned queries; x_in(X_s) + learned latent positions (15)];
-//!   t = t_mlp(sinusoid(1000·s)); per block, (shift, scale, gate) × 3 = mod(SiLU(t)):
+//!   t = t_mlp(sinusoid(1000·s)) (+ text_mlp(pooled H_text) with `text_pool`); per block, (shift, scale, gate) × 3 = mod(SiLU(t)):
 //!   `h += g₁ ⊙ SelfAttn(AdaLN₁(h))`, `h += g₂ ⊙ CrossAttn(AdaLN₂(h), C)`,
 //!   `h += g₃ ⊙ MLP(AdaLN₃(h))` (MLP w → 4w → w, GELU), AdaLN(h) = LN(h)(1+scale)+shift
 //!   (LN without affine). Final AdaLN on the 15 latent tokens, then the output MLP
@@ -40,6 +40,13 @@ pub struct FlowArch {
     pub time_scale: f64,
     pub euler_steps: usize,
     pub ln_eps: f64,
+    /// Global text conditioning: the mean of H_text over its tokens (MiniLM's sentence
+    /// embedding), RMS-normalised, through an MLP and added to the flow-time embedding that
+    /// drives every AdaLN. Not in the paper: with cross-attention alone, 120 history tokens
+    /// outvote a few text tokens and the trained network ignores the text. Off in older
+    /// manifests.
+    #[serde(default)]
+    pub text_pool: bool,
 }
 
 impl FlowArch {
@@ -61,6 +68,7 @@ impl FlowArch {
             time_scale: 1000.0,
             euler_steps: 4,
             ln_eps: 1e-6,
+            text_pool: false,
         }
     }
 
@@ -252,6 +260,8 @@ pub struct FlowNet {
     lat_pos: Tensor,
     x_in: Linear,
     t_mlp: [Linear; 2],
+    /// Pooled-text MLP (`text_pool`).
+    text_mlp: Option<[Linear; 2]>,
     blocks: Vec<Block>,
     final_mod: Linear,
     out: Vec<Linear>,
@@ -261,9 +271,22 @@ pub struct FlowNet {
     step_mods: Vec<(Vec<Tensor>, Tensor)>,
 }
 
-/// Cross-attention keys/values of one conditioning sequence, per block.
+/// Cross-attention keys/values of one conditioning sequence, per block, and (with
+/// `text_pool`) the text embedding with its modulations at every Euler step.
 pub struct Prepared {
     kv: Vec<(Tensor, Tensor)>,
+    text: Option<(Tensor, Vec<Modulations>)>,
+}
+
+/// Every block's modulation vector and the final AdaLN's, at one flow time.
+type Modulations = (Vec<Tensor>, Tensor);
+
+/// The mean of H_text over its real tokens (from their sum [B, d] and count [B, 1]), scaled
+/// to unit RMS: the pooled text feature of `text_pool`.
+fn pooled_text(sum: &Tensor, len: &Tensor) -> Result<Tensor> {
+    let mean = sum.broadcast_div(len)?;
+    let rms = (mean.sqr()?.mean_keepdim(D::Minus1)? + 1e-12)?.sqrt()?;
+    mean.broadcast_div(&rms)
 }
 
 impl FlowNet {
@@ -304,6 +327,15 @@ impl FlowNet {
         v.push(("e_obs.ln.bias".into(), vec![a.d_text]));
         v.push(("dit.queries".into(), vec![a.n_query, w]));
         v.push(("dit.lat_pos".into(), vec![a.chunk_len, w]));
+        if a.text_pool {
+            // Last, so that older files keep the order (and seeded weights their values).
+            let mut lin = |n: &str, o: usize, i: usize| {
+                v.push((format!("{n}.weight"), vec![o, i]));
+                v.push((format!("{n}.bias"), vec![o]));
+            };
+            lin("dit.text_mlp.0", w, a.d_text);
+            lin("dit.text_mlp.2", w, w);
+        }
         v
     }
 
@@ -355,6 +387,14 @@ impl FlowNet {
                 linear(a.time_dim, w, vb.pp("dit.t_mlp.0"))?,
                 linear(w, w, vb.pp("dit.t_mlp.2"))?,
             ],
+            text_mlp: if a.text_pool {
+                Some([
+                    linear(a.d_text, w, vb.pp("dit.text_mlp.0"))?,
+                    linear(w, w, vb.pp("dit.text_mlp.2"))?,
+                ])
+            } else {
+                None
+            },
             blocks,
             final_mod: linear(w, 2 * w, vb.pp("dit.final_mod"))?,
             out,
@@ -365,20 +405,24 @@ impl FlowNet {
         .and_then(|mut net: Self| {
             let m = net.arch.euler_steps;
             net.step_mods = (0..m)
-                .map(|k| net.modulations(k as f64 / m as f64))
+                .map(|k| net.modulations(k as f64 / m as f64, None))
                 .collect::<Result<_>>()?;
             Ok(net)
         })
     }
 
-    /// The modulation vectors of every block and of the final AdaLN at flow time s.
-    fn modulations(&self, s: f64) -> Result<(Vec<Tensor>, Tensor)> {
+    /// The modulation vectors of every block and of the final AdaLN at flow time s, with the
+    /// text embedding `g` [1, w] of `text_pool` added to the time embedding.
+    fn modulations(&self, s: f64, g: Option<&Tensor>) -> Result<Modulations> {
         let a = &self.arch;
         // Time features in f64 on the host (angles reach 1000 rad: f32 would lose 1e-4).
         let mut f = vec![0.0f32; a.time_dim];
         crate::act::net::timestep_features(a.time_scale * s, a.time_dim, &mut f);
         let feats = Tensor::from_vec(f, (1, a.time_dim), &self.device)?;
-        let t = self.t_mlp[1].forward(&silu(&self.t_mlp[0].forward(&feats)?)?)?;
+        let mut t = self.t_mlp[1].forward(&silu(&self.t_mlp[0].forward(&feats)?)?)?;
+        if let Some(g) = g {
+            t = (t + g)?;
+        }
         let st = silu(&t)?;
         let blocks = self
             .blocks
@@ -410,6 +454,18 @@ impl FlowNet {
         self.obs_ln.forward(&(h + pos)?)
     }
 
+    /// The text embedding of `text_pool` [B, w] from the token sums of H_text [B, d_text]
+    /// and the token counts [B, 1]; None without `text_pool`.
+    fn text_embedding(&self, sum: &Tensor, len: &Tensor) -> Result<Option<Tensor>> {
+        match &self.text_mlp {
+            Some([l0, l2]) => {
+                let p = pooled_text(sum, len)?;
+                Ok(Some(l2.forward(&l0.forward(&p)?.silu()?)?))
+            }
+            None => Ok(None),
+        }
+    }
+
     /// C = [H_text; H_obs], with the cross-attention keys and values of every block.
     pub fn prepare(&self, h_text: &Tensor, hist: Option<&Tensor>) -> Result<Prepared> {
         let c = match hist {
@@ -421,7 +477,18 @@ impl FlowNet {
             .iter()
             .map(|b| b.cross_attn.kv(&c))
             .collect::<Result<_>>()?;
-        Ok(Prepared { kv })
+        let n_tok = Tensor::new(&[h_text.dim(0)? as f32], &self.device)?;
+        let text = match self.text_embedding(&h_text.sum_keepdim(0)?, &n_tok)? {
+            Some(g) => {
+                let m = self.arch.euler_steps;
+                let mods = (0..m)
+                    .map(|k| self.modulations(k as f64 / m as f64, Some(&g)))
+                    .collect::<Result<_>>()?;
+                Some((g, mods))
+            }
+            None => None,
+        };
+        Ok(Prepared { kv, text })
     }
 
     /// v(X_s, s, C): x [chunk_len, d_z] → velocity [chunk_len, d_z].
@@ -431,15 +498,18 @@ impl FlowNet {
         let eps = a.ln_eps;
         let m_steps = a.euler_steps as f64;
         let computed;
-        let (mods, fmod) = match self
-            .step_mods
+        let (cached, g) = match &c.text {
+            Some((g, mods)) => (mods, Some(g)),
+            None => (&self.step_mods, None),
+        };
+        let (mods, fmod) = match cached
             .iter()
             .enumerate()
             .find(|(k, _)| *k as f64 / m_steps == s)
         {
             Some((_, m)) => (&m.0, &m.1),
             None => {
-                computed = self.modulations(s)?;
+                computed = self.modulations(s, g)?;
                 (&computed.0, &computed.1)
             }
         };
@@ -514,6 +584,8 @@ pub struct FlowBatch {
     pub s: Vec<f64>,
     /// H_text [B, L_text, d_text].
     pub text: Tensor,
+    /// Real tokens of every sample's text [B, 1] (the pooled text of `text_pool`).
+    pub text_len: Tensor,
     /// History [B, max_obs, d_z].
     pub hist: Tensor,
     /// Additive cross-attention mask [B, 1, 1, L_text + max_obs]: 0 where a token is real,
@@ -596,7 +668,10 @@ impl FlowNet {
             );
         }
         let feats = Tensor::from_vec(f, (n_b, a.time_dim), &self.device)?;
-        let t = self.t_mlp[1].forward(&self.t_mlp[0].forward(&feats)?.silu()?)?;
+        let mut t = self.t_mlp[1].forward(&self.t_mlp[0].forward(&feats)?.silu()?)?;
+        if let Some(g) = self.text_embedding(&b.text.sum(1)?, &b.text_len)? {
+            t = (t + g)?;
+        }
         let st = t.silu()?;
         // E_obs on the padded history; padded frames are masked out of the attention.
         let hist = b.hist.narrow(1, b.hist.dim(1)? - a.max_obs, a.max_obs)?;
@@ -804,7 +879,12 @@ mod tests {
     /// velocity for the same input, with text and history padding masked out.
     /// A small network with seeded weights (every layer random, outputs non-zero).
     fn tiny_net(seed: u64) -> (FlowArch, FlowNet) {
+        tiny_net_with(seed, false)
+    }
+
+    fn tiny_net_with(seed: u64, text_pool: bool) -> (FlowArch, FlowNet) {
         let arch = FlowArch {
+            text_pool,
             blocks: 2,
             width: 64,
             heads: 4,
@@ -814,7 +894,10 @@ mod tests {
             out_hidden: vec![40],
             ..FlowArch::small()
         };
-        let file = std::env::temp_dir().join(format!("daji-flow-{seed}-{}.st", std::process::id()));
+        let file = std::env::temp_dir().join(format!(
+            "daji-flow-{seed}-{text_pool}-{}.st",
+            std::process::id()
+        ));
         super::super::model::seeded_weights(&arch, seed, true)
             .write(&file)
             .unwrap();
@@ -832,7 +915,17 @@ mod tests {
 
     #[test]
     fn batched_training_forward_matches_the_inference_path() {
-        let (arch, net) = tiny_net(3);
+        batched_matches_inference(false);
+    }
+
+    /// The same with the pooled text in the AdaLN conditioning (`text_pool`).
+    #[test]
+    fn batched_training_forward_matches_the_inference_path_with_pooled_text() {
+        batched_matches_inference(true);
+    }
+
+    fn batched_matches_inference(text_pool: bool) {
+        let (arch, net) = tiny_net_with(3, text_pool);
         let dev = Device::Cpu;
         let mut rng = daji_sim::Rng::new(5);
         let mut randn = |shape: &[usize]| randn(&mut rng, shape);
@@ -866,6 +959,7 @@ mod tests {
             x: Tensor::stack(&xs, 0).unwrap(),
             s: cases.iter().map(|c| c.2).collect(),
             text: Tensor::stack(&texts, 0).unwrap(),
+            text_len: Tensor::new(&[[cases[0].0 as f32], [cases[1].0 as f32]], &dev).unwrap(),
             hist: Tensor::stack(&hists, 0).unwrap(),
             mask: Tensor::from_vec(mask, (2, 1, 1, l_text + l_obs), &dev).unwrap(),
         };

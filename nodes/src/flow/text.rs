@@ -39,7 +39,14 @@ impl MiniLm {
         let d = serde_json::from_str::<serde_json::Value>(&cfg_text)?["hidden_size"]
             .as_u64()
             .unwrap_or(0) as usize;
-        let tokenizer = Tokenizer::from_file(dir.join("tokenizer.json"))
+        let mut tokenizer = Tokenizer::from_file(dir.join("tokenizer.json"))
+            .map_err(|e| anyhow::anyhow!("{}: {e}", ctx("tokenizer.json")))?;
+        // The shipped tokenizer.json pads every input to 128 [PAD] tokens (and truncates at
+        // 128): without an attention mask the model would read those pads as text, and the
+        // features of all instructions would look alike. `encode` cuts to max_tokens itself.
+        tokenizer.with_padding(None);
+        tokenizer
+            .with_truncation(None)
             .map_err(|e| anyhow::anyhow!("{}: {e}", ctx("tokenizer.json")))?;
         let device = Device::Cpu;
         let vb = unsafe {

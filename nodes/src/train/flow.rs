@@ -71,7 +71,18 @@ pub struct FlowTrainConfig {
     /// instead of the seeded initialisation: a second stage on a new schedule.
     #[serde(default)]
     pub init_from: Option<PathBuf>,
+    /// The preset with `text_pool` on: pooled text in the AdaLN conditioning.
+    #[serde(default)]
+    pub text_pool: bool,
+    /// Probability that a sample's first chunk starts within `SWITCH_WINDOW` frames after a
+    /// behaviour switch (old behaviour in the history, the new one's text): the samples
+    /// where only the text tells what comes next. 0 samples starts uniformly.
+    #[serde(default)]
+    pub p_switch: f64,
 }
+
+/// Frames after a switch where a `p_switch` sample's first chunk may start.
+const SWITCH_WINDOW: usize = 25;
 
 fn unit() -> f64 {
     1.0
@@ -103,11 +114,21 @@ impl Default for FlowTrainConfig {
             null_text: String::new(),
             guidance: 1.0,
             init_from: None,
+            text_pool: false,
+            p_switch: 0.0,
         }
     }
 }
 
 impl FlowTrainConfig {
+    /// The network this run trains: the preset, with `text_pool`.
+    pub fn arch(&self) -> Option<FlowArch> {
+        FlowArch::preset(&self.preset).map(|a| FlowArch {
+            text_pool: self.text_pool,
+            ..a
+        })
+    }
+
     /// p_sc at `step` (the paper's 100k/140k of 200k, scaled to this run).
     pub fn p_sc(&self, step: u64) -> f64 {
         if !self.self_conditioning {
@@ -279,10 +300,15 @@ fn batch_of(items: &[Item], arch: &FlowArch) -> candle_core::Result<FlowBatch> {
         dst.copy_from_slice(&it.hist);
     }
     let nb = items.len();
+    let text_len: Vec<f32> = items
+        .iter()
+        .map(|i| i.text.dim(0).unwrap_or(1) as f32)
+        .collect();
     Ok(FlowBatch {
         x: Tensor::zeros((nb, arch.chunk_len, d_z), DType::F32, &dev)?,
         s: vec![0.0; nb],
         text: Tensor::stack(&texts, 0)?,
+        text_len: Tensor::from_vec(text_len, (nb, 1), &dev)?,
         hist: Tensor::from_vec(hist, (nb, l_obs, d_z), &dev)?,
         mask: Tensor::from_vec(mask, (nb, 1, 1, l_text + l_obs), &dev)?,
     })
@@ -321,6 +347,8 @@ struct Trainer<'a> {
     varmap: VarMap,
     net: FlowNet,
     adam: Adam,
+    /// (sequence, frame) of every behaviour switch in the data.
+    switches: Vec<(usize, usize)>,
 }
 
 impl Trainer<'_> {
@@ -333,6 +361,25 @@ impl Trainer<'_> {
         } else {
             ((rng.uniform() * (room + 1) as f64) as usize).min(room)
         }
+    }
+
+    /// A sequence and a start in it for `chunks` chunks: near a switch with probability
+    /// `p_switch` (drawn only when it is > 0, so older runs keep their random streams),
+    /// else a uniform sequence and [`Self::start`].
+    fn pick(&self, rng: &mut daji_sim::Rng, chunks: usize) -> (usize, usize) {
+        let n = self.data.sequences.len();
+        if self.cfg.p_switch > 0.0 && !self.switches.is_empty() && rng.uniform() < self.cfg.p_switch
+        {
+            let i = ((rng.uniform() * self.switches.len() as f64) as usize)
+                .min(self.switches.len() - 1);
+            let (q, sw) = self.switches[i];
+            let rows = self.data.sequences[q].1.len();
+            let room = rows.saturating_sub(chunks * self.arch.chunk_len);
+            let off = (rng.uniform() * SWITCH_WINDOW as f64) as usize;
+            return (q, (sw + off).min(room));
+        }
+        let q = ((rng.uniform() * n as f64) as usize).min(n - 1);
+        (q, self.start(rng, q, chunks))
     }
 
     fn frames(&self, q: usize, a: usize, b: usize) -> &[f32] {
@@ -417,9 +464,7 @@ impl Trainer<'_> {
         let l = self.arch.chunk_len;
         let mut items = Vec::with_capacity(self.cfg.batch);
         for _ in 0..self.cfg.batch {
-            let q = (rng.uniform() * self.data.sequences.len() as f64) as usize;
-            let q = q.min(self.data.sequences.len() - 1);
-            let t = self.start(rng, q, 1);
+            let (q, t) = self.pick(rng, 1);
             let label = self.data.sequences[q].1[t];
             let pick = rng.next_u64();
             let dropped = self.drop_text(rng);
@@ -445,9 +490,7 @@ impl Trainer<'_> {
         let nb = self.cfg.sc_batch;
         let mut starts = Vec::with_capacity(nb);
         for _ in 0..nb {
-            let q = (rng.uniform() * self.data.sequences.len() as f64) as usize;
-            let q = q.min(self.data.sequences.len() - 1);
-            let t = self.start(rng, q, k_sc);
+            let (q, t) = self.pick(rng, k_sc);
             let pick = rng.next_u64();
             starts.push((q, t, pick, self.drop_text(rng)));
         }
@@ -585,7 +628,7 @@ pub fn relative_path(base: &Path, target: &Path) -> PathBuf {
 }
 
 fn manifest(cfg: &FlowTrainConfig, out: &Path, trained: bool, provenance: String) -> FlowManifest {
-    let arch = FlowArch::preset(&cfg.preset).unwrap_or_else(FlowArch::small);
+    let arch = cfg.arch().unwrap_or_else(FlowArch::small);
     FlowManifest {
         format: MANIFEST_FORMAT.into(),
         name: format!(
@@ -715,7 +758,8 @@ pub fn train(
         }
     };
     let cfg = state.config.clone();
-    let arch = FlowArch::preset(&cfg.preset)
+    let arch = cfg
+        .arch()
         .ok_or_else(|| anyhow::anyhow!("unknown preset {:?} (paper, small)", cfg.preset))?;
     let data = LatentData::load(&cfg.data)?;
     anyhow::ensure!(
@@ -740,6 +784,11 @@ pub fn train(
         enc.d_text(),
         cfg.preset,
         arch.d_text
+    );
+    anyhow::ensure!(
+        (0.0..=1.0).contains(&cfg.p_switch),
+        "p_switch must be in [0, 1], found {}",
+        cfg.p_switch
     );
     anyhow::ensure!(
         (0.0..1.0).contains(&cfg.text_dropout),
@@ -802,6 +851,16 @@ pub fn train(
         varmap,
         net,
         adam,
+        switches: data
+            .sequences
+            .iter()
+            .enumerate()
+            .flat_map(|(q, (_, lab))| {
+                (1..lab.len())
+                    .filter(move |&k| lab[k] != lab[k - 1])
+                    .map(move |k| (q, k))
+            })
+            .collect(),
     };
     let mut log_file = std::fs::OpenOptions::new()
         .create(true)
@@ -812,7 +871,7 @@ pub fn train(
     }
     let frames: usize = data.sequences.iter().map(|s| s.1.len()).sum();
     println!(
-        "daji train flow: {} preset, {} steps × batch {} (self-conditioning {}: {} chunks × {} sequences, p_sc 0 → 1 over steps {}–{}; text dropout {}), {} sequences / {} frames, {} behaviours, seed {}{}",
+        "daji train flow: {} preset, {} steps × batch {} (self-conditioning {}: {} chunks × {} sequences, p_sc 0 → 1 over steps {}–{}; text dropout {}; pooled text {}; switch samples {}), {} sequences / {} frames, {} behaviours, seed {}{}",
         cfg.preset,
         cfg.steps,
         cfg.batch,
@@ -822,6 +881,8 @@ pub fn train(
         (cfg.sc_start * cfg.steps as f64) as u64,
         (cfg.sc_full * cfg.steps as f64) as u64,
         cfg.text_dropout,
+        if cfg.text_pool { "on" } else { "off" },
+        cfg.p_switch,
         data.sequences.len(),
         frames,
         data.behaviours.len(),
@@ -907,7 +968,7 @@ pub fn train(
     }
     let last = state.log.last();
     let provenance = format!(
-        "trained by `daji train flow` ({}seed {}, {} steps of batch {}, lr {:.0e} cosine, scheduled self-conditioning {}{}) on {} ({} sequences, {} frames of E_ref latents of daji-act-g1) with {} training phrasings; held-out-phrasing flow loss {:.4}, sampled-chunk MSE {:.4}",
+        "trained by `daji train flow` ({}seed {}, {} steps of batch {}, lr {:.0e} cosine, scheduled self-conditioning {}{}{}{}) on {} ({} sequences, {} frames of E_ref latents of daji-act-g1) with {} training phrasings; held-out-phrasing flow loss {:.4}, sampled-chunk MSE {:.4}",
         cfg.init_from
             .as_ref()
             .map_or(String::new(), |p| format!("from the weights of {}, ", p.display())),
@@ -931,6 +992,19 @@ pub fn train(
             format!(
                 ", text dropout {} to {:?} for classifier-free guidance (w = {} by default)",
                 cfg.text_dropout, cfg.null_text, cfg.guidance
+            )
+        } else {
+            String::new()
+        },
+        if cfg.text_pool {
+            ", pooled text in the AdaLN conditioning"
+        } else {
+            ""
+        },
+        if cfg.p_switch > 0.0 {
+            format!(
+                ", {} of the samples just after a behaviour switch",
+                cfg.p_switch
             )
         } else {
             String::new()
