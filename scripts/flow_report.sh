@@ -4,7 +4,7 @@
 # seeds × 20 s), streaming (10 rollouts of 60 s, a new instruction every 5 s) beside the
 # composite teacher with hard switches, the model unguided (w = 1) if it has a guidance, the
 # no-self-conditioning ablation on both, the figure and the video. About 25 minutes on 2
-# cores (35 with the ablation).
+# cores (35 with the ablation; 8 minutes less when the teacher rows are kept).
 # Stage 1 (the paper's recipe) and its no-self-conditioning branch are evaluated too when
 # scripts/train_flow.sh's folders for them exist (the Table 5 ablation at stage 1).
 #   scripts/flow_report.sh [MODEL_DIR] [ABLATION_DIR] [STAGE1_DIR] [ABLATION_STAGE1_DIR]
@@ -20,13 +20,13 @@ daji=target/release/daji
 graph=configs/g1_daji_lockstep.toml
 follow=(--behaviours all --seeds 5 --seconds 20)
 stream=(--behaviours random:10 --switch-every 5 --seconds 60 --seeds 1)
-$daji eval "$graph" "${follow[@]}" --teacher --json "$out/teacher_follow.json" | tee "$out/teacher_follow.txt"
+# The teacher rows depend on DAJI-Act and the seeds only, not on the Flow model: kept when
+# present (delete report/teacher_* to re-measure them).
+[ -f "$out/teacher_follow.json" ] ||
+  $daji eval "$graph" "${follow[@]}" --teacher --json "$out/teacher_follow.json" | tee "$out/teacher_follow.txt"
 $daji eval "$graph" "${follow[@]}" --flow-model "$model" --json "$out/flow_follow.json" | tee "$out/flow_follow.txt"
-# The same model unguided (w = 1, the paper's sampling), when its manifest sets a guidance.
-if grep -q '^null_text' "$model/manifest.toml"; then
-  $daji eval "$graph" "${follow[@]}" --flow-model "$model" --guidance 1 --json "$out/flow_w1_follow.json" | tee "$out/flow_w1_follow.txt"
-fi
-$daji eval "$graph" "${stream[@]}" --teacher --json "$out/teacher_stream.json" | tee "$out/teacher_stream.txt"
+[ -f "$out/teacher_stream.json" ] ||
+  $daji eval "$graph" "${stream[@]}" --teacher --json "$out/teacher_stream.json" | tee "$out/teacher_stream.txt"
 $daji eval "$graph" "${stream[@]}" --flow-model "$model" --json "$out/flow_stream.json" | tee "$out/flow_stream.txt"
 if [ -f "$ablation/manifest.toml" ]; then
   $daji eval "$graph" "${follow[@]}" --flow-model "$ablation" --json "$out/nosc_follow.json" | tee "$out/nosc_follow.txt"
@@ -42,6 +42,10 @@ if [ -f "$ablation1/manifest.toml" ]; then
   $daji eval "$graph" "${follow[@]}" --flow-model "$ablation1" --json "$out/nosc_stage1_follow.json" | tee "$out/nosc_stage1_follow.txt"
   $daji eval "$graph" "${stream[@]}" --flow-model "$ablation1" --json "$out/nosc_stage1_stream.json" | tee "$out/nosc_stage1_stream.txt"
   cp "$ablation1/train_log.csv" "$out/nosc_stage1_train_log.csv"
+fi
+# The same model unguided (w = 1, the paper's sampling), when its manifest sets a guidance.
+if grep -q '^null_text' "$model/manifest.toml"; then
+  $daji eval "$graph" "${follow[@]}" --flow-model "$model" --guidance 1 --json "$out/flow_w1_follow.json" | tee "$out/flow_w1_follow.txt"
 fi
 # The video: a scripted instruction sequence, one instruction every 5 s (held-out phrasings).
 $daji eval "$graph" --flow-model "$model" --seeds 1 --seconds 15 --switch-every 5 \

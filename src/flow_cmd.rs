@@ -54,6 +54,7 @@ pub fn init(
             let dir = std::fs::canonicalize(MINILM_DIR)
                 .map_err(|e| anyhow::anyhow!("{MINILM_DIR}: {e} (run scripts/setup.sh)"))?;
             TextSpec::Minilm {
+                pad_to: None,
                 dir,
                 max_tokens: 64,
             }

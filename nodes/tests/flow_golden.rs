@@ -232,4 +232,12 @@ fn minilm_matches_the_numpy_reference_bert() {
         cos(&embs[0], &embs[1]) < 0.6,
         "different instructions are far apart"
     );
+    // `pad_to` (models trained on padded features): [PAD]s up to 128, cut to max_tokens.
+    let mut padded = daji_nodes::flow::text::MiniLm::load(&dir, 64)
+        .unwrap()
+        .padded_to(Some(128));
+    assert_eq!(
+        padded.encode(phrases[0]).unwrap().dims2().unwrap(),
+        (64, 384)
+    );
 }

@@ -19,7 +19,15 @@ pub const MANIFEST_FORMAT: &str = "daji-flow/1";
 pub enum TextSpec {
     /// all-MiniLM-L6-v2 (BERT, 384-d tokens): `dir` holds model.safetensors, config.json
     /// and tokenizer.json (relative to the manifest).
-    Minilm { dir: PathBuf, max_tokens: usize },
+    Minilm {
+        dir: PathBuf,
+        max_tokens: usize,
+        /// Pad every input with [PAD] tokens to this length before the cut to `max_tokens`,
+        /// as daji did before it switched off tokenizer.json's own padding (to 128): models
+        /// trained on such features keep seeing them. New models leave it out.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pad_to: Option<usize>,
+    },
     /// Deterministic features from hashed words, for timing presets whose real encoder is not
     /// installed (the paper's 2560-d Qwen3-VL tower). Carries no meaning.
     HashedWords { d_text: usize },

@@ -25,6 +25,8 @@ pub struct MiniLm {
     model: BertModel,
     tokenizer: Tokenizer,
     max_tokens: usize,
+    /// [`TextSpec::Minilm`]'s `pad_to`.
+    pad_to: Option<usize>,
     d: usize,
     device: Device,
 }
@@ -63,9 +65,18 @@ impl MiniLm {
             model,
             tokenizer,
             max_tokens: max_tokens.max(2),
+            pad_to: None,
             d,
             device,
         })
+    }
+}
+
+impl MiniLm {
+    /// With [`TextSpec::Minilm`]'s `pad_to`.
+    pub fn padded_to(mut self, pad_to: Option<usize>) -> Self {
+        self.pad_to = pad_to;
+        self
     }
 }
 
@@ -82,6 +93,9 @@ impl TextEncoder for MiniLm {
             .encode(text, true)
             .map_err(|e| anyhow::anyhow!("tokenizer: {e}"))?;
         let mut ids: Vec<u32> = enc.get_ids().to_vec();
+        if let Some(n) = self.pad_to {
+            ids.resize(ids.len().max(n), 0); // [PAD]
+        }
         if ids.len() > self.max_tokens {
             // Keep [CLS] … and the final [SEP].
             let sep = *ids.last().unwrap();
@@ -129,9 +143,11 @@ impl TextEncoder for HashedWords {
 /// The encoder a manifest names; paths relative to `base` (the manifest's folder).
 pub fn load(spec: &TextSpec, base: &Path) -> anyhow::Result<Box<dyn TextEncoder>> {
     Ok(match spec {
-        TextSpec::Minilm { dir, max_tokens } => {
-            Box::new(MiniLm::load(&base.join(dir), *max_tokens)?)
-        }
+        TextSpec::Minilm {
+            dir,
+            max_tokens,
+            pad_to,
+        } => Box::new(MiniLm::load(&base.join(dir), *max_tokens)?.padded_to(*pad_to)),
         TextSpec::HashedWords { d_text } => Box::new(HashedWords { d: *d_text }),
     })
 }

@@ -646,6 +646,7 @@ fn manifest(cfg: &FlowTrainConfig, out: &Path, trained: bool, provenance: String
         provenance,
         arch,
         text: TextSpec::Minilm {
+            pad_to: None,
             dir: relative_path(out, &cfg.text_dir),
             max_tokens: cfg.max_tokens,
         },
