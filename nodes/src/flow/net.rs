@@ -5,7 +5,8 @@
 //!   plus learned positions (the newest frame always at position 119), then LayerNorm:
 //!   H_obs [L, d_text]. Conditioning C = [H_text; H_obs].
 //! - DiT head: tokens = [32 learned queries; x_in(X_s) + learned latent positions (15)];
-//!   t = t_mlp(sinusoid(1000·s)) (+ text_mlp(pooled H_text) with `text_pool`); per block, (shift, scale, gate) × 3 = mod(SiLU(t)):
+//!   t = t_mlp(sinusoid(1000·s)) (+ text_mlp(pooled H_text) with `text_pool`); per block,
+//!   (shift, scale, gate) × 3 = mod(SiLU(t)):
 //!   `h += g₁ ⊙ SelfAttn(AdaLN₁(h))`, `h += g₂ ⊙ CrossAttn(AdaLN₂(h), C)`,
 //!   `h += g₃ ⊙ MLP(AdaLN₃(h))` (MLP w → 4w → w, GELU), AdaLN(h) = LN(h)(1+scale)+shift
 //!   (LN without affine). Final AdaLN on the 15 latent tokens, then the output MLP

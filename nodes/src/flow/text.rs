@@ -70,9 +70,7 @@ impl MiniLm {
             device,
         })
     }
-}
 
-impl MiniLm {
     /// With [`TextSpec::Minilm`]'s `pad_to`.
     pub fn padded_to(mut self, pad_to: Option<usize>) -> Self {
         self.pad_to = pad_to;
