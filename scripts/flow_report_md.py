@@ -81,17 +81,23 @@ def main():
     w1 = load(rep / "flow_w1_follow.json")
     if w1:
         print(follow_row("DAJI, unguided (w = 1, the paper's sampling)", w1, tv))
-    for f in sorted(rep.glob("sweep_w*_follow.json")):
-        d = load(f)
-        print(follow_row(f"sweep: guidance w = {guidance(d)}", d, tv))
     if nf:
         print(follow_row("DAJI w/o self-conditioning", nf, tv))
+    # The previous default (stage 2, trained on padded text features) and its measurements.
+    s2f, s2w1 = load(rep / "stage2_follow.json"), load(rep / "stage2_w1_follow.json")
+    if s2f:
+        print(follow_row(f"stage 2 (padded text), guidance w = {guidance(s2f)}", s2f, tv))
+    if s2w1:
+        print(follow_row("stage 2 (padded text), unguided (w = 1)", s2w1, tv))
+    for f in sorted(rep.glob("stage2_sweep_w*_follow.json")):
+        d = load(f)
+        print(follow_row(f"stage 2 sweep: guidance w = {guidance(d)}", d, tv))
     print()
     print("Per behaviour, success % / accuracy % (nominal) / accuracy % (teacher's velocity):\n")
-    heads = ["teacher", "DAJI"] + (["w/o self-cond."] if nf else [])
+    heads = ["teacher", "DAJI"] + (["w/o self-cond."] if nf else []) + (["stage 2 (padded text)"] if s2f else [])
     print("| behaviour | " + " | ".join(heads) + " |")
     print("|---|" + "---|" * len(heads))
-    docs = [tf, ff] + ([nf] if nf else [])
+    docs = [tf, ff] + ([nf] if nf else []) + ([s2f] if s2f else [])
     for s in tf["summary"]:
         k = s["scenario"]
         cells = []
@@ -112,6 +118,9 @@ def main():
     print(stream_row(f"DAJI: Flow + Act (ours), guidance w = {guidance(fs)}", fs))
     if ns:
         print(stream_row("DAJI w/o self-conditioning", ns))
+    s2s = load(rep / "stage2_stream.json")
+    if s2s:
+        print(stream_row(f"stage 2 (padded text), guidance w = {guidance(s2s)}", s2s))
     s1f, s1s = load(rep / "stage1_follow.json"), load(rep / "stage1_stream.json")
     a1f, a1s = load(rep / "nosc_stage1_follow.json"), load(rep / "nosc_stage1_stream.json")
     if s1f and a1f:

@@ -1,52 +1,61 @@
 #!/usr/bin/env bash
-# Trains the current DAJI-Flow recipe (models/daji-flow-g1-pooled) and its
-# no-self-conditioning ablation from scratch, on the latents of the shipped DAJI-Act.
-# Not the shipped model: models/daji-flow-g1 came from this script at commit daddb29, on
-# text features padded to 128 [PAD] tokens (its manifest's pad_to = 128 keeps them). This
-# recipe reads the text (40.0 % held-out accuracy against 28.6 %) but falls more (68.6 %
-# success against 95.7 %): models/daji-flow-g1/REPORT.md, last section.
-# The paper's recipe (flow matching, scheduled self-conditioning from half-way), with three
-# additions measured in the report: the pooled text in the AdaLN
-# conditioning (--pooled-text), 30 % of the samples just after a behaviour switch
-# (--p-switch) and 10 % at start-up (--p-start), where only the text tells what comes next,
-# and 10 % of the samples on the null text "" for classifier-free guidance (w = 2). The run
-# is planned for 1400 steps (self-conditioning from step 700, full at 980) and cut to 1100 at
-# step 1000 (held-out validation was flat, and full self-conditioning costs 4.6 s a step
-# here): `--resume --steps 1100` shortens the cosine learning rate to end at 1100. About
-# 1 h 10 min on 2 CPU cores, the ablation 20 min more; checkpoints every 200 steps, and
-# rerunning this script after an interruption resumes where it stopped.
+# Trains the shipped DAJI-Flow model (models/daji-flow-g1) in three stages, and the stage-1
+# ablation without self-conditioning (the paper's Table 5), on the latents of the shipped
+# DAJI-Act. Measured in models/daji-flow-g1/REPORT.md.
+# - Stage 1 (models/daji-flow-g1-stage1): the paper's recipe, 2000 steps of flow matching
+#   with scheduled self-conditioning from half-way.
+# - Stage 2 (models/daji-flow-g1-stage2): 700 steps from stage 1 with 20 % of the samples on
+#   the null text "" for classifier-free guidance (w = 2).
+# - Stages 1 and 2 read the instructions padded with [PAD] token features to 128 tokens
+#   (--text-pad-to 128): the encoder did that until session 7 found it, and these two stages
+#   were trained that way; the flag reproduces them.
+# - Stage 3 (models/daji-flow-g1): 600 steps from stage 2 on the real text features, with the
+#   pooled text added to the AdaLN conditioning (--pooled-text; the new branch starts at
+#   zero output, so the run starts from stage 2's function), 30 % of the samples just after a
+#   behaviour switch and 10 % at start-up (where only the text tells what comes next), 10 %
+#   text dropout, teacher-forced (self-conditioning off: at this scale it did not help, see
+#   the ablation) at lr 2e-4.
+# About 79 + 25 + 30 min on 2 CPU cores, the ablation 40 min more. Checkpoints along the
+# way; rerunning this script after an interruption resumes where it stopped.
 #   scripts/train_flow.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 daji=target/release/daji
-main=models/daji-flow-g1-pooled
-ablation=models/daji-flow-g1-pooled-nosc
-steps=1400
-cut=1000
-final=1100
+stage1=models/daji-flow-g1-stage1
+stage2=models/daji-flow-g1-stage2
+main=models/daji-flow-g1
+ablation1=models/daji-flow-g1-nosc-stage1
 done_steps() {
   python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['done'])" "$1/checkpoint/state.json" 2>/dev/null || echo 0
 }
+# Trains (or resumes) a run of `total` steps into `out` with the given options.
+run() {
+  local out=$1 total=$2
+  shift 2
+  local n
+  n=$(done_steps "$out")
+  if [ "$n" -eq 0 ]; then
+    $daji train flow --out "$out" --steps "$total" "$@"
+  elif [ "$n" -lt "$total" ]; then
+    $daji train flow --out "$out" --resume --steps "$total"
+  fi
+}
 # The dataset: E_ref means of DAJI-Act over every behaviour and 32 switch sequences (60 s).
 [ -f models/latents/index.json ] || $daji train extract --model models/daji-act-g1 --out models/latents
-n=$(done_steps $main)
+run $stage1 2000 --data models/latents --seed 1 --text-pad-to 128
+run $stage2 700 --data models/latents --init-from $stage1 --lr 1e-4 --warmup 50 \
+  --text-dropout 0.2 --guidance 2 --sc-start 0 --sc-full 0.3 --seed 2 --checkpoint-every 175 \
+  --text-pad-to 128
+run $main 600 --data models/latents --init-from $stage2 --pooled-text --lr 2e-4 --warmup 50 \
+  --text-dropout 0.1 --guidance 2 --p-switch 0.3 --p-start 0.1 --no-self-conditioning \
+  --seed 3 --checkpoint-every 100
+cp $stage1/train_log.csv $main/train_log_stage1.csv
+cp $stage2/train_log.csv $main/train_log_stage2.csv
+# Ablation at stage 1: branch from the snapshot where self-conditioning starts (step 1000)
+# and finish the same schedule teacher-forced only, so both runs share everything before it.
+n=$(done_steps $ablation1)
 if [ "$n" -eq 0 ]; then
-  $daji train flow --out $main --data models/latents --steps $steps --seed 1 --checkpoint-every 200 \
-    --pooled-text --p-switch 0.3 --p-start 0.1 --text-dropout 0.1 --guidance 2 --stop-after $cut
-elif [ "$n" -lt $cut ]; then
-  $daji train flow --out $main --resume --stop-after $cut
+  $daji train flow --out $ablation1 --branch-from $stage1/checkpoint/before-self-conditioning --no-self-conditioning
+elif [ "$n" -lt 2000 ]; then
+  $daji train flow --out $ablation1 --resume --steps 2000
 fi
-n=$(done_steps $main)
-[ "$n" -ge $final ] || $daji train flow --out $main --resume --steps $final
-# Ablation: branch from the snapshot where self-conditioning starts (step 700) and follow the
-# same schedule (cut at the same step) teacher-forced only, so both runs share everything
-# before it.
-n=$(done_steps $ablation)
-if [ "$n" -eq 0 ]; then
-  $daji train flow --out $ablation --branch-from $main/checkpoint/before-self-conditioning \
-    --no-self-conditioning --stop-after $cut
-elif [ "$n" -lt $cut ]; then
-  $daji train flow --out $ablation --resume --stop-after $cut
-fi
-n=$(done_steps $ablation)
-[ "$n" -ge $final ] || $daji train flow --out $ablation --resume --steps $final

@@ -7,6 +7,8 @@ use daji_nodes::teacher::BEHAVIOURS;
 use daji_nodes::train::act::{train, ActTrainConfig};
 use daji_nodes::train::flow::FlowTrainConfig;
 
+// Parsed once per process: the size of the Flow variant costs nothing worth boxing for.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 pub enum TrainCmd {
     /// Distil DAJI-Act from the composite teacher (walker + scripted arms) by student-driven
@@ -129,6 +131,10 @@ pub enum TrainCmd {
         /// Probability that a sample starts at frame 0 (empty history).
         #[arg(long)]
         p_start: Option<f64>,
+        /// Pad each instruction's token features with [PAD] to N tokens, as the encoder did
+        /// before its padding was switched off (reproduces the shipped model's first stages).
+        #[arg(long, value_name = "N")]
+        text_pad_to: Option<usize>,
     },
     /// List the behaviours of the composite teacher.
     Behaviours,
@@ -233,6 +239,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             pooled_text,
             p_switch,
             p_start,
+            text_pad_to,
         } => {
             let d = FlowTrainConfig::default();
             let cfg = FlowTrainConfig {
@@ -255,6 +262,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 text_pool: pooled_text,
                 p_switch: p_switch.unwrap_or(d.p_switch),
                 p_start: p_start.unwrap_or(d.p_start),
+                pad_to: text_pad_to,
                 ..d
             };
             anyhow::ensure!(

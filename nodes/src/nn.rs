@@ -622,6 +622,26 @@ impl TensorWriter {
         self.add(&format!("{prefix}.bias"), &[l.d_out], l.bias());
     }
 
+    /// The tensors as candle tensors (f32), by name.
+    pub fn to_tensors(
+        &self,
+        dev: &candle_core::Device,
+    ) -> candle_core::Result<std::collections::HashMap<String, candle_core::Tensor>> {
+        self.tensors
+            .iter()
+            .map(|(n, s, d)| {
+                let v: Vec<f32> = d
+                    .chunks_exact(4)
+                    .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                    .collect();
+                Ok((
+                    n.clone(),
+                    candle_core::Tensor::from_vec(v, s.as_slice(), dev)?,
+                ))
+            })
+            .collect()
+    }
+
     pub fn write(&self, path: &Path) -> anyhow::Result<()> {
         let views: Vec<(String, TensorView)> = self
             .tensors

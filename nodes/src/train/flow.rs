@@ -79,6 +79,11 @@ pub struct FlowTrainConfig {
     /// where only the text tells what comes next. 0 samples starts uniformly.
     #[serde(default)]
     pub p_switch: f64,
+    /// Pad every instruction with [PAD] token features to this many tokens, as the encoder
+    /// did by mistake before the padding was found (`TextSpec::Minilm.pad_to`): reproduces
+    /// the stages of the shipped model that were trained that way. None reads the text only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pad_to: Option<usize>,
 }
 
 /// Frames after a switch where a `p_switch` sample's first chunk may start.
@@ -116,6 +121,7 @@ impl Default for FlowTrainConfig {
             init_from: None,
             text_pool: false,
             p_switch: 0.0,
+            pad_to: None,
         }
     }
 }
@@ -646,7 +652,7 @@ fn manifest(cfg: &FlowTrainConfig, out: &Path, trained: bool, provenance: String
         provenance,
         arch,
         text: TextSpec::Minilm {
-            pad_to: None,
+            pad_to: cfg.pad_to,
             dir: relative_path(out, &cfg.text_dir),
             max_tokens: cfg.max_tokens,
         },
@@ -657,6 +663,45 @@ fn manifest(cfg: &FlowTrainConfig, out: &Path, trained: bool, provenance: String
         },
         null_text: (cfg.text_dropout > 0.0).then(|| cfg.null_text.clone()),
     }
+}
+
+/// Another run's weights (f16 as shipped, or f32) as f32 for `arch`. A model trained without
+/// the pooled text gains the pooled-text branch with its output layer at zero, so the run
+/// starts from exactly the old model's function and learns the branch from there.
+fn init_weights_from(
+    file: &Path,
+    arch: &FlowArch,
+    seed: u64,
+) -> anyhow::Result<HashMap<String, Tensor>> {
+    let plain = FlowArch {
+        text_pool: false,
+        ..arch.clone()
+    };
+    let add_pool = arch.text_pool
+        && crate::nn::check_shapes(file, &FlowNet::tensor_shapes(arch)).is_err()
+        && crate::nn::check_shapes(file, &FlowNet::tensor_shapes(&plain)).is_ok();
+    if !add_pool {
+        crate::nn::check_shapes(file, &FlowNet::tensor_shapes(arch))
+            .map_err(|e| anyhow::anyhow!("{}", e.message))?;
+    }
+    let mut ts: HashMap<String, Tensor> = candle_core::safetensors::load(file, &Device::Cpu)?
+        .into_iter()
+        .map(|(k, v)| Ok((k, v.to_dtype(DType::F32)?)))
+        .collect::<candle_core::Result<_>>()?;
+    if add_pool {
+        let fresh = seeded_weights(arch, seed, false).to_tensors(&Device::Cpu)?;
+        for (name, t) in fresh {
+            if name.starts_with("dit.text_mlp.") {
+                let t = if name.starts_with("dit.text_mlp.2.") {
+                    t.zeros_like()?
+                } else {
+                    t
+                };
+                ts.insert(name, t);
+            }
+        }
+    }
+    Ok(ts)
 }
 
 /// How a run starts: fresh, resumed from its own checkpoint, or branched from a snapshot of
@@ -778,7 +823,8 @@ pub fn train(
         cfg.data.display(),
         cfg.sc_depth
     );
-    let mut enc = crate::flow::text::MiniLm::load(&cfg.text_dir, cfg.max_tokens)?;
+    let mut enc =
+        crate::flow::text::MiniLm::load(&cfg.text_dir, cfg.max_tokens)?.padded_to(cfg.pad_to);
     anyhow::ensure!(
         enc.d_text() == arch.d_text,
         "the text encoder gives {}-d tokens; the {} preset needs {}",
@@ -811,15 +857,8 @@ pub fn train(
                 } else {
                     from.clone()
                 };
-                crate::nn::check_shapes(&file, &FlowNet::tensor_shapes(&arch)).map_err(|e| {
-                    anyhow::anyhow!("--init-from {}: {}", file.display(), e.message)
-                })?;
-                let ts = candle_core::safetensors::load(&file, &Device::Cpu)
+                let ts = init_weights_from(&file, &arch, cfg.seed)
                     .map_err(|e| anyhow::anyhow!("--init-from {}: {e}", file.display()))?;
-                let ts: HashMap<String, Tensor> = ts
-                    .into_iter()
-                    .map(|(k, v)| Ok((k, v.to_dtype(DType::F32)?)))
-                    .collect::<candle_core::Result<_>>()?;
                 candle_core::safetensors::save(&ts, &init)?;
             }
             // The paper's initialisation: Xavier uniform, zero final modulation and output.
@@ -969,7 +1008,7 @@ pub fn train(
     }
     let last = state.log.last();
     let provenance = format!(
-        "trained by `daji train flow` ({}seed {}, {} steps of batch {}, lr {:.0e} cosine, scheduled self-conditioning {}{}{}{}) on {} ({} sequences, {} frames of E_ref latents of daji-act-g1) with {} training phrasings; held-out-phrasing flow loss {:.4}, sampled-chunk MSE {:.4}",
+        "trained by `daji train flow` ({}seed {}, {} steps of batch {}, lr {:.0e} cosine, scheduled self-conditioning {}{}{}{}{}) on {} ({} sequences, {} frames of E_ref latents of daji-act-g1) with {} training phrasings; held-out-phrasing flow loss {:.4}, sampled-chunk MSE {:.4}",
         cfg.init_from
             .as_ref()
             .map_or(String::new(), |p| format!("from the weights of {}, ", p.display())),
@@ -1010,6 +1049,9 @@ pub fn train(
         } else {
             String::new()
         },
+        cfg.pad_to.map_or(String::new(), |n| format!(
+            ", text features padded to {n} [PAD] tokens"
+        )),
         cfg.data.display(),
         data.sequences.len(),
         frames,
