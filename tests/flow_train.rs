@@ -160,14 +160,23 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
     ]);
     let log = run_ok(&args);
     assert!(log.contains("text dropout 0.5"), "{log}");
-    let same = std::process::Command::new("python3")
-        .arg("-c")
-        .arg(SAME_TENSORS)
-        .arg(e.join("checkpoint/init.safetensors"))
-        .arg(a.join("weights.safetensors"))
-        .env("PYTHONPATH", repo().join(".deps/numpy/wheel"))
-        .output()
-        .unwrap();
+    // SAME_TENSORS on two weight files (with "pool": the first has the pooled-text branch).
+    let same_tensors = |x: &std::path::Path, y: &std::path::Path, mode: &[&str]| {
+        std::process::Command::new("python3")
+            .arg("-c")
+            .arg(SAME_TENSORS)
+            .arg(x)
+            .arg(y)
+            .args(mode)
+            .env("PYTHONPATH", repo().join(".deps/numpy/wheel"))
+            .output()
+            .unwrap()
+    };
+    let same = same_tensors(
+        &e.join("checkpoint/init.safetensors"),
+        &a.join("weights.safetensors"),
+        &[],
+    );
     assert!(
         same.status.success(),
         "stage 2 starts from stage 1's weights: {}",
@@ -196,15 +205,11 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
     ]);
     let log = run_ok(&args);
     assert!(log.contains("pooled text on"), "{log}");
-    let same = std::process::Command::new("python3")
-        .arg("-c")
-        .arg(SAME_TENSORS)
-        .arg(f.join("checkpoint/init.safetensors"))
-        .arg(a.join("weights.safetensors"))
-        .arg("pool")
-        .env("PYTHONPATH", repo().join(".deps/numpy/wheel"))
-        .output()
-        .unwrap();
+    let same = same_tensors(
+        &f.join("checkpoint/init.safetensors"),
+        &a.join("weights.safetensors"),
+        &["pool"],
+    );
     assert!(
         same.status.success(),
         "the pooled stage starts from a's weights plus a zero-output branch: {}",

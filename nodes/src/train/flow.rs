@@ -677,13 +677,16 @@ fn init_weights_from(
         text_pool: false,
         ..arch.clone()
     };
-    let add_pool = arch.text_pool
-        && crate::nn::check_shapes(file, &FlowNet::tensor_shapes(arch)).is_err()
-        && crate::nn::check_shapes(file, &FlowNet::tensor_shapes(&plain)).is_ok();
-    if !add_pool {
-        crate::nn::check_shapes(file, &FlowNet::tensor_shapes(arch))
-            .map_err(|e| anyhow::anyhow!("{}", e.message))?;
-    }
+    let add_pool = match crate::nn::check_shapes(file, &FlowNet::tensor_shapes(arch)) {
+        Ok(()) => false,
+        Err(_)
+            if arch.text_pool
+                && crate::nn::check_shapes(file, &FlowNet::tensor_shapes(&plain)).is_ok() =>
+        {
+            true
+        }
+        Err(e) => anyhow::bail!("{}", e.message),
+    };
     let mut ts: HashMap<String, Tensor> = candle_core::safetensors::load(file, &Device::Cpu)?
         .into_iter()
         .map(|(k, v)| Ok((k, v.to_dtype(DType::F32)?)))
