@@ -3,8 +3,8 @@
 # lockstep, fixed seeds: instruction following on held-out phrasings (every behaviour × 5
 # seeds × 20 s), streaming (10 rollouts of 60 s, a new instruction every 5 s) beside the
 # composite teacher with hard switches, the model unguided (w = 1) if it has a guidance, the
-# no-self-conditioning ablation on both, the figure and the video. About 25 minutes on 2
-# cores (35 with the ablation; 8 minutes less when the teacher rows are kept).
+# no-self-conditioning ablation on both, the open-loop probe, the figure and the video. About
+# 33 minutes on 2 cores (43 with the ablation; 8 minutes less when the teacher rows are kept).
 # Stage 1 (the paper's recipe) and its no-self-conditioning branch are evaluated too when
 # scripts/train_flow.sh's folders for them exist (the Table 5 ablation at stage 1).
 #   scripts/flow_report.sh [MODEL_DIR] [ABLATION_DIR] [STAGE1_DIR] [ABLATION_STAGE1_DIR]
@@ -47,6 +47,10 @@ fi
 if grep -q '^null_text' "$model/manifest.toml"; then
   $daji eval "$graph" "${follow[@]}" --flow-model "$model" --guidance 1 --json "$out/flow_w1_follow.json" | tee "$out/flow_w1_follow.txt"
 fi
+# The open-loop probe (no simulator): which behaviour Flow plans for each behaviour's
+# phrasings, from an empty history and after switches, held-out and training phrasings.
+$daji train probe --model "$model" --json "$out/probe.json" | tee "$out/probe.txt"
+$daji train probe --model "$model" --phrasings train --json "$out/probe_train.json" | tee "$out/probe_train.txt"
 # The video: a scripted instruction sequence, one instruction every 5 s (held-out phrasings).
 $daji eval "$graph" --flow-model "$model" --seeds 1 --seconds 15 --switch-every 5 \
   --behaviours seq:walk_forward,raise_arms,turn_left \

@@ -136,6 +136,29 @@ pub enum TrainCmd {
         #[arg(long, value_name = "N")]
         text_pad_to: Option<usize>,
     },
+    /// Which behaviour DAJI-Flow plans for each behaviour's phrasing, open loop without the
+    /// simulator (Flow's history is its own chunks, as Act executes them): each chunk gets
+    /// the behaviour of its nearest dataset chunk; from an empty history and after
+    /// switches from standing and walking forward.
+    Probe {
+        #[arg(long, default_value = "models/daji-flow-g1")]
+        model: PathBuf,
+        #[arg(long, default_value = "models/latents")]
+        data: PathBuf,
+        /// held-out or train.
+        #[arg(long, default_value = "held-out")]
+        phrasings: String,
+        /// Chunks generated per rollout (0.3 s each).
+        #[arg(long, default_value_t = 20)]
+        chunks: usize,
+        /// Classifier-free guidance weight instead of the model's.
+        #[arg(long)]
+        guidance: Option<f64>,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// List the behaviours of the composite teacher.
     Behaviours,
 }
@@ -309,6 +332,15 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             }
             Ok(())
         }
+        TrainCmd::Probe {
+            model,
+            data,
+            phrasings,
+            chunks,
+            guidance,
+            seed,
+            json,
+        } => probe(&model, &data, &phrasings, chunks, guidance, seed, json),
         TrainCmd::Behaviours => {
             for b in BEHAVIOURS {
                 println!(
@@ -323,4 +355,87 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             Ok(())
         }
     }
+}
+
+fn probe(
+    model: &std::path::Path,
+    data: &std::path::Path,
+    phrasings: &str,
+    chunks: usize,
+    guidance: Option<f64>,
+    seed: u64,
+    json: Option<PathBuf>,
+) -> anyhow::Result<()> {
+    use daji_nodes::phrases::Split;
+    use daji_nodes::train::probe::{calibration, probe, Library, Start};
+    let split = match phrasings {
+        "held-out" => Split::HeldOut,
+        "train" => Split::Train,
+        p => anyhow::bail!("--phrasings {p:?}: expected held-out or train"),
+    };
+    anyhow::ensure!(chunks >= 2, "--chunks must be ≥ 2");
+    let data = daji_nodes::train::flow::LatentData::load(data)?;
+    let at = |name: &str| {
+        data.behaviours
+            .iter()
+            .position(|b| b == name)
+            .ok_or_else(|| anyhow::anyhow!("the dataset has no behaviour {name}"))
+    };
+    let starts = [
+        Start::Empty,
+        Start::From(at("stand")?),
+        Start::From(at("walk_forward")?),
+    ];
+    let cal = calibration(&data, &Library::new(&data, daji_msgs::CHUNK_LEN));
+    let rows = probe(model, &data, split, chunks, &starts, guidance, seed)?;
+    println!(
+        "probe: {} ({phrasings} phrasings), {chunks} chunks per rollout; nearest-chunk labels \
+         are right on {} of the dataset's own switch-sequence chunks",
+        model.display(),
+        cal.map_or("— (none in this dataset)".into(), |c| format!(
+            "{:.1} %",
+            100.0 * c
+        ))
+    );
+    println!(
+        "{:<15} {:<13} {:>6} {:>6}  most planned (second half)",
+        "behaviour", "start", "hit%", "late%"
+    );
+    for r in &rows {
+        let late = &r.labels[r.labels.len() / 2..];
+        let mut counts: Vec<(usize, &String)> = Vec::new();
+        for l in late {
+            match counts.iter_mut().find(|(_, b)| *b == l) {
+                Some(c) => c.0 += 1,
+                None => counts.push((1, l)),
+            }
+        }
+        counts.sort_by_key(|c| std::cmp::Reverse(c.0));
+        let top: Vec<String> = counts
+            .iter()
+            .take(2)
+            .map(|(n, b)| format!("{b} {n}"))
+            .collect();
+        println!(
+            "{:<15} {:<13} {:>6.0} {:>6.0}  {}",
+            r.behaviour,
+            r.start,
+            100.0 * r.hit,
+            100.0 * r.hit_late,
+            top.join(", ")
+        );
+    }
+    let mean = |f: fn(&daji_nodes::train::probe::ProbeRow) -> f64| {
+        rows.iter().map(f).sum::<f64>() / rows.len().max(1) as f64
+    };
+    println!(
+        "all: hit {:.1} %, second half {:.1} %",
+        100.0 * mean(|r| r.hit),
+        100.0 * mean(|r| r.hit_late)
+    );
+    if let Some(p) = json {
+        std::fs::write(&p, serde_json::to_string_pretty(&rows)?)?;
+        println!("wrote {}", p.display());
+    }
+    Ok(())
 }

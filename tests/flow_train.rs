@@ -218,6 +218,40 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
     let m = std::fs::read_to_string(f.join("manifest.toml")).unwrap();
     assert!(m.contains("text_pool = true"), "{m}");
     run_ok(&["flow", "info", &f_s]);
+    // The open-loop probe of the committed model on this dataset: every behaviour from each
+    // start, each chunk labelled with a dataset behaviour, and "stand still" from an empty
+    // history plans standing. (This dataset's one switch sequence holds one behaviour, so
+    // there is nothing to calibrate the labels on; on models/latents they are right on
+    // 100 % of the switch-sequence chunks, REPORT.md.)
+    let probe_json = data.join("probe.json");
+    let log = run_ok(&[
+        "train",
+        "probe",
+        "--data",
+        &d,
+        "--chunks",
+        "2",
+        "--json",
+        &probe_json.display().to_string(),
+    ]);
+    assert!(
+        log.contains("are right on — (none in this dataset)"),
+        "{log}"
+    );
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&probe_json).unwrap()).unwrap();
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 14 * 3, "14 behaviours × 3 starts");
+    for r in rows {
+        let labels = r["labels"].as_array().unwrap();
+        assert_eq!(labels.len(), 2, "{r}");
+        assert!(labels.iter().all(|l| l.as_str().is_some()), "{r}");
+    }
+    let stand = rows
+        .iter()
+        .find(|r| r["behaviour"] == "stand" && r["start"] == "empty")
+        .unwrap();
+    assert_eq!(stand["hit"], 1.0, "{stand}");
     // The guided model runs in the evaluation; guidance on a model without a null text is
     // refused with the reason.
     let lockstep = [

@@ -11,6 +11,7 @@ pub mod act;
 pub mod adam;
 pub mod extract;
 pub mod flow;
+pub mod probe;
 
 /// A seed for item `k` of stream `stream` of a run seeded `seed` (episodes, batches).
 pub fn derive_seed(seed: u64, stream: u64, k: u64) -> u64 {
