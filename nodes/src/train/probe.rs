@@ -1,9 +1,9 @@
 //! `daji train probe`: which behaviour DAJI-Flow generates for each instruction, without the
 //! simulator. Flow's history is the latents Act executes, which are Flow's own chunks, so an
-//! open-loop rollout of the generator shows what it plans in a closed-loop run, in seconds
-//! instead of minutes, and tells a text-conditioning failure from an Act failure. Each
-//! generated chunk is labelled with the behaviour of its nearest chunk of the latent dataset
-//! (single-behaviour sequences, every phase of the gait).
+//! open-loop rollout of the generator shows what it plans in a closed-loop run, in minutes
+//! instead of the lockstep evaluation's half hour, and tells a text-conditioning failure
+//! from an Act failure. Each generated chunk is labelled with the behaviour of its nearest
+//! chunk of the latent dataset (single-behaviour sequences, every phase of the gait).
 
 use std::path::Path;
 
@@ -42,7 +42,7 @@ pub struct ProbeRow {
 }
 
 /// Chunks of the single-behaviour sequences with their behaviour: the nearest-neighbour
-/// library, and each behaviour's history for switches.
+/// library.
 pub struct Library {
     chunks: Vec<(usize, Vec<f32>)>,
     chunk_len: usize,
