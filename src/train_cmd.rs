@@ -367,7 +367,7 @@ fn probe(
     json: Option<PathBuf>,
 ) -> anyhow::Result<()> {
     use daji_nodes::phrases::Split;
-    use daji_nodes::train::probe::{calibration, probe, Library, Start};
+    use daji_nodes::train::probe::{calibration, probe, text_similarity, Library, Start};
     let split = match phrasings {
         "held-out" => Split::HeldOut,
         "train" => Split::Train,
@@ -433,6 +433,21 @@ fn probe(
         100.0 * mean(|r| r.hit),
         100.0 * mean(|r| r.hit_late)
     );
+    println!(
+        "text features ({phrasings} phrasings, mean of the token features as the pooled-text \
+         branch reads them): cosine between two phrasings of a behaviour, and to the nearest \
+         other behaviour's mean"
+    );
+    println!(
+        "{:<15} {:>7}  nearest behaviour (cosine of the means)",
+        "behaviour", "within"
+    );
+    for t in text_similarity(model, &data.behaviours, split)? {
+        println!(
+            "{:<15} {:>7.3}  {} {:.3}",
+            t.behaviour, t.within, t.nearest, t.nearest_cos
+        );
+    }
     if let Some(p) = json {
         std::fs::write(&p, serde_json::to_string_pretty(&rows)?)?;
         println!("wrote {}", p.display());

@@ -252,6 +252,26 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
         .find(|r| r["behaviour"] == "stand" && r["start"] == "empty")
         .unwrap();
     assert_eq!(stand["hit"], 1.0, "{stand}");
+    // And how far apart the text encoder puts the phrasings: one row per behaviour, each
+    // naming another behaviour as its nearest.
+    let text_rows: Vec<&str> = log
+        .lines()
+        .skip_while(|l| !l.starts_with("text features"))
+        .skip(2)
+        .take_while(|l| !l.starts_with("wrote"))
+        .collect();
+    assert_eq!(text_rows.len(), 14, "{log}");
+    for l in &text_rows {
+        let f: Vec<&str> = l.split_whitespace().collect();
+        assert_eq!(f.len(), 4, "{l}");
+        assert_ne!(f[0], f[2], "{l}");
+        let within: f64 = f[1].parse().unwrap();
+        let nearest: f64 = f[3].parse().unwrap();
+        assert!(
+            (-1.0..=1.0).contains(&within) && (-1.0..=1.0).contains(&nearest),
+            "{l}"
+        );
+    }
     // The guided model runs in the evaluation; guidance on a model without a null text is
     // refused with the reason.
     let lockstep = [

@@ -194,3 +194,76 @@ pub fn probe(
     }
     Ok(rows)
 }
+
+/// How far apart the model's text encoder puts the behaviours' phrasings, in the features
+/// the pooled-text branch reads (the mean of the token features).
+#[derive(Debug, Clone, Serialize)]
+pub struct TextSimilarity {
+    pub behaviour: String,
+    /// Mean cosine between two different phrasings of this behaviour.
+    pub within: f64,
+    /// The other behaviour whose mean feature is nearest to this one's, and that cosine.
+    pub nearest: String,
+    pub nearest_cos: f64,
+}
+
+/// [`TextSimilarity`] of every behaviour of `behaviours` over its `split` phrasings, with the
+/// text encoder the manifest of `model` names.
+pub fn text_similarity(
+    model: &Path,
+    behaviours: &[String],
+    split: Split,
+) -> anyhow::Result<Vec<TextSimilarity>> {
+    let m = crate::flow::model::FlowModel::load(model)?;
+    let dir = m.file.parent().unwrap_or(Path::new(".")).to_path_buf();
+    let mut enc = crate::flow::text::load(&m.manifest.text, &dir)?;
+    let cos = |a: &[f32], b: &[f32]| {
+        let dot: f32 = a.iter().zip(b).map(|(x, y)| x * y).sum();
+        let n = |v: &[f32]| v.iter().map(|x| x * x).sum::<f32>().sqrt();
+        (dot / (n(a) * n(b)).max(1e-12)) as f64
+    };
+    let mut pooled: Vec<Vec<Vec<f32>>> = Vec::new();
+    for b in behaviours {
+        let texts = phrasings(b, split);
+        anyhow::ensure!(!texts.is_empty(), "behaviour {b} has no phrasings");
+        pooled.push(
+            texts
+                .iter()
+                .map(|t| Ok(enc.encode(t)?.mean(0)?.to_vec1::<f32>()?))
+                .collect::<anyhow::Result<_>>()?,
+        );
+    }
+    let means: Vec<Vec<f32>> = pooled
+        .iter()
+        .map(|p| {
+            let mut m = vec![0.0f32; p[0].len()];
+            for v in p {
+                m.iter_mut()
+                    .zip(v)
+                    .for_each(|(a, b)| *a += b / p.len() as f32);
+            }
+            m
+        })
+        .collect();
+    Ok(behaviours
+        .iter()
+        .enumerate()
+        .map(|(i, b)| {
+            let p = &pooled[i];
+            let pairs: Vec<f64> = (0..p.len())
+                .flat_map(|j| (j + 1..p.len()).map(move |k| (j, k)))
+                .map(|(j, k)| cos(&p[j], &p[k]))
+                .collect();
+            let (j, c) = (0..behaviours.len())
+                .filter(|&j| j != i)
+                .map(|j| (j, cos(&means[i], &means[j])))
+                .fold((i, f64::NEG_INFINITY), |a, x| if x.1 > a.1 { x } else { a });
+            TextSimilarity {
+                behaviour: b.clone(),
+                within: pairs.iter().sum::<f64>() / pairs.len().max(1) as f64,
+                nearest: behaviours[j].clone(),
+                nearest_cos: c,
+            }
+        })
+        .collect())
+}
