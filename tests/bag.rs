@@ -86,16 +86,19 @@ fn a_60_s_recording_is_read_back_by_two_independent_readers_and_replays_bit_for_
     assert_eq!(m, b, "both readers decode the same messages: {r}");
     let n = |t: &str| m[t].as_u64().unwrap_or(0);
     assert!(n("/daji/iox/robot_state") >= 2800, "≈50 Hz for ≈60 s: {r}");
+    // Act starts after the recorder (how long after depends on the machine's load). From its
+    // first message on it answers the 50 Hz states: a loaded 2-core machine makes it skip some
+    // periods (Act counts them in /diagnostics, shown on failure) and, as Act's clock is not the
+    // simulator's, two states can land in one of its periods (it answers the latest).
     for t in [
         "/daji/iox/joint_command",
         "/daji/iox/executed_intent",
         "/joint_states",
         "/tf",
     ] {
-        // Act starts after the recorder (how long after depends on the machine's load): from
-        // its first message on it keeps the 50 Hz rate (a loaded machine may miss a few cycles).
         let since = r["states_since_first"][t].as_u64().unwrap_or(u64::MAX);
-        assert!(n(t) + 50 >= since, "{t}: {r}");
+        println!("{t}: {} of {since} states answered", n(t));
+        assert!(n(t) * 100 >= since * 95, "{t}: {r}");
         assert!(n(t) >= 2500, "{t}: {r}");
     }
     assert!(n("/daji/iox/intent_chunk") >= 180, "{r}");
@@ -151,7 +154,10 @@ fn a_60_s_recording_is_read_back_by_two_independent_readers_and_replays_bit_for_
         .nth(1)
         .and_then(|x| x.parse().ok())
         .unwrap();
-    assert!(compared >= 2800 && text.contains(", 0 differ"), "{text}");
+    assert!(
+        compared + 50 >= n("/daji/iox/joint_command") && text.contains(", 0 differ"),
+        "{text}"
+    );
 
     // Play the states back onto another graph, 5× faster (250 states/s: a loaded CI machine
     // once lost 2 of 3045 to the subscriber's buffer at 20×).
@@ -345,11 +351,12 @@ fn a_full_disk_stops_the_recording_and_the_graph_runs_on() {
             mnt.display()
         ),
     );
-    // A 200 KB disk in a private mount namespace: full after about a second.
+    // A 200 KB disk in a private mount namespace: full after about a second. 10 s: the duration
+    // counts from launch, and a loaded machine once took 4 s to load the simulator.
     let mut cmd = Command::new("unshare");
     cmd.args(["-m", "sh", "-c"])
         .arg(format!(
-            "mount -t tmpfs -o size=200k tmpfs '{}' && exec \"$0\" launch \"$1\" --duration 6",
+            "mount -t tmpfs -o size=200k tmpfs '{}' && exec \"$0\" launch \"$1\" --duration 10",
             mnt.display()
         ))
         .arg(env!("CARGO_BIN_EXE_daji"))

@@ -78,6 +78,8 @@ pub struct Telemetry {
     pub status: NodeStatus,
     pub period_error: TimingRecorder,
     pub compute: TimingRecorder,
+    /// Time the current cycle spent waiting for input (not compute); see [`Self::record_wait`].
+    waited_ns: u64,
     publisher: Publisher<NodeStatus>,
     started: Instant,
     last_publish: Option<Instant>,
@@ -90,6 +92,7 @@ impl Telemetry {
             status: NodeStatus::new(name, kind, std::process::id()),
             period_error: TimingRecorder::default(),
             compute: TimingRecorder::default(),
+            waited_ns: 0,
             publisher: transport.publisher(topics::DIAGNOSTICS)?,
             started: Instant::now(),
             last_publish: None,
@@ -102,10 +105,18 @@ impl Telemetry {
         self.status.set_message(message);
     }
 
-    /// Records one processed event or cycle's compute time.
+    /// Records one processed event or cycle's compute time (less what the cycle reported
+    /// with [`Self::record_wait`]).
     pub fn record_compute(&mut self, ns: u64) {
         self.status.cycles += 1;
-        self.compute.record(ns);
+        self.compute
+            .record(ns.saturating_sub(std::mem::take(&mut self.waited_ns)));
+    }
+
+    /// A cycle that sleeps for its input (a periodic task waiting for a fresh state) reports
+    /// the sleep here, so the compute figures stay compute.
+    pub fn record_wait(&mut self, ns: u64) {
+        self.waited_ns += ns;
     }
 
     /// Publishes the status when the interval has passed (or `force`).

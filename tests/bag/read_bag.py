@@ -3,8 +3,9 @@
 
   read_bag.py read BAG_DIR     decode every message with PyPI mcap + mcap-ros2-support (each
                                .mcap file) and with rosbags (the folder, via metadata.yaml);
-                               print per-topic counts of each, gaps in the daji seq numbers and
+                               print per-topic counts of each, gaps in the daji seq numbers,
                                how many states were recorded since each topic's first message
+                               and each node's skipped periods (from /diagnostics)
   read_bag.py stream FILE      stream a (possibly truncated) MCAP file with mcap's
                                NonSeekingReader; print how many messages came before it ended
 Prints one JSON line.
@@ -19,7 +20,7 @@ def read(bag):
     from rosbags.highlevel import AnyReader
 
     out = {"mcap": {}, "rosbags": {}, "seq_gaps": {}, "types": {}, "robot_description_bytes": 0,
-           "states_since_first": {}}
+           "states_since_first": {}, "skipped_periods": {}}
     last_seq = {}
     first_ns = {}
     state_ns = []
@@ -36,6 +37,14 @@ def read(bag):
                 if t in last_seq and seq != last_seq[t] + 1:
                     out["seq_gaps"][t] = out["seq_gaps"].get(t, 0) + 1
                 last_seq[t] = seq
+            if t == "/diagnostics":
+                # Each node's own count of the periods it skipped (cumulative, so keep the max).
+                for st in m.ros_msg.status:
+                    kv = {v.key: v.value for v in st.values}
+                    if "skipped_periods" in kv:
+                        k = st.name
+                        out["skipped_periods"][k] = max(out["skipped_periods"].get(k, 0),
+                                                        int(kv["skipped_periods"]))
             if t == "/robot_description":
                 out["robot_description_bytes"] = len(m.ros_msg.data)
     # How many states were recorded from each topic's first message on: a topic whose publisher

@@ -13,7 +13,7 @@
 //!
 //! Triggers: `periodic` (default) runs on the runtime's periodic executor at the model's
 //! control rate and answers the newest state, as on hardware whose state stream is faster than
-//! the policy; `state` answers every state as it arrives (a lockstep sim), and with
+//! the policy (an answered state makes it wait up to half a period for the next); `state` answers every state as it arrives (a lockstep sim), and with
 //! `wait_for_intent_ms` > 0 a state with no latent due waits for its chunk (deterministic
 //! lockstep with a generator in the loop).
 
@@ -672,14 +672,31 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
                 spin_max_ns: ctx.config.rt.spin_max_us as u64 * 1000,
             };
             let mut answered: Option<u64> = None;
-            run_periodic(opts, &mut ctx.telemetry, |_, tel| {
-                let now = executor::monotonic_ns();
+            // A state stream at our own rate on another clock (a simulator, a 50 Hz bridge)
+            // drifts across our release times; waiting up to half a period for the state we
+            // have not answered yet keeps us from skipping one whenever two land in a period.
+            let fresh_wait_ns = ctl.dt_ns() / 2;
+            run_periodic(opts, &mut ctx.telemetry, |tick, tel| {
                 drain_inputs(&mut ctl);
-                match states.latest() {
-                    Ok(Some(s)) => last_state = Some((s, now)),
-                    Ok(None) => {}
-                    Err(e) => log::warn!("robot state: {e}"),
+                states.clear_wakeups();
+                let mut now = executor::monotonic_ns();
+                loop {
+                    match states.latest() {
+                        Ok(Some(s)) => last_state = Some((s, now)),
+                        Ok(None) => {}
+                        Err(e) => log::warn!("robot state: {e}"),
+                    }
+                    let answered_it = last_state.is_some_and(|(s, _)| answered == Some(s.tick));
+                    let left = (tick.wake_ns + fresh_wait_ns).saturating_sub(now);
+                    if !answered_it || ctl.estopped() || left == 0 {
+                        break;
+                    }
+                    states.wait(Duration::from_nanos(left));
+                    let woke = executor::monotonic_ns();
+                    tel.record_wait(woke - now);
+                    now = woke;
                 }
+                drain_inputs(&mut ctl);
                 let Some((s, at)) = last_state else {
                     return ControlFlow::Continue(());
                 };
