@@ -435,19 +435,30 @@ fn probe(
     );
     println!(
         "text features ({phrasings} phrasings, mean of the token features as the pooled-text \
-         branch reads them): cosine between two phrasings of a behaviour, and to the nearest \
-         other behaviour's mean"
+         branch reads them): cosine between two phrasings of a behaviour, to the nearest \
+         other behaviour's mean, and how many phrasings are nearest their own behaviour's \
+         training-phrasing mean (leave-one-out for training phrasings)"
     );
     println!(
-        "{:<15} {:>7}  nearest behaviour (cosine of the means)",
-        "behaviour", "within"
+        "{:<15} {:>7} {:>13}  nearest behaviour (cosine of the means)",
+        "behaviour", "within", "nearest-mean"
     );
-    for t in text_similarity(model, &data.behaviours, split)? {
+    let table = text_similarity(model, &data.behaviours, split)?;
+    for t in &table {
         println!(
-            "{:<15} {:>7.3}  {} {:.3}",
-            t.behaviour, t.within, t.nearest, t.nearest_cos
+            "{:<15} {:>7.3} {:>12.0}%  {} {:.3}",
+            t.behaviour,
+            t.within,
+            100.0 * t.nearest_mean_hit,
+            t.nearest,
+            t.nearest_cos
         );
     }
+    let hit: f64 = table.iter().map(|t| t.nearest_mean_hit).sum::<f64>() / table.len() as f64;
+    println!(
+        "nearest-mean read-out of the frozen text features: {:.1} % of the behaviours' phrasings",
+        100.0 * hit
+    );
     if let Some(p) = json {
         std::fs::write(&p, serde_json::to_string_pretty(&rows)?)?;
         println!("wrote {}", p.display());

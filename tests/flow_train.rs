@@ -253,25 +253,39 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
         .unwrap();
     assert_eq!(stand["hit"], 1.0, "{stand}");
     // And how far apart the text encoder puts the phrasings: one row per behaviour, each
-    // naming another behaviour as its nearest.
+    // naming another behaviour as its nearest, with the share of its phrasings that a
+    // nearest-mean read-out assigns to it; the summary line is their mean.
     let text_rows: Vec<&str> = log
         .lines()
         .skip_while(|l| !l.starts_with("text features"))
         .skip(2)
-        .take_while(|l| !l.starts_with("wrote"))
+        .take_while(|l| !l.starts_with("nearest-mean read-out"))
         .collect();
     assert_eq!(text_rows.len(), 14, "{log}");
+    let mut hits = 0.0;
     for l in &text_rows {
         let f: Vec<&str> = l.split_whitespace().collect();
-        assert_eq!(f.len(), 4, "{l}");
-        assert_ne!(f[0], f[2], "{l}");
+        assert_eq!(f.len(), 5, "{l}");
+        assert_ne!(f[0], f[3], "{l}");
         let within: f64 = f[1].parse().unwrap();
-        let nearest: f64 = f[3].parse().unwrap();
+        let hit: f64 = f[2].trim_end_matches('%').parse().unwrap();
+        let nearest: f64 = f[4].parse().unwrap();
         assert!(
-            (-1.0..=1.0).contains(&within) && (-1.0..=1.0).contains(&nearest),
+            (-1.0..=1.0).contains(&within)
+                && (-1.0..=1.0).contains(&nearest)
+                && (0.0..=100.0).contains(&hit),
             "{l}"
         );
+        hits += hit / 14.0;
     }
+    let summary: f64 = log
+        .lines()
+        .find_map(|l| l.strip_prefix("nearest-mean read-out of the frozen text features: "))
+        .and_then(|x| x.split_whitespace().next())
+        .and_then(|x| x.parse().ok())
+        .unwrap_or_else(|| panic!("{log}"));
+    // Each row's share is rounded to a whole percent; every behaviour has 2 held-out phrasings.
+    assert!((summary - hits).abs() < 0.5, "{summary} vs {hits}\n{log}");
     // The guided model runs in the evaluation; guidance on a model without a null text is
     // refused with the reason.
     let lockstep = [

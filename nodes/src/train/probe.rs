@@ -205,6 +205,10 @@ pub struct TextSimilarity {
     /// The other behaviour whose mean feature is nearest to this one's, and that cosine.
     pub nearest: String,
     pub nearest_cos: f64,
+    /// Share of this behaviour's phrasings whose nearest training-phrasing mean (cosine) is
+    /// this behaviour's (a training phrasing is left out of its own mean): how well a fixed
+    /// nearest-mean read-out of these features already tells the behaviours apart.
+    pub nearest_mean_hit: f64,
 }
 
 /// [`TextSimilarity`] of every behaviour of `behaviours` over its `split` phrasings, with the
@@ -222,29 +226,55 @@ pub fn text_similarity(
         let n = |v: &[f32]| v.iter().map(|x| x * x).sum::<f32>().sqrt();
         (dot / (n(a) * n(b)).max(1e-12)) as f64
     };
-    let mut pooled: Vec<Vec<Vec<f32>>> = Vec::new();
-    for b in behaviours {
-        let texts = phrasings(b, split);
-        anyhow::ensure!(!texts.is_empty(), "behaviour {b} has no phrasings");
-        pooled.push(
-            texts
-                .iter()
-                .map(|t| Ok(enc.encode(t)?.mean(0)?.to_vec1::<f32>()?))
-                .collect::<anyhow::Result<_>>()?,
-        );
-    }
-    let means: Vec<Vec<f32>> = pooled
-        .iter()
-        .map(|p| {
-            let mut m = vec![0.0f32; p[0].len()];
-            for v in p {
-                m.iter_mut()
-                    .zip(v)
-                    .for_each(|(a, b)| *a += b / p.len() as f32);
-            }
-            m
-        })
-        .collect();
+    let mut features = |split: Split| -> anyhow::Result<Vec<Vec<Vec<f32>>>> {
+        behaviours
+            .iter()
+            .map(|b| {
+                let texts = phrasings(b, split);
+                anyhow::ensure!(!texts.is_empty(), "behaviour {b} has no phrasings");
+                texts
+                    .iter()
+                    .map(|t| Ok(enc.encode(t)?.mean(0)?.to_vec1::<f32>()?))
+                    .collect()
+            })
+            .collect()
+    };
+    let train = features(Split::Train)?;
+    let pooled = match split {
+        Split::Train => train.clone(),
+        Split::HeldOut => features(Split::HeldOut)?,
+    };
+    // Cosine is scale-free, so sums stand in for means.
+    let sum = |f: &[Vec<Vec<f32>>]| -> Vec<Vec<f32>> {
+        f.iter()
+            .map(|p| {
+                let mut m = vec![0.0f32; p[0].len()];
+                for v in p {
+                    m.iter_mut().zip(v).for_each(|(a, b)| *a += b);
+                }
+                m
+            })
+            .collect()
+    };
+    let sums = sum(&train);
+    let means = sum(&pooled);
+    let nearest_mean = |v: &[f32], own: usize| -> usize {
+        (0..behaviours.len())
+            .map(|j| {
+                let c = if j == own && split == Split::Train {
+                    let loo: Vec<f32> = sums[j].iter().zip(v).map(|(s, x)| s - x).collect();
+                    cos(v, &loo)
+                } else {
+                    cos(v, &sums[j])
+                };
+                (j, c)
+            })
+            .fold(
+                (own, f64::NEG_INFINITY),
+                |a, x| if x.1 > a.1 { x } else { a },
+            )
+            .0
+    };
     Ok(behaviours
         .iter()
         .enumerate()
@@ -258,11 +288,13 @@ pub fn text_similarity(
                 .filter(|&j| j != i)
                 .map(|j| (j, cos(&means[i], &means[j])))
                 .fold((i, f64::NEG_INFINITY), |a, x| if x.1 > a.1 { x } else { a });
+            let hits = p.iter().filter(|v| nearest_mean(v, i) == i).count();
             TextSimilarity {
                 behaviour: b.clone(),
                 within: pairs.iter().sum::<f64>() / pairs.len().max(1) as f64,
                 nearest: behaviours[j].clone(),
                 nearest_cos: c,
+                nearest_mean_hit: hits as f64 / p.len() as f64,
             }
         })
         .collect())
