@@ -13,9 +13,10 @@
 //!
 //! Triggers: `periodic` (default) runs on the runtime's periodic executor at the model's
 //! control rate and answers the newest state, as on hardware whose state stream is faster than
-//! the policy (an answered state makes it wait up to half a period for the next); `state` answers every state as it arrives (a lockstep sim), and with
-//! `wait_for_intent_ms` > 0 a state with no latent due waits for its chunk (deterministic
-//! lockstep with a generator in the loop).
+//! the policy (an answered state makes it wait up to half a period for the next); `state`
+//! answers every state as it arrives (a lockstep sim), and with `wait_for_intent_ms` > 0 a
+//! state with no latent due waits for its chunk (deterministic lockstep with a generator in
+//! the loop).
 
 pub mod candle_net;
 pub mod manifest;
