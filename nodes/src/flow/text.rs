@@ -7,9 +7,9 @@ use std::path::Path;
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
-use candle_transformers::models::bert::{BertModel, Config};
 use tokenizers::Tokenizer;
 
+use super::bert::{Bert, Config};
 use super::model::TextSpec;
 
 pub trait TextEncoder {
@@ -22,7 +22,7 @@ pub trait TextEncoder {
 /// all-MiniLM-L6-v2 (6-layer BERT, 384-d): the last hidden states of every token, [CLS] and
 /// [SEP] included, of the first `max_tokens` tokens.
 pub struct MiniLm {
-    model: BertModel,
+    model: Bert,
     tokenizer: Tokenizer,
     max_tokens: usize,
     /// [`TextSpec::Minilm`]'s `pad_to`.
@@ -38,9 +38,9 @@ impl MiniLm {
             .map_err(|e| anyhow::anyhow!("{}: {e}", ctx("config.json")))?;
         let cfg: Config = serde_json::from_str(&cfg_text)
             .map_err(|e| anyhow::anyhow!("{}: {e}", ctx("config.json")))?;
-        let d = serde_json::from_str::<serde_json::Value>(&cfg_text)?["hidden_size"]
-            .as_u64()
-            .unwrap_or(0) as usize;
+        cfg.check()
+            .map_err(|e| anyhow::anyhow!("{}: {e}", ctx("config.json")))?;
+        let d = cfg.hidden_size;
         let mut tokenizer = Tokenizer::from_file(dir.join("tokenizer.json"))
             .map_err(|e| anyhow::anyhow!("{}: {e}", ctx("tokenizer.json")))?;
         // The shipped tokenizer.json pads every input to 128 [PAD] tokens (and truncates at
@@ -59,7 +59,7 @@ impl MiniLm {
             )
         }
         .map_err(|e| anyhow::anyhow!("{}: {e}", ctx("model.safetensors")))?;
-        let model = BertModel::load(vb, &cfg)
+        let model = Bert::load(vb, &cfg)
             .map_err(|e| anyhow::anyhow!("{}: {e}", ctx("model.safetensors")))?;
         Ok(Self {
             model,
@@ -102,8 +102,7 @@ impl TextEncoder for MiniLm {
         }
         let n = ids.len();
         let input = Tensor::from_vec(ids, (1, n), &self.device)?;
-        let types = input.zeros_like()?;
-        let h = self.model.forward(&input, &types, None)?;
+        let h = self.model.forward(&input)?;
         Ok(h.squeeze(0)?)
     }
 }
@@ -153,6 +152,24 @@ pub fn load(spec: &TextSpec, base: &Path) -> anyhow::Result<Box<dyn TextEncoder>
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_bert_config_this_encoder_would_misrun_is_refused_by_name() {
+        let dir = std::env::temp_dir().join(format!("daji-bert-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let cfg = r#"{"vocab_size": 10, "hidden_size": 8, "num_hidden_layers": 1,
+            "num_attention_heads": 3, "intermediate_size": 16, "hidden_act": "gelu",
+            "max_position_embeddings": 16, "type_vocab_size": 2, "layer_norm_eps": 1e-12}"#;
+        for (bad, what) in [
+            (cfg.replace("\"gelu\"", "\"relu\""), "hidden_act \"relu\""),
+            (cfg.to_string(), "not a multiple of num_attention_heads 3"),
+        ] {
+            std::fs::write(dir.join("config.json"), bad).unwrap();
+            let err = MiniLm::load(&dir, 16).err().unwrap().to_string();
+            assert!(err.contains("config.json") && err.contains(what), "{err}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn hashed_words_are_deterministic_per_word() {
