@@ -135,6 +135,9 @@ pub enum TrainCmd {
         /// before its padding was switched off (reproduces the shipped model's first stages).
         #[arg(long, value_name = "N")]
         text_pad_to: Option<usize>,
+        /// Held-out items scored at each checkpoint (default 64).
+        #[arg(long, value_name = "N")]
+        val_items: Option<usize>,
     },
     /// Which behaviour DAJI-Flow plans for each behaviour's phrasing, open loop without the
     /// simulator (Flow's history is its own chunks, as Act executes them): each chunk gets
@@ -263,6 +266,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             p_switch,
             p_start,
             text_pad_to,
+            val_items,
         } => {
             let d = FlowTrainConfig::default();
             let cfg = FlowTrainConfig {
@@ -286,6 +290,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 p_switch: p_switch.unwrap_or(d.p_switch),
                 p_start: p_start.unwrap_or(d.p_start),
                 pad_to: text_pad_to,
+                val_items: val_items.unwrap_or(d.val_items),
                 ..d
             };
             anyhow::ensure!(

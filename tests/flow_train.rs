@@ -66,6 +66,9 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
         "2",
         "--checkpoint-every",
         "2",
+        // Validation is most of a 6-step run's time.
+        "--val-items",
+        "4",
     ];
     // Straight through 6 steps (self-conditioning from step 3 on).
     let a = tmp("flowtrain-a");

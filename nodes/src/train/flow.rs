@@ -84,6 +84,14 @@ pub struct FlowTrainConfig {
     /// the stages of the shipped model that were trained that way. None reads the text only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pad_to: Option<usize>,
+    /// Held-out items scored at each checkpoint (fixed by the seed). Fewer is a noisier
+    /// curve; the tests' tiny runs use few, as validation is most of their time.
+    #[serde(default = "val_items")]
+    pub val_items: usize,
+}
+
+fn val_items() -> usize {
+    64
 }
 
 /// Frames after a switch where a `p_switch` sample's first chunk may start.
@@ -122,6 +130,7 @@ impl Default for FlowTrainConfig {
             text_pool: false,
             p_switch: 0.0,
             pad_to: None,
+            val_items: val_items(),
         }
     }
 }
@@ -564,7 +573,7 @@ impl Trainer<'_> {
         let mut rng = daji_sim::Rng::new(derive_seed(seed, 31, 0));
         let l = self.arch.chunk_len;
         let mut items = Vec::new();
-        for _ in 0..64 {
+        for _ in 0..self.cfg.val_items {
             let q = ((rng.uniform() * self.data.sequences.len() as f64) as usize)
                 .min(self.data.sequences.len() - 1);
             let t = self.start(&mut rng, q, 1);
@@ -835,6 +844,7 @@ pub fn train(
         cfg.preset,
         arch.d_text
     );
+    anyhow::ensure!(cfg.val_items > 0, "val_items must be at least 1");
     anyhow::ensure!(
         (0.0..=1.0).contains(&cfg.p_switch),
         "p_switch must be in [0, 1], found {}",
