@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Trains the shipped DAJI-Flow model (models/daji-flow-g1) in three stages, and the stage-1
+# Trains the shipped DAJI-Flow model (models/daji-flow-g1) in four stages, and the stage-1
 # ablation without self-conditioning (the paper's Table 5), on the latents of the shipped
 # DAJI-Act. Measured in models/daji-flow-g1/REPORT.md.
 # - Stage 1 (models/daji-flow-g1-stage1): the paper's recipe, 2000 steps of flow matching
@@ -9,13 +9,16 @@
 # - Stages 1 and 2 read the instructions padded with [PAD] token features to 128 tokens
 #   (--text-pad-to 128): the encoder did that until session 7 found it, and these two stages
 #   were trained that way; the flag reproduces them.
-# - Stage 3 (models/daji-flow-g1): 600 steps from stage 2 on the real text features, with the
+# - Stage 3 (models/daji-flow-g1-stage3): 600 steps from stage 2 on the real text features, with the
 #   pooled text added to the AdaLN conditioning (--pooled-text; the new branch starts at
 #   zero output, so the run starts from stage 2's function), 30 % of the samples just after a
 #   behaviour switch and 10 % at start-up (where only the text tells what comes next), 10 %
 #   text dropout, teacher-forced (self-conditioning off: at this scale it did not help, see
 #   the ablation) at lr 2e-4.
-# About 79 + 25 + 30 min on 2 CPU cores, the ablation 40 min more. Checkpoints along the
+# - Stage 4 (models/daji-flow-g1): 600 steps from stage 3, 40 % switch and 25 % start-up
+#   samples, and the pooled-text branch at 10× the learning rate (--text-lr-mult 10): the
+#   part of the network only the instruction drives learns the text → behaviour map faster.
+# About 79 + 25 + 30 + 18 min on 2 CPU cores, the ablation 40 min more. Checkpoints along the
 # way; rerunning this script after an interruption resumes where it stopped.
 #   scripts/train_flow.sh
 set -euo pipefail
@@ -23,6 +26,7 @@ cd "$(dirname "$0")/.."
 daji=target/release/daji
 stage1=models/daji-flow-g1-stage1
 stage2=models/daji-flow-g1-stage2
+stage3=models/daji-flow-g1-stage3
 main=models/daji-flow-g1
 ablation1=models/daji-flow-g1-nosc-stage1
 done_steps() {
@@ -46,11 +50,15 @@ run $stage1 2000 --data models/latents --seed 1 --text-pad-to 128
 run $stage2 700 --data models/latents --init-from $stage1 --lr 1e-4 --warmup 50 \
   --text-dropout 0.2 --guidance 2 --sc-start 0 --sc-full 0.3 --seed 2 --checkpoint-every 175 \
   --text-pad-to 128
-run $main 600 --data models/latents --init-from $stage2 --pooled-text --lr 2e-4 --warmup 50 \
+run $stage3 600 --data models/latents --init-from $stage2 --pooled-text --lr 2e-4 --warmup 50 \
   --text-dropout 0.1 --guidance 2 --p-switch 0.3 --p-start 0.1 --no-self-conditioning \
   --seed 3 --checkpoint-every 100
+run $main 600 --data models/latents --init-from $stage3 --pooled-text --text-lr-mult 10 \
+  --lr 2e-4 --warmup 50 --text-dropout 0.1 --guidance 2 --p-switch 0.4 --p-start 0.25 \
+  --no-self-conditioning --seed 5
 cp $stage1/train_log.csv $main/train_log_stage1.csv
 cp $stage2/train_log.csv $main/train_log_stage2.csv
+cp $stage3/train_log.csv $main/train_log_stage3.csv
 # Ablation at stage 1: branch from the snapshot where self-conditioning starts (step 1000)
 # and finish the same schedule teacher-forced only, so both runs share everything before it.
 n=$(done_steps $ablation1)

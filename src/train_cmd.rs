@@ -138,6 +138,9 @@ pub enum TrainCmd {
         /// Held-out items scored at each checkpoint (default 64).
         #[arg(long, value_name = "N")]
         val_items: Option<usize>,
+        /// Learning-rate multiplier of the pooled-text branch (needs --pooled-text).
+        #[arg(long, value_name = "X")]
+        text_lr_mult: Option<f64>,
     },
     /// Which behaviour DAJI-Flow plans for each behaviour's phrasing, open loop without the
     /// simulator (Flow's history is its own chunks, as Act executes them): each chunk gets
@@ -267,6 +270,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             p_start,
             text_pad_to,
             val_items,
+            text_lr_mult,
         } => {
             let d = FlowTrainConfig::default();
             let cfg = FlowTrainConfig {
@@ -291,6 +295,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 p_start: p_start.unwrap_or(d.p_start),
                 pad_to: text_pad_to,
                 val_items: val_items.unwrap_or(d.val_items),
+                text_lr_mult: text_lr_mult.unwrap_or(d.text_lr_mult),
                 ..d
             };
             anyhow::ensure!(

@@ -205,9 +205,14 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
         "--init-from",
         &a_s,
         "--pooled-text",
+        "--text-lr-mult",
+        "10",
     ]);
     let log = run_ok(&args);
-    assert!(log.contains("pooled text on"), "{log}");
+    assert!(
+        log.contains("pooled text on at 10× the learning rate"),
+        "{log}"
+    );
     let same = same_tensors(
         &f.join("checkpoint/init.safetensors"),
         &a.join("weights.safetensors"),
@@ -220,6 +225,18 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
     );
     let m = std::fs::read_to_string(f.join("manifest.toml")).unwrap();
     assert!(m.contains("text_pool = true"), "{m}");
+    assert!(m.contains("its branch at 10× the learning rate"), "{m}");
+    // Without the pooled-text branch there is nothing to speed up: refused, with the reason.
+    let g = tmp("flowtrain-g");
+    let mut args = common.to_vec();
+    let g_s = g.display().to_string();
+    args.extend(["--out", &g_s, "--steps", "2", "--text-lr-mult", "10"]);
+    let out = daji().current_dir(repo()).args(&args).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("needs the pooled-text branch"),
+        "{err}"
+    );
     run_ok(&["flow", "info", &f_s]);
     // The open-loop probe of the committed model on this dataset: every behaviour from each
     // start, each chunk labelled with a dataset behaviour, and "stand still" from an empty
@@ -313,17 +330,18 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
         !out.status.success() && err.contains("trained with text dropout"),
         "{err}"
     );
-    for p in [data, a, b, c, e, f] {
+    for p in [data, a, b, c, e, f, g] {
         let _ = std::fs::remove_dir_all(p);
     }
 }
 
 /// The committed models on held-out phrasings (never seen in training), in lockstep: the robot
 /// walks forward when told to, and raises its arms while standing when told to. The
-/// thresholds are below what REPORT.md measures (walk_forward 0.40 m/s, raise_arms hand
-/// correlation 0.83, 5 seeds each), because the model follows instructions only partly; and
-/// walking forward falls in some rollouts (1 of 5 in the report's 20 s, 2 of these 3 after
-/// 8–10 s), so the walk is checked on its velocity and one rollout that stays up.
+/// thresholds are below what REPORT.md measures (walk_forward 0.46 m/s, raise_arms hand
+/// correlation 0.92, 5 seeds each; these 3 seeds: 0.47 m/s and 0.92, none fell), because the
+/// model follows instructions only partly, and earlier models fell walking forward (stage 3:
+/// 2 of these 3 after 8–10 s), so the walk is checked on its velocity and one rollout that
+/// stays up.
 #[test]
 fn committed_flow_and_act_follow_held_out_phrasings() {
     let v = eval_json(

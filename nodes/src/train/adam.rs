@@ -9,6 +9,8 @@ use candle_core::{backprop::GradStore, DType, Device, Result, Tensor, Var};
 pub struct Adam {
     /// (name, variable, first moment, second moment), in name order.
     params: Vec<(String, Var, Tensor, Tensor)>,
+    /// Learning-rate multiplier of each parameter (1 unless [`Self::scale_lr`] set it).
+    lr_mult: Vec<f64>,
     pub step: u64,
     pub beta1: f64,
     pub beta2: f64,
@@ -26,8 +28,9 @@ impl Adam {
                 let z = v.zeros_like()?;
                 Ok((n.clone(), v, z.clone(), z))
             })
-            .collect::<Result<_>>()?;
+            .collect::<Result<Vec<_>>>()?;
         Ok(Self {
+            lr_mult: vec![1.0; params.len()],
             params,
             step: 0,
             beta1: 0.9,
@@ -36,7 +39,20 @@ impl Adam {
         })
     }
 
-    /// One update at learning rate `lr`, gradients scaled so their global norm is at most
+    /// Multiplies the learning rate of the parameters whose names start with `prefix`;
+    /// returns how many there are.
+    pub fn scale_lr(&mut self, prefix: &str, mult: f64) -> usize {
+        let mut n = 0;
+        for ((name, ..), m) in self.params.iter().zip(&mut self.lr_mult) {
+            if name.starts_with(prefix) {
+                *m = mult;
+                n += 1;
+            }
+        }
+        n
+    }
+
+    /// One update at learning rate `lr` (times each parameter's multiplier), gradients scaled so their global norm is at most
     /// `clip`. Returns the norm before clipping.
     pub fn apply(&mut self, grads: &GradStore, lr: f64, clip: f64) -> Result<f64> {
         let mut sq = 0.0f64;
@@ -52,7 +68,7 @@ impl Adam {
         let (b1, b2) = (self.beta1, self.beta2);
         let c1 = 1.0 - b1.powi(t);
         let c2 = 1.0 - b2.powi(t);
-        for (_, v, m, s) in &mut self.params {
+        for ((_, v, m, s), &mult) in self.params.iter_mut().zip(&self.lr_mult) {
             let Some(g) = grads.get(v.as_tensor()) else {
                 continue;
             };
@@ -60,7 +76,7 @@ impl Adam {
             *m = ((&*m * b1)? + (&g * (1.0 - b1))?)?;
             *s = ((&*s * b2)? + (g.sqr()? * (1.0 - b2))?)?;
             let upd = ((&*m / c1)? / ((&*s / c2)?.sqrt()? + self.eps)?)?;
-            v.set(&(v.as_tensor() - (upd * lr)?)?)?;
+            v.set(&(v.as_tensor() - (upd * (lr * mult))?)?)?;
         }
         Ok(norm)
     }
@@ -100,5 +116,35 @@ impl Adam {
         }
         self.step = get("step")?.to_vec1::<f32>()?[0] as u64;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_scaled_learning_rate_moves_only_its_parameters_further() {
+        let vars: HashMap<String, Var> = ["text.w", "body.w"]
+            .iter()
+            .map(|n| {
+                let v = Var::from_tensor(&Tensor::new(&[1.0f32, -2.0], &Device::Cpu).unwrap());
+                (n.to_string(), v.unwrap())
+            })
+            .collect();
+        let mut adam = Adam::new(&vars).unwrap();
+        assert_eq!(adam.scale_lr("text.", 3.0), 1);
+        let loss = (vars["text.w"].as_tensor().sqr().unwrap().sum_all().unwrap()
+            + vars["body.w"].as_tensor().sqr().unwrap().sum_all().unwrap())
+        .unwrap();
+        adam.apply(&loss.backward().unwrap(), 0.1, 1e9).unwrap();
+        let moved = |n: &str| {
+            let v = vars[n].as_tensor().to_vec1::<f32>().unwrap();
+            [(1.0 - v[0]).abs(), (-2.0 - v[1]).abs()]
+        };
+        // Adam's first step moves every coordinate by lr (times its multiplier).
+        for (t, b) in moved("text.w").into_iter().zip(moved("body.w")) {
+            assert!((b - 0.1).abs() < 1e-5 && (t - 0.3).abs() < 1e-5, "{t} {b}");
+        }
     }
 }

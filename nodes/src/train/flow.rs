@@ -88,6 +88,11 @@ pub struct FlowTrainConfig {
     /// curve; the tests' tiny runs use few, as validation is most of their time.
     #[serde(default = "val_items")]
     pub val_items: usize,
+    /// Learning-rate multiplier of the pooled-text branch (`dit.text_mlp.*`): the part of
+    /// the network that only the instruction drives, so that it can learn the text →
+    /// behaviour map faster than the rest moves.
+    #[serde(default = "unit")]
+    pub text_lr_mult: f64,
 }
 
 fn val_items() -> usize {
@@ -131,6 +136,7 @@ impl Default for FlowTrainConfig {
             p_switch: 0.0,
             pad_to: None,
             val_items: val_items(),
+            text_lr_mult: 1.0,
         }
     }
 }
@@ -886,6 +892,17 @@ pub fn train(
     varmap.load(if resume { &weights_ckpt } else { &init })?;
     let vars: HashMap<String, Var> = varmap.data().lock().expect("varmap").clone();
     let mut adam = Adam::new(&vars)?;
+    if cfg.text_lr_mult != 1.0 {
+        anyhow::ensure!(
+            cfg.text_lr_mult > 0.0 && cfg.text_lr_mult.is_finite(),
+            "text_lr_mult must be positive, found {}",
+            cfg.text_lr_mult
+        );
+        anyhow::ensure!(
+            adam.scale_lr("dit.text_mlp.", cfg.text_lr_mult) > 0,
+            "a text learning-rate multiplier needs the pooled-text branch (--pooled-text)"
+        );
+    }
     if resume {
         adam.load(&ckpt.join("adam.safetensors"))?;
         println!(
@@ -924,7 +941,7 @@ pub fn train(
     }
     let frames: usize = data.sequences.iter().map(|s| s.1.len()).sum();
     println!(
-        "daji train flow: {} preset, {} steps × batch {} (self-conditioning {}: {} chunks × {} sequences, p_sc 0 → 1 over steps {}–{}; text dropout {}; pooled text {}; switch samples {}), {} sequences / {} frames, {} behaviours, seed {}{}",
+        "daji train flow: {} preset, {} steps × batch {} (self-conditioning {}: {} chunks × {} sequences, p_sc 0 → 1 over steps {}–{}; text dropout {}; pooled text {}{}; switch samples {}), {} sequences / {} frames, {} behaviours, seed {}{}",
         cfg.preset,
         cfg.steps,
         cfg.batch,
@@ -935,6 +952,11 @@ pub fn train(
         (cfg.sc_full * cfg.steps as f64) as u64,
         cfg.text_dropout,
         if cfg.text_pool { "on" } else { "off" },
+        if cfg.text_lr_mult != 1.0 {
+            format!(" at {}× the learning rate", cfg.text_lr_mult)
+        } else {
+            String::new()
+        },
         cfg.p_switch,
         data.sequences.len(),
         frames,
@@ -1021,7 +1043,7 @@ pub fn train(
     }
     let last = state.log.last();
     let provenance = format!(
-        "trained by `daji train flow` ({}seed {}, {} steps of batch {}, lr {:.0e} cosine, scheduled self-conditioning {}{}{}{}{}) on {} ({} sequences, {} frames of E_ref latents of daji-act-g1) with {} training phrasings; held-out-phrasing flow loss {:.4}, sampled-chunk MSE {:.4}",
+        "trained by `daji train flow` ({}seed {}, {} steps of batch {}, lr {:.0e} cosine, scheduled self-conditioning {}{}{}{}{}{}) on {} ({} sequences, {} frames of E_ref latents of daji-act-g1) with {} training phrasings; held-out-phrasing flow loss {:.4}, sampled-chunk MSE {:.4}",
         cfg.init_from
             .as_ref()
             .map_or(String::new(), |p| format!("from the weights of {}, ", p.display())),
@@ -1053,6 +1075,11 @@ pub fn train(
             ", pooled text in the AdaLN conditioning"
         } else {
             ""
+        },
+        if cfg.text_lr_mult != 1.0 {
+            format!(" (its branch at {}× the learning rate)", cfg.text_lr_mult)
+        } else {
+            String::new()
         },
         if cfg.p_switch > 0.0 {
             format!(
