@@ -52,8 +52,8 @@ impl Adam {
         n
     }
 
-    /// One update at learning rate `lr` (times each parameter's multiplier), gradients scaled so their global norm is at most
-    /// `clip`. Returns the norm before clipping.
+    /// One update at learning rate `lr` (times each parameter's multiplier), gradients
+    /// scaled so their global norm is at most `clip`. Returns the norm before clipping.
     pub fn apply(&mut self, grads: &GradStore, lr: f64, clip: f64) -> Result<f64> {
         let mut sq = 0.0f64;
         for (_, v, _, _) in &self.params {

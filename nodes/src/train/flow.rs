@@ -852,6 +852,15 @@ pub fn train(
     );
     anyhow::ensure!(cfg.val_items > 0, "val_items must be at least 1");
     anyhow::ensure!(
+        cfg.text_lr_mult > 0.0 && cfg.text_lr_mult.is_finite(),
+        "text_lr_mult must be positive, found {}",
+        cfg.text_lr_mult
+    );
+    anyhow::ensure!(
+        cfg.text_lr_mult == 1.0 || cfg.text_pool,
+        "a text learning-rate multiplier needs the pooled-text branch (--pooled-text)"
+    );
+    anyhow::ensure!(
         (0.0..=1.0).contains(&cfg.p_switch),
         "p_switch must be in [0, 1], found {}",
         cfg.p_switch
@@ -893,15 +902,8 @@ pub fn train(
     let vars: HashMap<String, Var> = varmap.data().lock().expect("varmap").clone();
     let mut adam = Adam::new(&vars)?;
     if cfg.text_lr_mult != 1.0 {
-        anyhow::ensure!(
-            cfg.text_lr_mult > 0.0 && cfg.text_lr_mult.is_finite(),
-            "text_lr_mult must be positive, found {}",
-            cfg.text_lr_mult
-        );
-        anyhow::ensure!(
-            adam.scale_lr("dit.text_mlp.", cfg.text_lr_mult) > 0,
-            "a text learning-rate multiplier needs the pooled-text branch (--pooled-text)"
-        );
+        let n = adam.scale_lr("dit.text_mlp.", cfg.text_lr_mult);
+        anyhow::ensure!(n > 0, "the network has no pooled-text branch to speed up");
     }
     if resume {
         adam.load(&ckpt.join("adam.safetensors"))?;
