@@ -42,6 +42,18 @@ pub enum TrainCmd {
         /// Sampling weight of the standing gestures; also changes a resumed run.
         #[arg(long)]
         gesture_weight: Option<f64>,
+        /// Iterations with teacher-driven ticks (β = 1, 0.5, … then 0); 0 starts
+        /// student-driven, as a fine-tune of a trained model should.
+        #[arg(long)]
+        warm_iterations: Option<u64>,
+        /// Start from this trained DAJI-Act model (folder or manifest.toml), its weights and
+        /// observation normalisation, on this run's own schedule: a fine-tune.
+        #[arg(long, conflicts_with = "resume")]
+        init_from: Option<PathBuf>,
+        /// Keep E_ref fixed, so the latents of every behaviour (the DAJI-Flow dataset, and
+        /// the Flow model trained on it) stay valid; needs --init-from.
+        #[arg(long, requires = "init_from")]
+        freeze_encoder: bool,
         /// Continue the run in OUT from its last checkpoint.
         #[arg(long)]
         resume: bool,
@@ -183,6 +195,9 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             d_z,
             long_segments,
             gesture_weight,
+            warm_iterations,
+            init_from,
+            freeze_encoder,
             resume,
         } => {
             for (k, v) in [
@@ -210,6 +225,9 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 d_z,
                 long_segments: long_segments.unwrap_or(d.long_segments),
                 gesture_weight: gesture_weight.unwrap_or(d.gesture_weight),
+                warm_iterations: warm_iterations.unwrap_or(d.warm_iterations),
+                init_from,
+                freeze_encoder,
                 ..d
             };
             anyhow::ensure!(

@@ -118,6 +118,99 @@ fn distillation_trains_checkpoints_resumes_and_is_reproducible() {
     }
 }
 
+/// The tensors of a safetensors file, as raw bytes by name.
+fn tensors(file: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    let bytes = std::fs::read(file).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    st.tensors()
+        .into_iter()
+        .map(|(n, t)| (n, t.data().to_vec()))
+        .collect()
+}
+
+#[test]
+fn a_fine_tune_with_a_frozen_encoder_keeps_e_ref_and_the_normalisation_bit_for_bit() {
+    let out = tmp("distill-finetune");
+    let o = out.display().to_string();
+    let log = run_ok(&[
+        "train",
+        "act",
+        "--out",
+        &o,
+        "--init-from",
+        "models/daji-act-g1",
+        "--freeze-encoder",
+        "--warm-iterations",
+        "0",
+        "--iterations",
+        "1",
+        "--ticks-per-iter",
+        "600",
+        "--steps-per-iter",
+        "8",
+        "--batch",
+        "256",
+        "--lr",
+        "1e-4",
+        "--seed",
+        "3",
+    ]);
+    assert!(
+        log.contains("E_ref frozen") && log.contains("iter   1/1"),
+        "{log}"
+    );
+    // Student-driven from the first tick.
+    let rows = log_rows(&out);
+    assert_eq!(rows.len(), 1);
+    assert_eq!(rows[0][1], "0", "β of the fine-tune's first iteration");
+    let (before, after) = (
+        tensors(Path::new("models/daji-act-g1/weights.safetensors")),
+        tensors(&out.join("weights.safetensors")),
+    );
+    assert_eq!(
+        before.keys().collect::<Vec<_>>(),
+        after.keys().collect::<Vec<_>>()
+    );
+    let mut changed = 0;
+    for (name, b) in &before {
+        if name.starts_with("e_ref.") || name.starts_with("obs_norm.") {
+            assert!(after[name] == *b, "{name} changed");
+        } else if after[name] != *b {
+            changed += 1;
+        }
+    }
+    assert!(changed > 10, "only {changed} trained tensors moved");
+    let m = std::fs::read_to_string(out.join("manifest.toml")).unwrap();
+    assert!(
+        m.contains("trained = true")
+            && m.contains("a fine-tune started from models/daji-act-g1")
+            && m.contains("E_ref frozen"),
+        "{m}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+
+    // A model that cannot be a starting point is named.
+    let bad = daji()
+        .args(["train", "act", "--out", &o, "--init-from", "models/nope"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        !bad.status.success() && err.contains("--init-from models/nope"),
+        "{err}"
+    );
+    let bad = daji()
+        .args(["train", "act", "--out", &o, "--freeze-encoder"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        !bad.status.success() && err.contains("--init-from"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
 #[test]
 fn the_distilled_model_walks_turns_and_waves_from_reference_latents() {
     let v = eval_json(

@@ -82,6 +82,14 @@ pub struct ActTrainConfig {
     /// Sampling weight of the standing gestures relative to the other behaviours.
     #[serde(default = "one")]
     pub gesture_weight: f64,
+    /// Start from this trained model (its weights and observation normalisation) instead of
+    /// the seeded initialisation: a fine-tune on its own schedule.
+    #[serde(default)]
+    pub init_from: Option<PathBuf>,
+    /// Keep E_ref fixed: the latents it gives every reference, and so the DAJI-Flow dataset
+    /// and any Flow model trained on it, stay valid.
+    #[serde(default)]
+    pub freeze_encoder: bool,
 }
 
 fn one() -> f64 {
@@ -117,6 +125,8 @@ impl Default for ActTrainConfig {
             d_z: 64,
             long_segments: 0.0,
             gesture_weight: 1.0,
+            init_from: None,
+            freeze_encoder: false,
         }
     }
 }
@@ -176,6 +186,9 @@ struct RunState {
     log: Vec<IterLog>,
     obs_mean: Vec<f32>,
     obs_std: Vec<f32>,
+    /// The provenance of the `init_from` model, carried into this one's.
+    #[serde(default)]
+    init_provenance: Option<String>,
 }
 
 /// The architecture: the paper's, with this teacher's reference observation.
@@ -411,6 +424,11 @@ impl Learner {
         let a = Tensor::from_vec(act, (batch, NUM_JOINTS), &dev)?;
         let d_z = self.net.arch.d_z;
         let (mu, logvar) = self.net.e_ref(&oref)?;
+        let (mu, logvar) = if cfg.freeze_encoder {
+            (mu.detach(), logvar.detach())
+        } else {
+            (mu, logvar)
+        };
         let logvar = logvar.clamp(-12.0, 6.0)?;
         let eps_z = Tensor::from_vec(self.gaussians(batch * d_z), (batch, d_z), &dev)?;
         let z = (&mu + (logvar.affine(0.5, 0.0)?.exp()? * eps_z)?)?;
@@ -555,6 +573,7 @@ pub fn train(
                 log: Vec::new(),
                 obs_mean: Vec::new(),
                 obs_std: Vec::new(),
+                init_provenance: None,
             },
         )
     };
@@ -565,8 +584,34 @@ pub fn train(
     let student_dir = ckpt.join("student");
     let learner_init = ckpt.join("init.safetensors");
     if !resume {
-        // The paper's initialisation: Xavier uniform, zero final modulation and output.
-        let net = ActNet::seeded(arch(cfg.d_z), cfg.seed, true);
+        let net = match &cfg.init_from {
+            Some(from) => {
+                let e = |m: String| anyhow::anyhow!("--init-from {}: {m}", from.display());
+                let init = ActModel::load(from).map_err(|err| e(err.to_string()))?;
+                anyhow::ensure!(
+                    init.manifest.trained,
+                    e("its manifest says trained = false".into())
+                );
+                anyhow::ensure!(
+                    init.manifest.arch == arch(cfg.d_z),
+                    e(format!(
+                        "its architecture ({:?}) is not this run's (d_z {})",
+                        init.manifest.arch, cfg.d_z
+                    ))
+                );
+                let (mean, std) =
+                    init.net.obs_norm().cloned().ok_or_else(|| {
+                        e("its weights have no obs_norm.mean / obs_norm.std".into())
+                    })?;
+                // The student's inputs keep the normalisation the model was trained with.
+                state.obs_mean = mean;
+                state.obs_std = std;
+                state.init_provenance = Some(init.manifest.provenance.clone());
+                init.net
+            }
+            // The paper's initialisation: Xavier uniform, zero final modulation and output.
+            None => ActNet::seeded(arch(cfg.d_z), cfg.seed, true),
+        };
         net.to_tensors().write(&learner_init)?;
         let m = manifest(&teacher, &cfg, false, "distillation in progress".into());
         ActModel::save(&m, &net, &student_dir)?;
@@ -580,9 +625,15 @@ pub fn train(
         cfg.seed,
         cfg.d_z,
     )?;
+    if cfg.freeze_encoder {
+        let n = learner.adam.freeze("e_ref.");
+        anyhow::ensure!(n > 0, "the network has no e_ref.* parameters to freeze");
+    }
+    if !state.obs_mean.is_empty() {
+        learner.net.set_obs_norm(&state.obs_mean, &state.obs_std)?;
+    }
     if resume {
         learner.adam.load(&ckpt.join("adam.safetensors"))?;
-        learner.net.set_obs_norm(&state.obs_mean, &state.obs_std)?;
         learner.rng = daji_sim::Rng::new(derive_seed(cfg.seed, 7, state.done));
         println!(
             "resuming {} after iteration {} of {} (the row buffer refills from new rollouts); scripts: long segments p = {}, standing-gesture weight {}",
@@ -612,8 +663,22 @@ pub fn train(
         )?;
     }
     println!(
-        "daji train act: {} iterations × ({} ticks on {} workers + {} steps of {}), buffer {} rows, seed {}",
-        cfg.iterations, cfg.ticks_per_iter, cfg.workers, cfg.steps_per_iter, cfg.batch, cfg.buffer_rows, cfg.seed
+        "daji train act: {} iterations × ({} ticks on {} workers + {} steps of {}), buffer {} rows, seed {}{}{}",
+        cfg.iterations,
+        cfg.ticks_per_iter,
+        cfg.workers,
+        cfg.steps_per_iter,
+        cfg.batch,
+        cfg.buffer_rows,
+        cfg.seed,
+        cfg.init_from
+            .as_ref()
+            .map_or(String::new(), |p| format!(", from {}", p.display())),
+        if cfg.freeze_encoder {
+            ", E_ref frozen"
+        } else {
+            ""
+        }
     );
     for it in state.done..cfg.iterations {
         let beta = cfg.teacher_prob(it);
@@ -730,7 +795,7 @@ pub fn train(
         );
     }
     let last = state.log.last();
-    let provenance = format!(
+    let mut provenance = format!(
         "distilled by `daji train act` (seed {}, {} iterations, {} control ticks of student-driven \
          in-loop distillation) from the composite teacher: {} on legs and waist + scripted arm \
          gestures (hide composition), {} behaviours; final denoising MSE {:.4}, KL {:.2}",
@@ -742,6 +807,19 @@ pub fn train(
         last.map_or(f64::NAN, |l| l.mse),
         last.map_or(f64::NAN, |l| l.kl),
     );
+    if let (Some(from), Some(p)) = (&cfg.init_from, &state.init_provenance) {
+        provenance = format!(
+            "{provenance}; a fine-tune started from {} (long segments p = {}, standing-gesture weight {}{}), whose provenance is: {p}",
+            from.display(),
+            cfg.long_segments,
+            cfg.gesture_weight,
+            if cfg.freeze_encoder {
+                ", E_ref frozen"
+            } else {
+                ""
+            }
+        );
+    }
     let m = manifest(&teacher, &cfg, true, provenance);
     let file = write_model(out, &m, &learner, &state.obs_mean, &state.obs_std)?;
     ActModel::load(&file)?;

@@ -52,6 +52,22 @@ impl Adam {
         n
     }
 
+    /// Leaves the parameters whose names start with `prefix` out of every update (and of the
+    /// saved moments); returns how many there are.
+    pub fn freeze(&mut self, prefix: &str) -> usize {
+        let before = self.params.len();
+        let keep: Vec<bool> = self
+            .params
+            .iter()
+            .map(|(n, ..)| !n.starts_with(prefix))
+            .collect();
+        let mut k = keep.iter();
+        self.params.retain(|_| *k.next().unwrap_or(&true));
+        let mut k = keep.iter();
+        self.lr_mult.retain(|_| *k.next().unwrap_or(&true));
+        before - self.params.len()
+    }
+
     /// One update at learning rate `lr` (times each parameter's multiplier), gradients
     /// scaled so their global norm is at most `clip`. Returns the norm before clipping.
     pub fn apply(&mut self, grads: &GradStore, lr: f64, clip: f64) -> Result<f64> {
@@ -146,5 +162,30 @@ mod tests {
         for (t, b) in moved("text.w").into_iter().zip(moved("body.w")) {
             assert!((b - 0.1).abs() < 1e-5 && (t - 0.3).abs() < 1e-5, "{t} {b}");
         }
+    }
+
+    #[test]
+    fn frozen_parameters_keep_their_values_and_are_not_saved() {
+        let vars: HashMap<String, Var> = ["enc.w", "dec.w"]
+            .iter()
+            .map(|n| {
+                let v = Var::from_tensor(&Tensor::new(&[1.0f32, -2.0], &Device::Cpu).unwrap());
+                (n.to_string(), v.unwrap())
+            })
+            .collect();
+        let mut adam = Adam::new(&vars).unwrap();
+        assert_eq!(adam.freeze("enc."), 1);
+        let loss = (vars["enc.w"].as_tensor().sqr().unwrap().sum_all().unwrap()
+            + vars["dec.w"].as_tensor().sqr().unwrap().sum_all().unwrap())
+        .unwrap();
+        adam.apply(&loss.backward().unwrap(), 0.1, 1e9).unwrap();
+        let v = |n: &str| vars[n].as_tensor().to_vec1::<f32>().unwrap();
+        assert_eq!(v("enc.w"), vec![1.0, -2.0]);
+        assert!((v("dec.w")[0] - 0.9).abs() < 1e-5, "{:?}", v("dec.w"));
+        let file = std::env::temp_dir().join(format!("daji-adam-freeze-{}.st", std::process::id()));
+        adam.save(&file).unwrap();
+        let saved = candle_core::safetensors::load(&file, &Device::Cpu).unwrap();
+        let _ = std::fs::remove_file(&file);
+        assert!(saved.contains_key("m.dec.w") && !saved.contains_key("m.enc.w"));
     }
 }
