@@ -54,6 +54,13 @@ pub enum TrainCmd {
         /// the Flow model trained on it) stay valid; needs --init-from.
         #[arg(long, requires = "init_from")]
         freeze_encoder: bool,
+        /// Ticks of the initial student's rollouts in the buffer before the first iteration
+        /// (e.g. a full buffer, 300000, for a fine-tune); needs --init-from.
+        #[arg(long, requires = "init_from")]
+        prefill_ticks: Option<u64>,
+        /// Gradient steps of linear learning-rate warm-up.
+        #[arg(long)]
+        warmup_steps: Option<u64>,
         /// Continue the run in OUT from its last checkpoint.
         #[arg(long)]
         resume: bool,
@@ -198,6 +205,8 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             warm_iterations,
             init_from,
             freeze_encoder,
+            prefill_ticks,
+            warmup_steps,
             resume,
         } => {
             for (k, v) in [
@@ -228,6 +237,8 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 warm_iterations: warm_iterations.unwrap_or(d.warm_iterations),
                 init_from,
                 freeze_encoder,
+                prefill_ticks: prefill_ticks.unwrap_or(d.prefill_ticks),
+                warmup_steps: warmup_steps.unwrap_or(d.warmup_steps),
                 ..d
             };
             anyhow::ensure!(

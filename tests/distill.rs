@@ -142,6 +142,10 @@ fn a_fine_tune_with_a_frozen_encoder_keeps_e_ref_and_the_normalisation_bit_for_b
         "--freeze-encoder",
         "--warm-iterations",
         "0",
+        "--prefill-ticks",
+        "600",
+        "--warmup-steps",
+        "4",
         "--iterations",
         "1",
         "--ticks-per-iter",
@@ -159,10 +163,26 @@ fn a_fine_tune_with_a_frozen_encoder_keeps_e_ref_and_the_normalisation_bit_for_b
         log.contains("E_ref frozen") && log.contains("iter   1/1"),
         "{log}"
     );
-    // Student-driven from the first tick.
+    // The buffer starts with the initial student's rollouts: after one iteration it holds
+    // both collections.
+    // (whole episodes: at least the 600 ticks asked for).
+    let prefill: usize = log
+        .split("prefill: ")
+        .nth(1)
+        .and_then(|t| t.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no prefill line: {log}"));
+    assert!(prefill >= 600, "{log}");
     let rows = log_rows(&out);
     assert_eq!(rows.len(), 1);
+    // Student-driven from the first tick.
     assert_eq!(rows[0][1], "0", "β of the fine-tune's first iteration");
+    let ticks: usize = rows[0][4].parse().unwrap();
+    assert_eq!(
+        rows[0][5].parse::<usize>().unwrap(),
+        prefill + ticks,
+        "buffer rows"
+    );
     let (before, after) = (
         tensors(Path::new("models/daji-act-g1/weights.safetensors")),
         tensors(&out.join("weights.safetensors")),

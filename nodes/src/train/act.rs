@@ -90,6 +90,13 @@ pub struct ActTrainConfig {
     /// and any Flow model trained on it, stay valid.
     #[serde(default)]
     pub freeze_encoder: bool,
+    /// Ticks of the initial student's rollouts collected into the buffer before the first
+    /// iteration (a fine-tune's; 0: none).
+    #[serde(default)]
+    pub prefill_ticks: u64,
+    /// Gradient steps of linear learning-rate warm-up.
+    #[serde(default)]
+    pub warmup_steps: u64,
 }
 
 fn one() -> f64 {
@@ -127,6 +134,8 @@ impl Default for ActTrainConfig {
             gesture_weight: 1.0,
             init_from: None,
             freeze_encoder: false,
+            prefill_ticks: 0,
+            warmup_steps: 0,
         }
     }
 }
@@ -314,6 +323,38 @@ fn collect(
     Ok(stats)
 }
 
+/// Collects `ticks` ticks over `cfg.workers` threads: one result per worker, in worker order
+/// (so a run is reproducible).
+fn collect_parallel(
+    cfg: &ActTrainConfig,
+    model: &Path,
+    iteration: u64,
+    ticks: u64,
+    beta: f64,
+) -> Vec<anyhow::Result<(Vec<f32>, CollectStats)>> {
+    let per = ticks.div_ceil(cfg.workers as u64);
+    std::thread::scope(|s| {
+        let hs: Vec<_> = (0..cfg.workers as u64)
+            .map(|w| {
+                s.spawn(move || {
+                    let mut rows = Vec::with_capacity(per as usize * ROW);
+                    let st = collect(cfg, model, iteration, w, per, beta, &mut rows)?;
+                    Ok((rows, st))
+                })
+            })
+            .collect();
+        hs.into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(anyhow::anyhow!("a worker panicked")))
+            })
+            .collect()
+    })
+}
+
+/// The episode-seed stream of the prefill collection (apart from every iteration's).
+const PREFILL_STREAM: u64 = 1 << 20;
+
 /// FIFO of training rows.
 struct Buffer {
     rows: Vec<f32>,
@@ -495,9 +536,16 @@ impl Learner {
     }
 }
 
+/// Cosine decay from `lr` to `lr_min`, after a linear warm-up over `warmup_steps` (which
+/// lets a fresh Adam's moments settle before full-size steps move a trained model).
 fn cosine_lr(cfg: &ActTrainConfig, step: u64, total: u64) -> f64 {
     let x = (step as f64 / total.max(1) as f64).min(1.0);
-    cfg.lr_min + 0.5 * (cfg.lr - cfg.lr_min) * (1.0 + (std::f64::consts::PI * x).cos())
+    let lr = cfg.lr_min + 0.5 * (cfg.lr - cfg.lr_min) * (1.0 + (std::f64::consts::PI * x).cos());
+    if step < cfg.warmup_steps {
+        lr * (step + 1) as f64 / cfg.warmup_steps as f64
+    } else {
+        lr
+    }
 }
 
 fn manifest(
@@ -680,29 +728,29 @@ pub fn train(
             ""
         }
     );
+    if !resume && cfg.prefill_ticks > 0 {
+        // A fine-tune starts on a buffer of the initial student's own rollouts: training the
+        // first iterations on a few dozen episodes over-fits them.
+        let t0 = Instant::now();
+        let mut st = CollectStats::default();
+        for r in collect_parallel(&cfg, &student_dir, PREFILL_STREAM, cfg.prefill_ticks, 0.0) {
+            let (rows, s) = r?;
+            buf.extend(&rows);
+            st.episodes += s.episodes;
+            st.falls += s.falls;
+        }
+        println!(
+            "prefill: {} rows from {} rollouts of the initial student (success {:.1}%) in {}",
+            buf.len(),
+            st.episodes,
+            100.0 * (st.episodes - st.falls) as f64 / st.episodes.max(1) as f64,
+            fmt_duration(t0.elapsed().as_secs_f64())
+        );
+    }
     for it in state.done..cfg.iterations {
         let beta = cfg.teacher_prob(it);
         let t0 = Instant::now();
-        let per = cfg.ticks_per_iter.div_ceil(cfg.workers as u64);
-        let model = student_dir.clone();
-        let results: Vec<anyhow::Result<(Vec<f32>, CollectStats)>> = std::thread::scope(|s| {
-            let hs: Vec<_> = (0..cfg.workers as u64)
-                .map(|w| {
-                    let (cfg, model) = (&cfg, &model);
-                    s.spawn(move || {
-                        let mut rows = Vec::with_capacity(per as usize * ROW);
-                        let st = collect(cfg, model, it, w, per, beta, &mut rows)?;
-                        Ok((rows, st))
-                    })
-                })
-                .collect();
-            hs.into_iter()
-                .map(|h| {
-                    h.join()
-                        .unwrap_or_else(|_| Err(anyhow::anyhow!("a worker panicked")))
-                })
-                .collect()
-        });
+        let results = collect_parallel(&cfg, &student_dir, it, cfg.ticks_per_iter, beta);
         let mut st = CollectStats::default();
         for r in results {
             let (rows, s) = r?;
