@@ -698,7 +698,6 @@ pub fn train(
         head: 0,
     };
     let total_steps = cfg.iterations * cfg.steps_per_iter;
-    let t_run = Instant::now();
     let first = state.done;
     let mut log_file = std::fs::OpenOptions::new()
         .create(true)
@@ -747,6 +746,8 @@ pub fn train(
             fmt_duration(t0.elapsed().as_secs_f64())
         );
     }
+    // The ETA counts iterations only (not the prefill).
+    let t_run = Instant::now();
     for it in state.done..cfg.iterations {
         let beta = cfg.teacher_prob(it);
         let t0 = Instant::now();
