@@ -209,25 +209,25 @@ fn a_fine_tune_with_a_frozen_encoder_keeps_e_ref_and_the_normalisation_bit_for_b
     );
     let _ = std::fs::remove_dir_all(&out);
 
-    // A model that cannot be a starting point is named.
-    let bad = daji()
-        .args(["train", "act", "--out", &o, "--init-from", "models/nope"])
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&bad.stderr);
-    assert!(
-        !bad.status.success() && err.contains("--init-from models/nope"),
-        "{err}"
-    );
-    let bad = daji()
-        .args(["train", "act", "--out", &o, "--freeze-encoder"])
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&bad.stderr);
-    assert!(
-        !bad.status.success() && err.contains("--init-from"),
-        "{err}"
-    );
+    // A model that cannot be a starting point is named, and so is the missing --init-from.
+    for (args, needle) in [
+        (
+            vec!["--init-from", "models/nope"],
+            "--init-from models/nope",
+        ),
+        (vec!["--freeze-encoder"], "--init-from"),
+    ] {
+        let bad = daji()
+            .args(["train", "act", "--out", &o])
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&bad.stderr);
+        assert!(
+            !bad.status.success() && err.contains(needle),
+            "{args:?}: {err}"
+        );
+    }
     let _ = std::fs::remove_dir_all(&out);
 }
 

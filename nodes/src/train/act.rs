@@ -169,6 +169,24 @@ pub struct CollectStats {
     pub teacher_ticks: u64,
 }
 
+impl CollectStats {
+    fn add(&mut self, o: &CollectStats) {
+        self.episodes += o.episodes;
+        self.falls += o.falls;
+        self.ticks += o.ticks;
+        self.teacher_ticks += o.teacher_ticks;
+    }
+
+    /// Share of the rollouts that stayed up, % (0 with none).
+    fn success_pct(&self) -> f64 {
+        if self.episodes > 0 {
+            100.0 * (self.episodes - self.falls) as f64 / self.episodes as f64
+        } else {
+            0.0
+        }
+    }
+}
+
 /// One line of `train_log.csv`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct IterLog {
@@ -350,6 +368,15 @@ fn collect_parallel(
             })
             .collect()
     })
+}
+
+/// ", E_ref frozen" when it is: said in the start-up line and the provenance.
+fn frozen_note(cfg: &ActTrainConfig) -> &'static str {
+    if cfg.freeze_encoder {
+        ", E_ref frozen"
+    } else {
+        ""
+    }
 }
 
 /// The episode-seed stream of the prefill collection (apart from every iteration's).
@@ -721,11 +748,7 @@ pub fn train(
         cfg.init_from
             .as_ref()
             .map_or(String::new(), |p| format!(", from {}", p.display())),
-        if cfg.freeze_encoder {
-            ", E_ref frozen"
-        } else {
-            ""
-        }
+        frozen_note(&cfg)
     );
     if !resume && cfg.prefill_ticks > 0 {
         // A fine-tune starts on a buffer of the initial student's own rollouts: training the
@@ -735,14 +758,13 @@ pub fn train(
         for r in collect_parallel(&cfg, &student_dir, PREFILL_STREAM, cfg.prefill_ticks, 0.0) {
             let (rows, s) = r?;
             buf.extend(&rows);
-            st.episodes += s.episodes;
-            st.falls += s.falls;
+            st.add(&s);
         }
         println!(
             "prefill: {} rows from {} rollouts of the initial student (success {:.1}%) in {}",
             buf.len(),
             st.episodes,
-            100.0 * (st.episodes - st.falls) as f64 / st.episodes.max(1) as f64,
+            st.success_pct(),
             fmt_duration(t0.elapsed().as_secs_f64())
         );
     }
@@ -756,10 +778,7 @@ pub fn train(
         for r in results {
             let (rows, s) = r?;
             buf.extend(&rows);
-            st.episodes += s.episodes;
-            st.falls += s.falls;
-            st.ticks += s.ticks;
-            st.teacher_ticks += s.teacher_ticks;
+            st.add(&s);
             if state.obs_mean.is_empty() {
                 // Normalisation from the first (teacher-driven) data, fixed from then on.
                 let (m, sd) = obs_stats(&rows);
@@ -820,11 +839,7 @@ pub fn train(
         std::fs::write(&state_file, serde_json::to_string_pretty(&state)?)?;
         let done = (it + 1 - first) as f64;
         let eta = t_run.elapsed().as_secs_f64() / done * (cfg.iterations - it - 1) as f64;
-        let succ = if st.episodes > 0 {
-            100.0 * (st.episodes - st.falls) as f64 / st.episodes as f64
-        } else {
-            0.0
-        };
+        let succ = st.success_pct();
         println!(
             "iter {:>3}/{}  β {:.2}  rollouts {:>3} (student {} ticks, success {:>5.1}%)  buffer {:>6}  mse {:.4}  kl {:.2}  |g| {:.2}  lr {:.1e}  collect {:.0} s train {:.0} s  ETA {}",
             it + 1,
@@ -862,11 +877,7 @@ pub fn train(
             from.display(),
             cfg.long_segments,
             cfg.gesture_weight,
-            if cfg.freeze_encoder {
-                ", E_ref frozen"
-            } else {
-                ""
-            }
+            frozen_note(&cfg)
         );
     }
     let m = manifest(&teacher, &cfg, true, provenance);

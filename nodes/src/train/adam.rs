@@ -139,20 +139,32 @@ impl Adam {
 mod tests {
     use super::*;
 
-    #[test]
-    fn a_scaled_learning_rate_moves_only_its_parameters_further() {
-        let vars: HashMap<String, Var> = ["text.w", "body.w"]
+    /// Two parameters [1, −2] with these names.
+    fn two_vars(names: [&str; 2]) -> HashMap<String, Var> {
+        names
             .iter()
             .map(|n| {
                 let v = Var::from_tensor(&Tensor::new(&[1.0f32, -2.0], &Device::Cpu).unwrap());
                 (n.to_string(), v.unwrap())
             })
-            .collect();
+            .collect()
+    }
+
+    /// Σ v² over every parameter.
+    fn sum_of_squares(vars: &HashMap<String, Var>) -> Tensor {
+        let mut it = vars
+            .values()
+            .map(|v| v.as_tensor().sqr().unwrap().sum_all().unwrap());
+        let first = it.next().unwrap();
+        it.fold(first, |a, b| (a + b).unwrap())
+    }
+
+    #[test]
+    fn a_scaled_learning_rate_moves_only_its_parameters_further() {
+        let vars = two_vars(["text.w", "body.w"]);
         let mut adam = Adam::new(&vars).unwrap();
         assert_eq!(adam.scale_lr("text.", 3.0), 1);
-        let loss = (vars["text.w"].as_tensor().sqr().unwrap().sum_all().unwrap()
-            + vars["body.w"].as_tensor().sqr().unwrap().sum_all().unwrap())
-        .unwrap();
+        let loss = sum_of_squares(&vars);
         adam.apply(&loss.backward().unwrap(), 0.1, 1e9).unwrap();
         let moved = |n: &str| {
             let v = vars[n].as_tensor().to_vec1::<f32>().unwrap();
@@ -166,18 +178,10 @@ mod tests {
 
     #[test]
     fn frozen_parameters_keep_their_values_and_are_not_saved() {
-        let vars: HashMap<String, Var> = ["enc.w", "dec.w"]
-            .iter()
-            .map(|n| {
-                let v = Var::from_tensor(&Tensor::new(&[1.0f32, -2.0], &Device::Cpu).unwrap());
-                (n.to_string(), v.unwrap())
-            })
-            .collect();
+        let vars = two_vars(["enc.w", "dec.w"]);
         let mut adam = Adam::new(&vars).unwrap();
         assert_eq!(adam.freeze("enc."), 1);
-        let loss = (vars["enc.w"].as_tensor().sqr().unwrap().sum_all().unwrap()
-            + vars["dec.w"].as_tensor().sqr().unwrap().sum_all().unwrap())
-        .unwrap();
+        let loss = sum_of_squares(&vars);
         adam.apply(&loss.backward().unwrap(), 0.1, 1e9).unwrap();
         let v = |n: &str| vars[n].as_tensor().to_vec1::<f32>().unwrap();
         assert_eq!(v("enc.w"), vec![1.0, -2.0]);
