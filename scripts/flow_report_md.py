@@ -83,10 +83,13 @@ def main():
         print(follow_row("DAJI, unguided (w = 1, the paper's sampling)", w1, tv))
     if nf:
         print(follow_row("DAJI w/o self-conditioning", nf, tv))
-    # The previous defaults: stage 3 (real text), stage 2 (trained on padded text features).
+    # The previous defaults: stages 4 and 3 (real text), stage 2 (padded text features).
+    s4f = load(rep / "stage4_follow.json")
+    if s4f:
+        print(follow_row(f"stage 4 (previous default), guidance w = {guidance(s4f)}", s4f, tv))
     s3f = load(rep / "stage3_follow.json")
     if s3f:
-        print(follow_row(f"stage 3 (previous default), guidance w = {guidance(s3f)}", s3f, tv))
+        print(follow_row(f"stage 3, guidance w = {guidance(s3f)}", s3f, tv))
     s2f, s2w1 = load(rep / "stage2_follow.json"), load(rep / "stage2_w1_follow.json")
     if s2f:
         print(follow_row(f"stage 2 (padded text), guidance w = {guidance(s2f)}", s2f, tv))
@@ -97,10 +100,10 @@ def main():
         print(follow_row(f"stage 2 sweep: guidance w = {guidance(d)}", d, tv))
     print()
     print("Per behaviour, success % / accuracy % (nominal) / accuracy % (teacher's velocity):\n")
-    heads = ["teacher", "DAJI"] + (["w/o self-cond."] if nf else []) + (["stage 3"] if s3f else []) + (["stage 2 (padded text)"] if s2f else [])
+    heads = ["teacher", "DAJI"] + (["w/o self-cond."] if nf else []) + (["stage 4"] if s4f else []) + (["stage 3"] if s3f else []) + (["stage 2 (padded text)"] if s2f else [])
     print("| behaviour | " + " | ".join(heads) + " |")
     print("|---|" + "---|" * len(heads))
-    docs = [tf, ff] + ([nf] if nf else []) + ([s3f] if s3f else []) + ([s2f] if s2f else [])
+    docs = [tf, ff] + ([nf] if nf else []) + ([s4f] if s4f else []) + ([s3f] if s3f else []) + ([s2f] if s2f else [])
     for s in tf["summary"]:
         k = s["scenario"]
         cells = []
@@ -121,9 +124,12 @@ def main():
     print(stream_row(f"DAJI: Flow + Act (ours), guidance w = {guidance(fs)}", fs))
     if ns:
         print(stream_row("DAJI w/o self-conditioning", ns))
+    s4s = load(rep / "stage4_stream.json")
+    if s4s:
+        print(stream_row(f"stage 4 (previous default), guidance w = {guidance(s4s)}", s4s))
     s3s = load(rep / "stage3_stream.json")
     if s3s:
-        print(stream_row(f"stage 3 (previous default), guidance w = {guidance(s3s)}", s3s))
+        print(stream_row(f"stage 3, guidance w = {guidance(s3s)}", s3s))
     s2s = load(rep / "stage2_stream.json")
     if s2s:
         print(stream_row(f"stage 2 (padded text), guidance w = {guidance(s2s)}", s2s))

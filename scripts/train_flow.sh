@@ -15,10 +15,13 @@
 #   behaviour switch and 10 % at start-up (where only the text tells what comes next), 10 %
 #   text dropout, teacher-forced (self-conditioning off: at this scale it did not help, see
 #   the ablation) at lr 2e-4.
-# - Stage 4 (models/daji-flow-g1): 600 steps from stage 3, 40 % switch and 25 % start-up
+# - Stage 4 (models/daji-flow-g1-stage4): 600 steps from stage 3, 40 % switch and 25 % start-up
 #   samples, and the pooled-text branch at 10× the learning rate (--text-lr-mult 10): the
 #   part of the network only the instruction drives learns the text → behaviour map faster.
-# About 79 + 25 + 30 + 18 min on 2 CPU cores, the ablation 40 min more. Checkpoints along the
+# - Stage 5 (models/daji-flow-g1): 600 steps from stage 4 with the same options plus an
+#   auxiliary loss (--text-aux-weight 0.1): the cross-entropy of a linear behaviour read-out
+#   of the pooled-text embedding, so that the embedding tells left from right.
+# About 79 + 25 + 30 + 18 + 18 min on 2 CPU cores, the ablation 40 min more. Checkpoints along the
 # way; rerunning this script after an interruption resumes where it stopped.
 #   scripts/train_flow.sh
 set -euo pipefail
@@ -27,6 +30,7 @@ daji=target/release/daji
 stage1=models/daji-flow-g1-stage1
 stage2=models/daji-flow-g1-stage2
 stage3=models/daji-flow-g1-stage3
+stage4=models/daji-flow-g1-stage4
 main=models/daji-flow-g1
 ablation1=models/daji-flow-g1-nosc-stage1
 done_steps() {
@@ -53,12 +57,16 @@ run $stage2 700 --data models/latents --init-from $stage1 --lr 1e-4 --warmup 50 
 run $stage3 600 --data models/latents --init-from $stage2 --pooled-text --lr 2e-4 --warmup 50 \
   --text-dropout 0.1 --guidance 2 --p-switch 0.3 --p-start 0.1 --no-self-conditioning \
   --seed 3 --checkpoint-every 100
-run $main 600 --data models/latents --init-from $stage3 --pooled-text --text-lr-mult 10 \
+run $stage4 600 --data models/latents --init-from $stage3 --pooled-text --text-lr-mult 10 \
   --lr 2e-4 --warmup 50 --text-dropout 0.1 --guidance 2 --p-switch 0.4 --p-start 0.25 \
   --no-self-conditioning --seed 5
+run $main 600 --data models/latents --init-from $stage4 --pooled-text --text-lr-mult 10 \
+  --lr 2e-4 --warmup 50 --text-dropout 0.1 --guidance 2 --p-switch 0.4 --p-start 0.25 \
+  --text-aux-weight 0.1 --no-self-conditioning --seed 7
 cp $stage1/train_log.csv $main/train_log_stage1.csv
 cp $stage2/train_log.csv $main/train_log_stage2.csv
 cp $stage3/train_log.csv $main/train_log_stage3.csv
+cp $stage4/train_log.csv $main/train_log_stage4.csv
 # Ablation at stage 1: branch from the snapshot where self-conditioning starts (step 1000)
 # and finish the same schedule teacher-forced only, so both runs share everything before it.
 n=$(done_steps $ablation1)

@@ -160,6 +160,14 @@ pub enum TrainCmd {
         /// Learning-rate multiplier of the pooled-text branch (needs --pooled-text).
         #[arg(long, value_name = "X")]
         text_lr_mult: Option<f64>,
+        /// Probability that a teacher-forced sample's history comes from another
+        /// behaviour (its text and target unchanged): the text must win over the history.
+        #[arg(long, value_name = "P")]
+        p_foreign_history: Option<f64>,
+        /// Weight of the cross-entropy of a linear behaviour read-out of the pooled-text
+        /// embedding, trained beside the network (needs --pooled-text).
+        #[arg(long, value_name = "W")]
+        text_aux_weight: Option<f64>,
     },
     /// Which behaviour DAJI-Flow plans for each behaviour's phrasing, open loop without the
     /// simulator (Flow's history is its own chunks, as Act executes them): each chunk gets
@@ -300,6 +308,8 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             text_pad_to,
             val_items,
             text_lr_mult,
+            p_foreign_history,
+            text_aux_weight,
         } => {
             let d = FlowTrainConfig::default();
             let cfg = FlowTrainConfig {
@@ -325,11 +335,15 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 pad_to: text_pad_to,
                 val_items: val_items.unwrap_or(d.val_items),
                 text_lr_mult: text_lr_mult.unwrap_or(d.text_lr_mult),
+                p_foreign_history: p_foreign_history.unwrap_or(d.p_foreign_history),
+                text_aux_weight: text_aux_weight.unwrap_or(d.text_aux_weight),
                 ..d
             };
             anyhow::ensure!(
-                (0.0..=1.0).contains(&cfg.p_switch) && (0.0..=1.0).contains(&cfg.p_start),
-                "--p-switch and --p-start must be in [0, 1]"
+                [cfg.p_switch, cfg.p_start, cfg.p_foreign_history]
+                    .iter()
+                    .all(|p| (0.0..=1.0).contains(p)),
+                "--p-switch, --p-start and --p-foreign-history must be in [0, 1]"
             );
             anyhow::ensure!(
                 (0.0..1.0).contains(&cfg.text_dropout),

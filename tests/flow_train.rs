@@ -193,26 +193,52 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
     // Trained on padded text features (as the shipped model's first stages), it says so.
     assert!(m.contains("pad_to = 128"), "{m}");
     // A stage with the pooled text from a model without it: the branch is added with its
-    // output at zero (the run starts from a's function) and trained.
+    // output at zero (the run starts from a's function) and trained, here with foreign
+    // histories and the text read-out's auxiliary loss.
     let f = tmp("flowtrain-f");
     let f_s = f.display().to_string();
-    let mut args = common.to_vec();
-    args.extend([
-        "--out",
-        &f_s,
-        "--steps",
-        "2",
+    let pooled_stage = [
         "--init-from",
         &a_s,
         "--pooled-text",
         "--text-lr-mult",
         "10",
-    ]);
+        "--p-foreign-history",
+        "0.5",
+        "--text-aux-weight",
+        "0.5",
+        "--no-self-conditioning",
+    ];
+    let mut args = common.to_vec();
+    args.extend(["--out", &f_s, "--steps", "2"]);
+    args.extend(pooled_stage);
     let log = run_ok(&args);
     assert!(
-        log.contains("pooled text on at 10× the learning rate"),
+        log.contains("pooled text on at 10× the learning rate")
+            && log.contains("foreign histories 0.5")
+            && log.contains("text read-out loss weight 0.5"),
         "{log}"
     );
+    // The read-out is scored on all 28 held-out and 98 training phrasings.
+    assert!(
+        log.contains("text read-out: cross-entropy")
+            && log.contains("/28 held-out and ")
+            && log.contains("/98 training phrasings"),
+        "{log}"
+    );
+    // Stopped after 1 step and resumed, the run (read-out included) is the same bit for bit.
+    let f2 = tmp("flowtrain-f2");
+    let f2_s = f2.display().to_string();
+    let mut args = common.to_vec();
+    args.extend(["--out", &f2_s, "--steps", "2", "--stop-after", "1"]);
+    args.extend(pooled_stage);
+    run_ok(&args);
+    run_ok(&["train", "flow", "--out", &f2_s, "--resume"]);
+    for file in ["weights.safetensors", "text_head.safetensors"] {
+        let x = std::fs::read(f.join("checkpoint").join(file)).unwrap();
+        let y = std::fs::read(f2.join("checkpoint").join(file)).unwrap();
+        assert!(x == y, "{file}: a resumed run differs from a straight one");
+    }
     let same = same_tensors(
         &f.join("checkpoint/init.safetensors"),
         &a.join("weights.safetensors"),
@@ -226,6 +252,11 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
     let m = std::fs::read_to_string(f.join("manifest.toml")).unwrap();
     assert!(m.contains("text_pool = true"), "{m}");
     assert!(m.contains("its branch at 10× the learning rate"), "{m}");
+    assert!(
+        m.contains("0.5 of the teacher-forced samples with the history of another behaviour")
+            && m.contains("0.5 × the cross-entropy of a linear behaviour read-out"),
+        "{m}"
+    );
     // Without the pooled-text branch there is nothing to speed up: refused, with the reason.
     let g = tmp("flowtrain-g");
     let mut args = common.to_vec();
@@ -235,6 +266,14 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         !out.status.success() && err.contains("needs the pooled-text branch"),
+        "{err}"
+    );
+    let mut args = common.to_vec();
+    args.extend(["--out", &g_s, "--steps", "2", "--p-foreign-history", "1.5"]);
+    let out = daji().current_dir(repo()).args(&args).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("--p-foreign-history must be in [0, 1]"),
         "{err}"
     );
     run_ok(&["flow", "info", &f_s]);
@@ -330,15 +369,16 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
         !out.status.success() && err.contains("trained with text dropout"),
         "{err}"
     );
-    for p in [data, a, b, c, e, f, g] {
+    for p in [data, a, b, c, e, f, f2, g] {
         let _ = std::fs::remove_dir_all(p);
     }
 }
 
 /// The committed models on held-out phrasings (never seen in training), in lockstep: the robot
 /// walks forward when told to, and raises its arms while standing when told to. The
-/// thresholds are below what REPORT.md measures (walk_forward 0.46 m/s, raise_arms hand
-/// correlation 0.92, 5 seeds each; these 3 seeds: 0.47 m/s and 0.92, none fell), because the
+/// thresholds are below what REPORT.md measures (stage 5: walk_forward 0.43 m/s, raise_arms
+/// hand correlation 0.90, 5 seeds each; these 3 seeds: 0.43–0.47 m/s and 0.88–0.91, none
+/// fell), because the
 /// model follows instructions only partly, and earlier models fell walking forward (stage 3:
 /// 2 of these 3 after 8–10 s), so the walk is checked on its velocity and one rollout that
 /// stays up.

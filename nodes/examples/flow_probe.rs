@@ -121,7 +121,7 @@ fn main() -> anyhow::Result<()> {
         }
     };
     let null_h = enc.encode(model.manifest.null_text.as_deref().unwrap_or(""))?;
-    println!("text sensitivity: teacher-forced flow loss, own phrasing / other's / null text");
+    println!("text sensitivity: teacher-forced flow loss, own phrasing / other's / null text, mid-sequence | at start-up");
     for (bi, name) in names.iter().enumerate() {
         let z = &data.sequences[bi].0;
         let other = mirror(name);
@@ -131,9 +131,15 @@ fn main() -> anyhow::Result<()> {
             null_h.clone(),
         ];
         let mut loss = [0.0f32; 3];
-        for k in 0..16usize {
-            let t = 200 + k * 150;
-            let hist = Tensor::from_vec(z[(t - 120) * dz..t * dz].to_vec(), (120, dz), &dev)?;
+        let mut loss0 = [0.0f32; 3];
+        for k in 0..32usize {
+            // Even k: mid-sequence with 120 frames of ground-truth history; odd k: frame 0
+            // with an empty history (start-up, where only the text can decide).
+            let startup = k % 2 == 1;
+            let t = if startup { 0 } else { 200 + (k / 2) * 150 };
+            let hist = (!startup)
+                .then(|| Tensor::from_vec(z[(t - 120) * dz..t * dz].to_vec(), (120, dz), &dev))
+                .transpose()?;
             let x0 = &z[t * dz..(t + 15) * dz];
             let eps: Vec<f32> = (0..15 * dz).map(|_| rng.gaussian() as f32).collect();
             let s = 0.1 + 0.8 * rng.uniform();
@@ -145,14 +151,15 @@ fn main() -> anyhow::Result<()> {
             let target: Vec<f32> = eps.iter().zip(x0).map(|(e, x)| x - e).collect();
             let xs = Tensor::from_vec(xs, (15, dz), &dev)?;
             for (i, h) in texts.iter().enumerate() {
-                let prep = net.prepare(h, Some(&hist))?;
+                let prep = net.prepare(h, hist.as_ref())?;
                 let v: Vec<f32> = net.velocity(&xs, s, &prep)?.flatten_all()?.to_vec1()?;
-                loss[i] += mse(&v, &target) / 16.0;
+                let l = if startup { &mut loss0 } else { &mut loss };
+                l[i] += mse(&v, &target) / 16.0;
             }
         }
         println!(
-            "{name:<15} own {:.3}  {other:<15} {:.3}  null {:.3}",
-            loss[0], loss[1], loss[2]
+            "{name:<15} own {:.3}  {other:<15} {:.3}  null {:.3}  | start-up: own {:.3} other {:.3} null {:.3}",
+            loss[0], loss[1], loss[2], loss0[0], loss0[1], loss0[2]
         );
     }
     Ok(())

@@ -457,7 +457,7 @@ impl FlowNet {
 
     /// The text embedding of `text_pool` [B, w] from the token sums of H_text [B, d_text]
     /// and the token counts [B, 1]; None without `text_pool`.
-    fn text_embedding(&self, sum: &Tensor, len: &Tensor) -> Result<Option<Tensor>> {
+    pub fn text_embedding(&self, sum: &Tensor, len: &Tensor) -> Result<Option<Tensor>> {
         match &self.text_mlp {
             Some([l0, l2]) => {
                 let p = pooled_text(sum, len)?;

@@ -93,6 +93,20 @@ pub struct FlowTrainConfig {
     /// behaviour map faster than the rest moves.
     #[serde(default = "unit")]
     pub text_lr_mult: f64,
+    /// Probability that a teacher-forced sample's history is replaced by a window of
+    /// another behaviour (its text and target unchanged). With the true history the next
+    /// chunk follows from the history alone, so the network learns to ignore the text
+    /// mid-sequence; closed loop, a wrong first chunk then stays wrong. These samples teach
+    /// that the instruction wins when the history disagrees with it.
+    #[serde(default)]
+    pub p_foreign_history: f64,
+    /// Weight of an auxiliary loss on the pooled-text embedding: the cross-entropy of a
+    /// linear behaviour read-out of it ([`TextHead`], trained beside the network and not
+    /// part of the model). The flow loss alone separates "left" from "right" only weakly
+    /// (their mean features have a cosine of 0.96); this makes the embedding that drives
+    /// every AdaLN tell every behaviour apart. 0 (the paper) adds nothing.
+    #[serde(default)]
+    pub text_aux_weight: f64,
 }
 
 fn val_items() -> usize {
@@ -137,6 +151,8 @@ impl Default for FlowTrainConfig {
             pad_to: None,
             val_items: val_items(),
             text_lr_mult: 1.0,
+            p_foreign_history: 0.0,
+            text_aux_weight: 0.0,
         }
     }
 }
@@ -252,6 +268,33 @@ impl LatentData {
     }
 }
 
+impl LatentData {
+    /// A window of `len` frames, anywhere in the data, whose last frame is not behaviour
+    /// `label`: (sequence, end frame). None after 16 draws that all missed (a dataset with
+    /// one behaviour, or sequences shorter than `len`).
+    pub fn foreign_window(
+        &self,
+        rng: &mut daji_sim::Rng,
+        label: usize,
+        len: usize,
+    ) -> Option<(usize, usize)> {
+        let n = self.sequences.len();
+        for _ in 0..16 {
+            let q = ((rng.uniform() * n as f64) as usize).min(n - 1);
+            let lab = &self.sequences[q].1;
+            if lab.len() < len {
+                continue;
+            }
+            let end = len
+                + ((rng.uniform() * (lab.len() - len + 1) as f64) as usize).min(lab.len() - len);
+            if lab[end - 1] != label {
+                return Some((q, end));
+            }
+        }
+        None
+    }
+}
+
 /// H_text of every phrasing of every behaviour, encoded once (the encoder is frozen).
 pub struct TextCache {
     /// Per behaviour (dataset order), per phrasing.
@@ -281,6 +324,8 @@ impl TextCache {
 /// One chunk to learn: its text, history and target.
 struct Item {
     text: Tensor,
+    /// The behaviour its text names (None for the null text): the read-out's target.
+    text_label: Option<usize>,
     hist: Vec<f32>,
     target: Vec<f32>,
     weight: f32,
@@ -358,6 +403,109 @@ struct RunState {
     log: Vec<StepLog>,
 }
 
+/// The linear behaviour read-out of the pooled-text embedding (`text_aux_weight`): logits
+/// = g·Wᵀ + b. It exists only to shape g during training; the model does not contain it.
+/// Saved in the checkpoint so that a resumed run goes on bit for bit.
+struct TextHead {
+    w: Var,
+    b: Var,
+}
+
+/// Checkpoint file of [`TextHead`].
+const TEXT_HEAD: &str = "text_head.safetensors";
+
+impl TextHead {
+    /// Xavier-uniform weights from `seed`, zero bias.
+    fn seeded(classes: usize, width: usize, seed: u64) -> candle_core::Result<Self> {
+        let mut rng = daji_sim::Rng::new(derive_seed(seed, 41, 0));
+        let a = (6.0 / (classes + width) as f64).sqrt();
+        let w: Vec<f32> = (0..classes * width)
+            .map(|_| (a * (2.0 * rng.uniform() - 1.0)) as f32)
+            .collect();
+        Ok(Self {
+            w: Var::from_tensor(&Tensor::from_vec(w, (classes, width), &Device::Cpu)?)?,
+            b: Var::zeros(classes, DType::F32, &Device::Cpu)?,
+        })
+    }
+
+    fn vars(&self) -> [(String, Var); 2] {
+        [
+            ("text_head.weight".into(), self.w.clone()),
+            ("text_head.bias".into(), self.b.clone()),
+        ]
+    }
+
+    fn save(&self, path: &Path) -> candle_core::Result<()> {
+        let map: HashMap<String, Tensor> = self
+            .vars()
+            .into_iter()
+            .map(|(k, v)| (k, v.as_tensor().clone()))
+            .collect();
+        candle_core::safetensors::save(&map, path)
+    }
+
+    fn load(&self, path: &Path) -> anyhow::Result<()> {
+        let map = candle_core::safetensors::load(path, &Device::Cpu)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        for (k, v) in self.vars() {
+            let t = map
+                .get(&k)
+                .ok_or_else(|| anyhow::anyhow!("{}: no tensor {k}", path.display()))?;
+            v.set(t)?;
+        }
+        Ok(())
+    }
+
+    /// Logits [N, classes] of `texts` (H_text each) through `net`'s pooled-text branch.
+    fn logits(&self, net: &FlowNet, texts: &[&Tensor]) -> candle_core::Result<Tensor> {
+        let sums = texts
+            .iter()
+            .map(|t| t.sum_keepdim(0))
+            .collect::<candle_core::Result<Vec<_>>>()?;
+        let lens: Vec<f32> = texts.iter().map(|t| t.dim(0).unwrap_or(1) as f32).collect();
+        let n = texts.len();
+        let g = net
+            .text_embedding(
+                &Tensor::cat(&sums, 0)?,
+                &Tensor::from_vec(lens, (n, 1), &Device::Cpu)?,
+            )?
+            .ok_or_else(|| candle_core::Error::Msg("no pooled-text branch".into()))?;
+        g.matmul(&self.w.as_tensor().t()?)?
+            .broadcast_add(self.b.as_tensor())
+    }
+
+    /// Mean cross-entropy of the items that carry a text label; None if none does.
+    fn loss(&self, net: &FlowNet, items: &[Item]) -> candle_core::Result<Option<Tensor>> {
+        let (texts, labels): (Vec<&Tensor>, Vec<u32>) = items
+            .iter()
+            .filter_map(|i| i.text_label.map(|l| (&i.text, l as u32)))
+            .unzip();
+        if texts.is_empty() {
+            return Ok(None);
+        }
+        let n = labels.len();
+        let logits = self.logits(net, &texts)?;
+        let target = Tensor::from_vec(labels, n, &Device::Cpu)?;
+        candle_nn::loss::cross_entropy(&logits, &target).map(Some)
+    }
+
+    /// How many of `cache`'s phrasings the read-out assigns to their own behaviour, of how
+    /// many.
+    fn hits(&self, net: &FlowNet, cache: &TextCache) -> candle_core::Result<(usize, usize)> {
+        let (texts, labels): (Vec<&Tensor>, Vec<u32>) = cache
+            .h
+            .iter()
+            .enumerate()
+            .flat_map(|(b, p)| p.iter().map(move |t| (t, b as u32)))
+            .unzip();
+        let pred: Vec<u32> = self.logits(net, &texts)?.argmax(1)?.to_vec1()?;
+        Ok((
+            pred.iter().zip(&labels).filter(|(a, b)| a == b).count(),
+            labels.len(),
+        ))
+    }
+}
+
 struct Trainer<'a> {
     cfg: &'a FlowTrainConfig,
     arch: FlowArch,
@@ -370,6 +518,8 @@ struct Trainer<'a> {
     adam: Adam,
     /// (sequence, frame) of every behaviour switch in the data.
     switches: Vec<(usize, usize)>,
+    /// The read-out of `text_aux_weight` (None when it is 0).
+    text_head: Option<TextHead>,
 }
 
 impl Trainer<'_> {
@@ -405,6 +555,20 @@ impl Trainer<'_> {
 
     fn frames(&self, q: usize, a: usize, b: usize) -> &[f32] {
         &self.data.sequences[q].0[a * self.arch.d_z..b * self.arch.d_z]
+    }
+
+    /// The history of a teacher-forced sample at frame `t` of sequence `q` (behaviour
+    /// `label`): its own last `max_obs` frames or, with probability `p_foreign_history`
+    /// (drawn only when it is > 0, so older runs keep their random streams), a window of
+    /// [`LatentData::foreign_window`].
+    fn history(&self, rng: &mut daji_sim::Rng, q: usize, t: usize, label: usize) -> Vec<f32> {
+        let l = self.arch.max_obs;
+        if self.cfg.p_foreign_history > 0.0 && rng.uniform() < self.cfg.p_foreign_history {
+            if let Some((q2, end)) = self.data.foreign_window(rng, label, l) {
+                return self.frames(q2, end - l, end).to_vec();
+            }
+        }
+        self.frames(q, t.saturating_sub(l), t).to_vec()
     }
 
     /// The network with the current weights and no gradient tracking (the detached tensors
@@ -480,8 +644,13 @@ impl Trainer<'_> {
         self.cfg.text_dropout > 0.0 && rng.uniform() < self.cfg.text_dropout
     }
 
-    /// A teacher-forced step. Returns (loss, grad norm).
-    fn step_tf(&mut self, rng: &mut daji_sim::Rng, lr: f64) -> anyhow::Result<(f64, f64)> {
+    /// A teacher-forced step. Returns (flow loss, grad norm, the read-out's cross-entropy
+    /// when it is trained).
+    fn step_tf(
+        &mut self,
+        rng: &mut daji_sim::Rng,
+        lr: f64,
+    ) -> anyhow::Result<(f64, f64, Option<f64>)> {
         let l = self.arch.chunk_len;
         let mut items = Vec::with_capacity(self.cfg.batch);
         for _ in 0..self.cfg.batch {
@@ -491,17 +660,29 @@ impl Trainer<'_> {
             let dropped = self.drop_text(rng);
             items.push(Item {
                 text: self.text_for(label, pick, dropped),
-                hist: self
-                    .frames(q, t.saturating_sub(self.arch.max_obs), t)
-                    .to_vec(),
+                text_label: (!dropped).then_some(label),
+                hist: self.history(rng, q, t, label),
                 target: self.frames(q, t, t + l).to_vec(),
                 weight: 1.0,
             });
         }
         let (loss, _) = self.flow_loss(&self.net, &items, rng)?;
-        let grads = loss.backward()?;
+        let ce = match &self.text_head {
+            Some(h) => h.loss(&self.net, &items)?,
+            None => None,
+        };
+        let total = match &ce {
+            Some(ce) => (&loss + (ce * self.cfg.text_aux_weight)?)?,
+            None => loss.clone(),
+        };
+        let grads = total.backward()?;
         let norm = self.adam.apply(&grads, lr, self.cfg.grad_clip)?;
-        Ok((loss.to_scalar::<f32>()? as f64, norm))
+        Ok((
+            loss.to_scalar::<f32>()? as f64,
+            norm,
+            ce.map(|c| c.to_scalar::<f32>().map(f64::from))
+                .transpose()?,
+        ))
     }
 
     /// A self-conditioned step. Returns (total loss, later-chunk loss, grad norm).
@@ -533,6 +714,7 @@ impl Trainer<'_> {
                     let label = self.data.sequences[q].1[a];
                     Item {
                         text: self.text_for(label, pick, dropped),
+                        text_label: (!dropped).then_some(label),
                         hist: h.clone(),
                         target: self.frames(q, a, a + l).to_vec(),
                         weight: if k == 0 {
@@ -587,6 +769,7 @@ impl Trainer<'_> {
             let p = &held_out.h[label];
             items.push(Item {
                 text: p[(rng.next_u64() % p.len() as u64) as usize].clone(),
+                text_label: Some(label),
                 hist: self
                     .frames(q, t.saturating_sub(self.arch.max_obs), t)
                     .to_vec(),
@@ -680,6 +863,15 @@ fn manifest(cfg: &FlowTrainConfig, out: &Path, trained: bool, provenance: String
     }
 }
 
+/// `text()` where `on`, else nothing: an optional clause of the provenance.
+fn clause(on: bool, text: impl FnOnce() -> String) -> String {
+    if on {
+        text()
+    } else {
+        String::new()
+    }
+}
+
 /// Another run's weights (f16 as shipped, or f32) as f32 for `arch`. A model trained without
 /// the pooled text gains the pooled-text branch with its output layer at zero, so the run
 /// starts from exactly the old model's function and learns the branch from there.
@@ -751,6 +943,10 @@ fn copy_checkpoint(from: &Path, to: &Path) -> anyhow::Result<()> {
     for f in ["weights.safetensors", "adam.safetensors", "state.json"] {
         std::fs::copy(from.join(f), to.join(f))
             .map_err(|e| anyhow::anyhow!("{}: {e}", from.join(f).display()))?;
+    }
+    // Only runs with the auxiliary text loss have it.
+    if from.join(TEXT_HEAD).exists() {
+        std::fs::copy(from.join(TEXT_HEAD), to.join(TEXT_HEAD))?;
     }
     Ok(())
 }
@@ -860,10 +1056,23 @@ pub fn train(
         cfg.text_lr_mult == 1.0 || cfg.text_pool,
         "a text learning-rate multiplier needs the pooled-text branch (--pooled-text)"
     );
+    for (name, p) in [
+        ("p_switch", cfg.p_switch),
+        ("p_foreign_history", cfg.p_foreign_history),
+    ] {
+        anyhow::ensure!(
+            (0.0..=1.0).contains(&p),
+            "{name} must be in [0, 1], found {p}"
+        );
+    }
     anyhow::ensure!(
-        (0.0..=1.0).contains(&cfg.p_switch),
-        "p_switch must be in [0, 1], found {}",
-        cfg.p_switch
+        cfg.text_aux_weight >= 0.0 && cfg.text_aux_weight.is_finite(),
+        "text_aux_weight must be ≥ 0, found {}",
+        cfg.text_aux_weight
+    );
+    anyhow::ensure!(
+        cfg.text_aux_weight == 0.0 || cfg.text_pool,
+        "an auxiliary text loss needs the pooled-text branch (--pooled-text)"
     );
     anyhow::ensure!(
         (0.0..1.0).contains(&cfg.text_dropout),
@@ -899,11 +1108,23 @@ pub fn train(
         VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu),
     )?;
     varmap.load(if resume { &weights_ckpt } else { &init })?;
-    let vars: HashMap<String, Var> = varmap.data().lock().expect("varmap").clone();
+    let mut vars: HashMap<String, Var> = varmap.data().lock().expect("varmap").clone();
+    let text_head = if cfg.text_aux_weight > 0.0 {
+        let h = TextHead::seeded(data.behaviours.len(), arch.width, cfg.seed)?;
+        if resume {
+            h.load(&ckpt.join(TEXT_HEAD))?;
+        }
+        vars.extend(h.vars());
+        Some(h)
+    } else {
+        None
+    };
     let mut adam = Adam::new(&vars)?;
     if cfg.text_lr_mult != 1.0 {
         let n = adam.scale_lr("dit.text_mlp.", cfg.text_lr_mult);
         anyhow::ensure!(n > 0, "the network has no pooled-text branch to speed up");
+        // The read-out learns with the branch it reads.
+        adam.scale_lr("text_head.", cfg.text_lr_mult);
     }
     if resume {
         adam.load(&ckpt.join("adam.safetensors"))?;
@@ -933,6 +1154,7 @@ pub fn train(
                     .map(move |k| (q, k))
             })
             .collect(),
+        text_head,
     };
     let mut log_file = std::fs::OpenOptions::new()
         .create(true)
@@ -943,7 +1165,7 @@ pub fn train(
     }
     let frames: usize = data.sequences.iter().map(|s| s.1.len()).sum();
     println!(
-        "daji train flow: {} preset, {} steps × batch {} (self-conditioning {}: {} chunks × {} sequences, p_sc 0 → 1 over steps {}–{}; text dropout {}; pooled text {}{}; switch samples {}), {} sequences / {} frames, {} behaviours, seed {}{}",
+        "daji train flow: {} preset, {} steps × batch {} (self-conditioning {}: {} chunks × {} sequences, p_sc 0 → 1 over steps {}–{}; text dropout {}; pooled text {}{}; switch samples {}; foreign histories {}; text read-out loss weight {}), {} sequences / {} frames, {} behaviours, seed {}{}",
         cfg.preset,
         cfg.steps,
         cfg.batch,
@@ -960,6 +1182,8 @@ pub fn train(
             String::new()
         },
         cfg.p_switch,
+        cfg.p_foreign_history,
+        cfg.text_aux_weight,
         data.sequences.len(),
         frames,
         data.behaviours.len(),
@@ -972,6 +1196,8 @@ pub fn train(
     let elapsed0 = state.log.last().map_or(0.0, |l| l.elapsed_s);
     let first = state.done;
     let mut win = (0.0, 0usize, 0.0, 0usize, 0.0);
+    // The read-out's cross-entropy over the window: (sum, steps).
+    let mut win_ce = (0.0, 0usize);
     let end = stop_after.map_or(cfg.steps, |n| n.clamp(state.done, cfg.steps));
     for step in state.done..end {
         let mut rng = daji_sim::Rng::new(derive_seed(cfg.seed, 21, step));
@@ -984,9 +1210,13 @@ pub fn train(
             win.3 += 1;
             win.4 += gn;
         } else {
-            let (loss, gn) = tr.step_tf(&mut rng, lr)?;
+            let (loss, gn, ce) = tr.step_tf(&mut rng, lr)?;
             win.0 += loss;
             win.4 += gn;
+            if let Some(ce) = ce {
+                win_ce.0 += ce;
+                win_ce.1 += 1;
+            }
         }
         win.1 += 1;
         anyhow::ensure!(
@@ -1025,9 +1255,20 @@ pub fn train(
                 val_mse,
                 fmt_duration(eta)
             );
+            if let Some(h) = &tr.text_head {
+                let net = tr.frozen()?;
+                let (a, n) = h.hits(&net, &held_text)?;
+                let (b, m) = h.hits(&net, &train_text)?;
+                println!(
+                    "             text read-out: cross-entropy {:.4}, right on {a}/{n} held-out and {b}/{m} training phrasings",
+                    win_ce.0 / win_ce.1.max(1) as f64
+                );
+                h.save(&ckpt.join(TEXT_HEAD))?;
+            }
             state.log.push(entry);
             state.done = done;
             win = (0.0, 0, 0.0, 0, 0.0);
+            win_ce = (0.0, 0);
             tr.write_weights(&weights_ckpt, DType::F32)?;
             tr.adam.save(&ckpt.join("adam.safetensors"))?;
             std::fs::write(&state_file, serde_json::to_string_pretty(&state)?)?;
@@ -1045,7 +1286,7 @@ pub fn train(
     }
     let last = state.log.last();
     let provenance = format!(
-        "trained by `daji train flow` ({}seed {}, {} steps of batch {}, lr {:.0e} cosine, scheduled self-conditioning {}{}{}{}{}{}) on {} ({} sequences, {} frames of E_ref latents of daji-act-g1) with {} training phrasings; held-out-phrasing flow loss {:.4}, sampled-chunk MSE {:.4}",
+        "trained by `daji train flow` ({}seed {}, {} steps of batch {}, lr {:.0e} cosine, scheduled self-conditioning {}{}{}{}{}{}{}{}) on {} ({} sequences, {} frames of E_ref latents of daji-act-g1) with {} training phrasings; held-out-phrasing flow loss {:.4}, sampled-chunk MSE {:.4}",
         cfg.init_from
             .as_ref()
             .map_or(String::new(), |p| format!("from the weights of {}, ", p.display())),
@@ -1065,32 +1306,31 @@ pub fn train(
         } else {
             "off".to_string()
         },
-        if cfg.text_dropout > 0.0 {
-            format!(
-                ", text dropout {} to {:?} for classifier-free guidance (w = {} by default)",
-                cfg.text_dropout, cfg.null_text, cfg.guidance
-            )
-        } else {
-            String::new()
-        },
+        clause(cfg.text_dropout > 0.0, || format!(
+            ", text dropout {} to {:?} for classifier-free guidance (w = {} by default)",
+            cfg.text_dropout, cfg.null_text, cfg.guidance
+        )),
         if cfg.text_pool {
             ", pooled text in the AdaLN conditioning"
         } else {
             ""
         },
-        if cfg.text_lr_mult != 1.0 {
-            format!(" (its branch at {}× the learning rate)", cfg.text_lr_mult)
-        } else {
-            String::new()
-        },
-        if cfg.p_switch > 0.0 {
-            format!(
-                ", {} of the samples just after a behaviour switch",
-                cfg.p_switch
-            )
-        } else {
-            String::new()
-        },
+        clause(cfg.text_lr_mult != 1.0, || format!(
+            " (its branch at {}× the learning rate)",
+            cfg.text_lr_mult
+        )),
+        clause(cfg.p_switch > 0.0, || format!(
+            ", {} of the samples just after a behaviour switch",
+            cfg.p_switch
+        )),
+        clause(cfg.p_foreign_history > 0.0, || format!(
+            ", {} of the teacher-forced samples with the history of another behaviour",
+            cfg.p_foreign_history
+        )),
+        clause(cfg.text_aux_weight > 0.0, || format!(
+            ", plus {} × the cross-entropy of a linear behaviour read-out of the pooled-text embedding (teacher-forced steps; the read-out is not part of the model)",
+            cfg.text_aux_weight
+        )),
         cfg.pad_to.map_or(String::new(), |n| format!(
             ", text features padded to {n} [PAD] tokens"
         )),
@@ -1107,4 +1347,64 @@ pub fn train(
     let file = crate::model_file::write_manifest(out, &m)?;
     FlowModel::load(&file)?;
     Ok(Some(file))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two sequences: behaviour 0 for 200 frames then 1 for 100, and behaviour 2 for 50
+    /// (shorter than a window, so never drawn).
+    fn data() -> LatentData {
+        let lab0: Vec<usize> = (0..300).map(|k| usize::from(k >= 200)).collect();
+        LatentData {
+            d_z: 1,
+            behaviours: vec!["a".into(), "b".into(), "c".into()],
+            sequences: vec![
+                ((0..300).map(|k| k as f32).collect(), lab0),
+                (vec![0.0; 50], vec![2; 50]),
+            ],
+        }
+    }
+
+    #[test]
+    fn foreign_windows_end_in_another_behaviour_and_fit_their_sequence() {
+        let d = data();
+        let mut rng = daji_sim::Rng::new(3);
+        let (mut ends_in_a, mut ends_in_b, mut misses) = (0, 0, 0);
+        for _ in 0..200 {
+            for label in [0, 1] {
+                // 16 draws may all miss (the caller then keeps the own history): rare.
+                let Some((q, end)) = d.foreign_window(&mut rng, label, 120) else {
+                    misses += 1;
+                    continue;
+                };
+                assert_eq!(q, 0, "the 50-frame sequence cannot hold a 120-frame window");
+                assert!((120..=300).contains(&end), "end {end}");
+                let last = d.sequences[q].1[end - 1];
+                assert_ne!(last, label);
+                if last == 0 {
+                    ends_in_a += 1;
+                } else {
+                    ends_in_b += 1;
+                }
+            }
+        }
+        // Both behaviours are drawn (each is the foreign one for the other).
+        assert!(
+            ends_in_a > 150 && ends_in_b > 150,
+            "{ends_in_a} / {ends_in_b}"
+        );
+        assert!(misses < 20, "{misses} of 400 found no window");
+    }
+
+    #[test]
+    fn no_foreign_window_where_every_window_shows_the_same_behaviour() {
+        let d = LatentData {
+            d_z: 1,
+            behaviours: vec!["a".into()],
+            sequences: vec![(vec![0.0; 300], vec![0; 300])],
+        };
+        assert_eq!(d.foreign_window(&mut daji_sim::Rng::new(1), 0, 120), None);
+    }
 }
