@@ -257,25 +257,24 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
             && m.contains("0.5 × the cross-entropy of a linear behaviour read-out"),
         "{m}"
     );
-    // Without the pooled-text branch there is nothing to speed up: refused, with the reason.
+    // Refused, with the reason: without the pooled-text branch there is nothing to speed up,
+    // and a probability above 1.
     let g = tmp("flowtrain-g");
-    let mut args = common.to_vec();
     let g_s = g.display().to_string();
-    args.extend(["--out", &g_s, "--steps", "2", "--text-lr-mult", "10"]);
-    let out = daji().current_dir(repo()).args(&args).output().unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        !out.status.success() && err.contains("needs the pooled-text branch"),
-        "{err}"
-    );
-    let mut args = common.to_vec();
-    args.extend(["--out", &g_s, "--steps", "2", "--p-foreign-history", "1.5"]);
-    let out = daji().current_dir(repo()).args(&args).output().unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        !out.status.success() && err.contains("--p-foreign-history must be in [0, 1]"),
-        "{err}"
-    );
+    for (flag, value, reason) in [
+        ("--text-lr-mult", "10", "needs the pooled-text branch"),
+        (
+            "--p-foreign-history",
+            "1.5",
+            "--p-foreign-history must be in [0, 1]",
+        ),
+    ] {
+        let mut args = common.to_vec();
+        args.extend(["--out", &g_s, "--steps", "2", flag, value]);
+        let out = daji().current_dir(repo()).args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains(reason), "{err}");
+    }
     run_ok(&["flow", "info", &f_s]);
     // The open-loop probe of the committed model on this dataset: every behaviour from each
     // start, each chunk labelled with a dataset behaviour, and "stand still" from an empty
