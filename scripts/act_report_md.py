@@ -25,7 +25,8 @@ def main():
     t20, s20 = load(d, "teacher_20s.json"), load(d, "student_20s.json")
     t60, s60 = load(d, "teacher_60s.json"), load(d, "student_60s.json")
     n = t20["all"]["rollouts"]
-    print(f"Table 1 (re-measured): {n} lockstep rollouts of 20 s per row, every behaviour × 8 seeds, "
+    seeds = n // len(t20["summary"])
+    print(f"Table 1 (re-measured): {n} lockstep rollouts of 20 s per row, every behaviour × {seeds} seeds, "
           "±0.05 rad initial joint noise, pushes up to 0.4 m/s every 4 s, the same seeds for every row.\n")
     print("| row | success % | fall % | velocity error | arm error (rad) | PJ / MJ (rad/tick³) | latency p50 / p99 (µs) |")
     print("|---|---|---|---|---|---|---|")
@@ -41,8 +42,9 @@ def main():
     print(f"- velocity tracking error ratio: {ss['velocity_error'] / ts['velocity_error']:.2f}× (goal ≤ 1.3×)")
     print(f"- arm tracking error ratio: {ss['arm_error_rad'] / ts['arm_error_rad']:.2f}× (goal ≤ 1.3×)")
     print()
-    print("Per behaviour (20 s: 8 seeds; Succ.@60s: one 60 s rollout with pushes):\n")
-    print("| behaviour | succ % teacher / ours | velocity error teacher / ours | arm error (rad) teacher / ours | Succ.@60s teacher / ours |")
+    n60 = t60["all"]["rollouts"] // len(t60["summary"]) if t60 else 0
+    print(f"Per behaviour (20 s: {seeds} seeds; Succ.@60s: {n60} rollouts of 60 s with pushes, the share that stayed up):\n")
+    print("| behaviour | succ % teacher / ours | velocity error teacher / ours | arm error (rad) teacher / ours | Succ.@60s % teacher / ours |")
     print("|---|---|---|---|---|")
     tb = {s["scenario"]: s for s in t20["summary"]}
     sb = {s["scenario"]: s for s in s20["summary"]}
@@ -50,7 +52,7 @@ def main():
     s6 = {s["scenario"]: s for s in s60["summary"]} if s60 else {}
     for k in tb:
         a, b = tb[k], sb[k]
-        l6 = (f"{'✓' if t6[k]['success_pct'] == 100 else '✗'} / {'✓' if s6[k]['success_pct'] == 100 else '✗'}"
+        l6 = (f"{t6[k]['success_pct']:.0f} / {s6[k]['success_pct']:.0f}"
               if k in t6 and k in s6 else "—")
         print(f"| {k} | {a['success_pct']:.0f} / {b['success_pct']:.0f} | {a['velocity_error']:.3f} / {b['velocity_error']:.3f} | "
               f"{a['arm_error_rad']:.3f} / {b['arm_error_rad']:.3f} | {l6} |")

@@ -1,7 +1,10 @@
 #!/usr/bin/env python3
 """One SVG figure for the DAJI-Act report, standard library only (no matplotlib on CI machines).
 
-  scripts/plot_act_report.py TRAIN_LOG.csv TEACHER.json STUDENT.json OUT.svg
+  scripts/plot_act_report.py TRAIN_LOG.csv[,FINE_TUNE_LOG.csv…] TEACHER.json STUDENT.json OUT.svg
+
+Several comma-separated logs are one run in stages: each continues the previous one's
+iteration count, and a dashed line marks where a fine-tune starts.
 
 Panels: (a) denoising MSE per iteration, (b) success % of the student-driven collection
 rollouts per iteration, (c) per-behaviour velocity and arm tracking error, teacher vs
@@ -63,10 +66,22 @@ def line(out, pts, color):
     out.append(f'<polyline points="{d}" fill="none" stroke="{color}" stroke-width="2"/>')
 
 
+def marks(out, tx, starts):
+    for i in starts:
+        out.append(f'<line x1="{tx(i):.1f}" x2="{tx(i):.1f}" y1="{TOP}" y2="{TOP + PANEL_H}" stroke="#888" stroke-dasharray="4,3"/>')
+        out.append(f'<text x="{tx(i) - 3:.1f}" y="{TOP + PANEL_H - 6}" font-size="10" text-anchor="end">fine-tune</text>')
+
+
 def main():
-    log_path, teacher_path, student_path, out_path = sys.argv[1:5]
-    rows = list(csv.DictReader(open(log_path)))
-    it = [int(r["iteration"]) + 1 for r in rows]
+    log_paths, teacher_path, student_path, out_path = sys.argv[1:5]
+    rows, it, starts = [], [], []
+    for path in log_paths.split(","):
+        stage = list(csv.DictReader(open(path)))
+        offset = it[-1] if it else 0
+        if it:
+            starts.append(offset)
+        rows += stage
+        it += [offset + int(r["iteration"]) + 1 for r in stage]
     mse = [float(r["mse"]) for r in rows]
     succ = []
     for r in rows:
@@ -80,8 +95,10 @@ def main():
     tx, ty = axes(out, 70, "(a) denoising MSE", "iteration", "MSE (sum over 29 joints)", n,
                   10 ** math.floor(math.log10(min(mse))), 10 ** math.ceil(math.log10(max(mse))), log=True)
     line(out, [(tx(i), ty(m)) for i, m in zip(it, mse)], "#1f77b4")
+    marks(out, tx, starts)
     tx, ty = axes(out, 430, "(b) collection rollouts kept up", "iteration", "success % (20 s, pushes)", n, 0, 100)
     line(out, [(tx(i), ty(s)) for i, s in zip(it, succ)], "#2ca02c")
+    marks(out, tx, starts)
     betas = [float(r["beta"]) for r in rows]
     for i, b in zip(it, betas):
         if b > 0:

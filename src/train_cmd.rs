@@ -61,6 +61,10 @@ pub enum TrainCmd {
         /// Gradient steps of linear learning-rate warm-up.
         #[arg(long)]
         warmup_steps: Option<u64>,
+        /// Each student-driven tick, give the teacher the executed command as its last action,
+        /// so its labels depend on the visited state only (not on its own unexecuted history).
+        #[arg(long)]
+        teacher_sees_executed: bool,
         /// Continue the run in OUT from its last checkpoint.
         #[arg(long)]
         resume: bool,
@@ -168,6 +172,9 @@ pub enum TrainCmd {
         /// embedding, trained beside the network (needs --pooled-text).
         #[arg(long, value_name = "W")]
         text_aux_weight: Option<f64>,
+        /// Train on 15 phrasings per behaviour instead of 7 (the held-out ones stay out).
+        #[arg(long)]
+        extra_phrasings: bool,
     },
     /// Which behaviour DAJI-Flow plans for each behaviour's phrasing, open loop without the
     /// simulator (Flow's history is its own chunks, as Act executes them): each chunk gets
@@ -215,6 +222,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             freeze_encoder,
             prefill_ticks,
             warmup_steps,
+            teacher_sees_executed,
             resume,
         } => {
             for (k, v) in [
@@ -247,6 +255,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 freeze_encoder,
                 prefill_ticks: prefill_ticks.unwrap_or(d.prefill_ticks),
                 warmup_steps: warmup_steps.unwrap_or(d.warmup_steps),
+                teacher_sees_executed,
                 ..d
             };
             anyhow::ensure!(
@@ -310,6 +319,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             text_lr_mult,
             p_foreign_history,
             text_aux_weight,
+            extra_phrasings,
         } => {
             let d = FlowTrainConfig::default();
             let cfg = FlowTrainConfig {
@@ -337,6 +347,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 text_lr_mult: text_lr_mult.unwrap_or(d.text_lr_mult),
                 p_foreign_history: p_foreign_history.unwrap_or(d.p_foreign_history),
                 text_aux_weight: text_aux_weight.unwrap_or(d.text_aux_weight),
+                extra_phrasings,
                 ..d
             };
             anyhow::ensure!(

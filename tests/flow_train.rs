@@ -207,6 +207,7 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
         "0.5",
         "--text-aux-weight",
         "0.5",
+        "--extra-phrasings",
         "--no-self-conditioning",
     ];
     let mut args = common.to_vec();
@@ -219,11 +220,13 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
             && log.contains("text read-out loss weight 0.5"),
         "{log}"
     );
-    // The read-out is scored on all 28 held-out and 98 training phrasings.
+    // With --extra-phrasings it trains on 15 phrasings per behaviour, and the read-out is
+    // scored on all 28 held-out and 210 training phrasings.
     assert!(
-        log.contains("text read-out: cross-entropy")
+        log.contains("14 behaviours, 210 training phrasings")
+            && log.contains("text read-out: cross-entropy")
             && log.contains("/28 held-out and ")
-            && log.contains("/98 training phrasings"),
+            && log.contains("/210 training phrasings"),
         "{log}"
     );
     // Stopped after 1 step and resumed, the run (read-out included) is the same bit for bit.
@@ -250,7 +253,10 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
         String::from_utf8_lossy(&same.stderr)
     );
     let m = std::fs::read_to_string(f.join("manifest.toml")).unwrap();
-    assert!(m.contains("text_pool = true"), "{m}");
+    assert!(
+        m.contains("text_pool = true") && m.contains("with 210 training phrasings"),
+        "{m}"
+    );
     assert!(m.contains("its branch at 10× the learning rate"), "{m}");
     assert!(
         m.contains("0.5 of the teacher-forced samples with the history of another behaviour")

@@ -278,3 +278,58 @@ fn dance_tracker_follows_its_clip_for_30_s_without_falling() {
     let mpjpe = s["local_mpjpe_m"].as_f64().unwrap();
     assert!(mpjpe > 0.0 && mpjpe < 0.1, "local MPJPE {mpjpe} m");
 }
+
+/// `CompositeTeacher::executed` (distillation's `--teacher-sees-executed`): told its own
+/// command, the teacher's labels stay those of the teacher that drives; told another one, its
+/// next labels change, by about the walker's last-action gain.
+#[test]
+fn a_teacher_told_the_executed_command_labels_from_that_history() {
+    use daji_nodes::controller::Controller;
+    use daji_nodes::teacher::{behaviour, CompositeTeacher, Script, ARM_START};
+    use std::sync::Arc;
+    let cfg = daji_sim::SimConfig {
+        model: g1_model(),
+        ..Default::default()
+    };
+    let mut sim = daji_sim::G1Sim::new(&cfg, &repo()).unwrap();
+    let load = || CompositeTeacher::load(&walk_policy(), &sim).unwrap();
+    let (mut driver, mut told_own, mut told_other) = (load(), load(), load());
+    let reference =
+        Arc::new(driver.reference(Script::constant(behaviour("raise_arms").unwrap()), 200));
+    for t in [&mut driver, &mut told_own, &mut told_other] {
+        t.follow(Arc::clone(&reference));
+    }
+    let (mut own_gap, mut other_gap) = (0.0f32, 0.0f32);
+    let mut state = sim.state();
+    for k in 0..200 {
+        let cmd = driver.step(&state).unwrap();
+        told_own.step(&state).unwrap();
+        told_other.step(&state).unwrap();
+        for i in 0..ARM_START {
+            own_gap = own_gap.max((told_own.targets[i] - driver.targets[i]).abs());
+            if k > 0 {
+                other_gap = other_gap.max((told_other.targets[i] - driver.targets[i]).abs());
+            }
+        }
+        told_own.executed(&cmd);
+        let mut other = cmd;
+        other.motors.iter_mut().for_each(|m| m.q += 0.1);
+        told_other.executed(&other);
+        sim.tick(Some(&cmd), (sim.sim_time() * 1e9).round() as u64);
+        state = sim.state();
+    }
+    assert!(
+        !daji_nodes::eval::FallCriteria::default().fallen(&state),
+        "the driving teacher fell"
+    );
+    assert!(own_gap < 1e-4, "told its own command: {own_gap} rad apart");
+    assert!(
+        other_gap > 1e-3,
+        "told another command: only {other_gap} rad apart"
+    );
+    // The executed command is a state input, not a replacement label.
+    assert!(
+        other_gap < 0.5,
+        "told another command: {other_gap} rad apart"
+    );
+}

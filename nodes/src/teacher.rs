@@ -417,6 +417,15 @@ impl CompositeTeacher {
         reference_from_spec(&self.walker.spec, script, ticks)
     }
 
+    /// The command `c` was executed this tick instead of the teacher's: the walker's next
+    /// last-action input is `c`'s leg and waist targets (the arms are hidden from it), so its
+    /// label for the next state depends on that state only, not on the teacher's own
+    /// unexecuted history.
+    pub fn executed(&mut self, c: &JointCommand) {
+        let q = c.motors.map(|m| m.q);
+        self.walker.executed_targets(&q, ARM_START);
+    }
+
     /// Starts following `r` from its tick 0 (and resets the walker).
     pub fn follow(&mut self, r: Arc<Reference>) {
         self.walker.reset();

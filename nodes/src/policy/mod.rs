@@ -364,6 +364,21 @@ impl PolicyController {
         Ok(position_command(state, &q, &self.kp, &self.kd))
     }
 
+    /// The next observation's last action: joints `0..n` take the raw action that would give
+    /// the joint targets `q` (clipped); the rest keep the policy's own. For a policy that
+    /// labels states another controller drives, so it sees the action that was executed.
+    pub fn executed_targets(&mut self, q: &[f32; NUM_JOINTS], n: usize) {
+        let clip = self.spec.action_clip as f32;
+        for i in 0..n.min(NUM_JOINTS) {
+            let a = (q[i] - self.default_q[i]) / self.scale[i];
+            self.last_action[i] = if a.is_finite() {
+                a.clamp(-clip, clip)
+            } else {
+                0.0
+            };
+        }
+    }
+
     /// Shows `mask`ed joints to the policy at their default pose, at rest.
     pub fn hide_joints(&mut self, mask: [bool; NUM_JOINTS]) {
         self.hidden = mask;

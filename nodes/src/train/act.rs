@@ -97,6 +97,12 @@ pub struct ActTrainConfig {
     /// Gradient steps of linear learning-rate warm-up.
     #[serde(default)]
     pub warmup_steps: u64,
+    /// Tell the teacher, every student-driven tick, the command that was executed: its next
+    /// last-action input is the student's, so each label depends on the visited state only.
+    /// Off, the walker runs on its own unexecuted action history, which on standing gestures
+    /// drifts 0.05–0.09 rad from the executed one (`examples/teacher_history.rs`).
+    #[serde(default)]
+    pub teacher_sees_executed: bool,
 }
 
 fn one() -> f64 {
@@ -136,6 +142,7 @@ impl Default for ActTrainConfig {
             freeze_encoder: false,
             prefill_ticks: 0,
             warmup_steps: 0,
+            teacher_sees_executed: false,
         }
     }
 }
@@ -330,6 +337,9 @@ fn collect(
             } else {
                 scmd
             };
+            if cfg.teacher_sees_executed {
+                teacher.executed(&cmd);
+            }
             sim.tick(Some(&cmd), (sim.sim_time() * 1e9).round() as u64);
             state = sim.state();
             if fall.fallen(&state) {
@@ -370,13 +380,16 @@ fn collect_parallel(
     })
 }
 
-/// ", E_ref frozen" when it is: said in the start-up line and the provenance.
-fn frozen_note(cfg: &ActTrainConfig) -> &'static str {
+/// The options that change what is learned, said in the start-up line and the provenance.
+fn options_note(cfg: &ActTrainConfig) -> String {
+    let mut s = String::new();
     if cfg.freeze_encoder {
-        ", E_ref frozen"
-    } else {
-        ""
+        s += ", E_ref frozen";
     }
+    if cfg.teacher_sees_executed {
+        s += ", the teacher sees the executed command";
+    }
+    s
 }
 
 /// The episode-seed stream of the prefill collection (apart from every iteration's).
@@ -748,7 +761,7 @@ pub fn train(
         cfg.init_from
             .as_ref()
             .map_or(String::new(), |p| format!(", from {}", p.display())),
-        frozen_note(&cfg)
+        options_note(&cfg)
     );
     if !resume && cfg.prefill_ticks > 0 {
         // A fine-tune starts on a buffer of the initial student's own rollouts: training the
@@ -861,11 +874,12 @@ pub fn train(
     let last = state.log.last();
     let mut provenance = format!(
         "distilled by `daji train act` (seed {}, {} iterations, {} control ticks of student-driven \
-         in-loop distillation) from the composite teacher: {} on legs and waist + scripted arm \
+         in-loop distillation{}) from the composite teacher: {} on legs and waist + scripted arm \
          gestures (hide composition), {} behaviours; final denoising MSE {:.4}, KL {:.2}",
         cfg.seed,
         state.done,
         state.log.iter().map(|l| l.ticks).sum::<u64>(),
+        options_note(&cfg),
         teacher.walker.spec.name,
         crate::teacher::BEHAVIOURS.len(),
         last.map_or(f64::NAN, |l| l.mse),
@@ -873,11 +887,10 @@ pub fn train(
     );
     if let (Some(from), Some(p)) = (&cfg.init_from, &state.init_provenance) {
         provenance = format!(
-            "{provenance}; a fine-tune started from {} (long segments p = {}, standing-gesture weight {}{}), whose provenance is: {p}",
+            "{provenance}; a fine-tune started from {} (long segments p = {}, standing-gesture weight {}), whose provenance is: {p}",
             from.display(),
             cfg.long_segments,
             cfg.gesture_weight,
-            frozen_note(&cfg)
         );
     }
     let m = manifest(&teacher, &cfg, true, provenance);

@@ -25,7 +25,7 @@ use super::{derive_seed, fmt_duration};
 use crate::flow::model::{seeded_weights, FlowManifest, FlowModel, TextSpec, MANIFEST_FORMAT};
 use crate::flow::net::{FlowArch, FlowBatch, FlowNet};
 use crate::flow::text::TextEncoder;
-use crate::phrases::{phrasings, Split};
+use crate::phrases::{phrasings, training_phrasings, Split};
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -107,6 +107,10 @@ pub struct FlowTrainConfig {
     /// every AdaLN tell every behaviour apart. 0 (the paper) adds nothing.
     #[serde(default)]
     pub text_aux_weight: f64,
+    /// Train on 15 phrasings per behaviour ([`crate::phrases::EXTRA_PHRASES`] besides the
+    /// first 7); the held-out ones stay out.
+    #[serde(default)]
+    pub extra_phrasings: bool,
 }
 
 fn val_items() -> usize {
@@ -153,6 +157,7 @@ impl Default for FlowTrainConfig {
             text_lr_mult: 1.0,
             p_foreign_history: 0.0,
             text_aux_weight: 0.0,
+            extra_phrasings: false,
         }
     }
 }
@@ -302,14 +307,20 @@ pub struct TextCache {
 }
 
 impl TextCache {
+    /// The phrasings of `split`; with `extra`, the training split adds
+    /// [`crate::phrases::EXTRA_PHRASES`]'.
     pub fn new(
         enc: &mut dyn TextEncoder,
         behaviours: &[String],
         split: Split,
+        extra: bool,
     ) -> anyhow::Result<Self> {
         let mut h = Vec::new();
         for b in behaviours {
-            let p = phrasings(b, split);
+            let p = match split {
+                Split::Train => training_phrasings(b, extra),
+                Split::HeldOut => phrasings(b, split).to_vec(),
+            };
             anyhow::ensure!(!p.is_empty(), "behaviour {b} has no phrasings");
             h.push(
                 p.iter()
@@ -1080,8 +1091,13 @@ pub fn train(
         cfg.text_dropout
     );
     let null_text = enc.encode(&cfg.null_text)?;
-    let train_text = TextCache::new(&mut enc, &data.behaviours, Split::Train)?;
-    let held_text = TextCache::new(&mut enc, &data.behaviours, Split::HeldOut)?;
+    let train_text = TextCache::new(
+        &mut enc,
+        &data.behaviours,
+        Split::Train,
+        cfg.extra_phrasings,
+    )?;
+    let held_text = TextCache::new(&mut enc, &data.behaviours, Split::HeldOut, false)?;
     std::fs::create_dir_all(&ckpt)?;
     let weights_ckpt = ckpt.join("weights.safetensors");
     let init = ckpt.join("init.safetensors");
@@ -1165,7 +1181,7 @@ pub fn train(
     }
     let frames: usize = data.sequences.iter().map(|s| s.1.len()).sum();
     println!(
-        "daji train flow: {} preset, {} steps × batch {} (self-conditioning {}: {} chunks × {} sequences, p_sc 0 → 1 over steps {}–{}; text dropout {}; pooled text {}{}; switch samples {}; foreign histories {}; text read-out loss weight {}), {} sequences / {} frames, {} behaviours, seed {}{}",
+        "daji train flow: {} preset, {} steps × batch {} (self-conditioning {}: {} chunks × {} sequences, p_sc 0 → 1 over steps {}–{}; text dropout {}; pooled text {}{}; switch samples {}; foreign histories {}; text read-out loss weight {}), {} sequences / {} frames, {} behaviours, {} training phrasings, seed {}{}",
         cfg.preset,
         cfg.steps,
         cfg.batch,
@@ -1187,6 +1203,7 @@ pub fn train(
         data.sequences.len(),
         frames,
         data.behaviours.len(),
+        train_text.h.iter().map(Vec::len).sum::<usize>(),
         cfg.seed,
         cfg.init_from
             .as_ref()
