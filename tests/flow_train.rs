@@ -381,9 +381,8 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
 
 /// The committed models on held-out phrasings (never seen in training), in lockstep: the robot
 /// walks forward when told to, and raises its arms while standing when told to. The
-/// thresholds are below what REPORT.md measures (stage 5: walk_forward 0.43 m/s, raise_arms
-/// hand correlation 0.90, 5 seeds each; these 3 seeds: 0.43–0.47 m/s and 0.88–0.91, none
-/// fell), because the
+/// thresholds are below what REPORT.md measures (stage 6 with DAJI-Act stage 4: walk_forward
+/// 0.39 m/s, raise_arms hand correlation 0.96, 5 seeds each, none fell), because the
 /// model follows instructions only partly, and earlier models fell walking forward (stage 3:
 /// 2 of these 3 after 8–10 s), so the walk is checked on its velocity and one rollout that
 /// stays up.

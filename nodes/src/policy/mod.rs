@@ -369,9 +369,15 @@ impl PolicyController {
     /// labels states another controller drives, so it sees the action that was executed.
     pub fn executed_targets(&mut self, q: &[f32; NUM_JOINTS], n: usize) {
         let clip = self.spec.action_clip as f32;
-        for i in 0..n.min(NUM_JOINTS) {
-            let a = (q[i] - self.default_q[i]) / self.scale[i];
-            self.last_action[i] = if a.is_finite() {
+        let n = n.min(NUM_JOINTS);
+        for (((l, q), d), s) in self.last_action[..n]
+            .iter_mut()
+            .zip(&q[..n])
+            .zip(&self.default_q)
+            .zip(&self.scale)
+        {
+            let a = (q - d) / s;
+            *l = if a.is_finite() {
                 a.clamp(-clip, clip)
             } else {
                 0.0
