@@ -12,6 +12,7 @@ use daji_nodes::act::{ActController, ActParams, Trigger};
 use daji_nodes::controller::Controller;
 use daji_nodes::eval::FallCriteria;
 use daji_nodes::teacher::{behaviour, CompositeTeacher, ReferenceAct, Script, ARM_START};
+use daji_nodes::train::act::ActTrainConfig;
 use daji_sim::{G1Sim, PushConfig, SimConfig};
 
 fn mean_abs(a: &[f32], b: &[f32]) -> f64 {
@@ -39,23 +40,22 @@ fn main() -> anyhow::Result<()> {
         ]
     };
     let base = Path::new(".");
+    // The sim, pushes, walker and URDF of `daji train act`'s collection.
+    let cfg = ActTrainConfig::default();
     let sim_cfg = SimConfig {
-        model: "../shared/robots/g1/scene_29dof.xml".into(),
-        initial_q_noise: 0.05,
         push: Some(PushConfig {
-            interval_s: 4.0,
-            max_velocity: 0.4,
+            interval_s: cfg.push_interval_s,
+            max_velocity: cfg.push_velocity,
         }),
-        ..SimConfig::default()
+        ..cfg.sim()
     };
-    let walker = Path::new("configs/policies/holosoma_g1_walk.toml");
     let probe = G1Sim::new(&sim_cfg, base)?;
-    let mut own = CompositeTeacher::load(walker, &probe)?;
-    let mut exec = CompositeTeacher::load(walker, &probe)?;
+    let mut own = CompositeTeacher::load(&cfg.walker, &probe)?;
+    let mut exec = CompositeTeacher::load(&cfg.walker, &probe)?;
     drop(probe);
     let act = ActController::load(
         ActParams {
-            urdf: "../shared/robots/g1/g1_29dof.urdf".into(),
+            urdf: cfg.urdf.clone(),
             trigger: Trigger::State,
             noise_seed: 1,
             ..ActParams::new(model.into())

@@ -100,7 +100,7 @@ pub struct ActTrainConfig {
     /// Tell the teacher, every student-driven tick, the command that was executed: its next
     /// last-action input is the student's, so each label depends on the visited state only.
     /// Off, the walker runs on its own unexecuted action history, which on standing gestures
-    /// drifts 0.05–0.09 rad from the executed one (`examples/teacher_history.rs`).
+    /// drifts 0.03–0.09 rad from the executed one (`examples/teacher_history.rs`).
     #[serde(default)]
     pub teacher_sees_executed: bool,
 }
