@@ -4,7 +4,7 @@
 # seeds × 20 s), streaming (10 rollouts of 60 s, a new instruction every 5 s) beside the
 # composite teacher with hard switches, the model unguided (w = 1) if it has a guidance, the
 # no-self-conditioning ablation on both, the open-loop probe, the figure and the video. About
-# 33 minutes on 2 cores (43 with the ablation; 8 minutes less when the teacher rows are kept).
+# 50 minutes on 2 cores (60 with the ablation; 8 minutes less when the teacher rows are kept).
 # Stage 1 (the paper's recipe) and its no-self-conditioning branch are evaluated too when
 # scripts/train_flow.sh's folders for them exist (the Table 5 ablation at stage 1).
 #   scripts/flow_report.sh [MODEL_DIR] [ABLATION_DIR] [STAGE1_DIR] [ABLATION_STAGE1_DIR]
@@ -43,13 +43,17 @@ if [ -f "$ablation1/manifest.toml" ]; then
   $daji eval "$graph" "${stream[@]}" --flow-model "$ablation1" --json "$out/nosc_stage1_stream.json" | tee "$out/nosc_stage1_stream.txt"
   cp "$ablation1/train_log.csv" "$out/nosc_stage1_train_log.csv"
 fi
-# The same model unguided (w = 1, the paper's sampling), when its manifest sets a guidance.
+# The same model unguided (w = 1, the paper's sampling) and at w = 3, when its manifest sets
+# a guidance.
 if grep -q '^null_text' "$model/manifest.toml"; then
-  $daji eval "$graph" "${follow[@]}" --flow-model "$model" --guidance 1 --json "$out/flow_w1_follow.json" | tee "$out/flow_w1_follow.txt"
+  for w in 1 3; do
+    $daji eval "$graph" "${follow[@]}" --flow-model "$model" --guidance $w --json "$out/flow_w${w}_follow.json" | tee "$out/flow_w${w}_follow.txt"
+  done
 fi
 # The open-loop probe (no simulator): which behaviour Flow plans for each behaviour's
-# phrasings, from an empty history and after switches, held-out and training phrasings.
-$daji train probe --model "$model" --json "$out/probe.json" | tee "$out/probe.txt"
+# phrasings, from an empty history and after switches: every held-out phrasing from every
+# start, and one training phrasing per start.
+$daji train probe --model "$model" --every-phrasing --json "$out/probe.json" | tee "$out/probe.txt"
 $daji train probe --model "$model" --phrasings train --json "$out/probe_train.json" | tee "$out/probe_train.txt"
 # The video: a scripted instruction sequence, one instruction every 5 s (held-out phrasings).
 $daji eval "$graph" --flow-model "$model" --seeds 1 --seconds 15 --switch-every 5 \

@@ -78,18 +78,28 @@ def main():
     print("|---|---|---|---|---|---|---|---|")
     print(follow_row("teacher (scripted reference)", tf, tv))
     print(follow_row(f"DAJI: Flow + Act (ours), guidance w = {guidance(ff)}", ff, tv))
-    w1 = load(rep / "flow_w1_follow.json")
-    if w1:
-        print(follow_row("DAJI, unguided (w = 1, the paper's sampling)", w1, tv))
+    for w in ("1", "3"):
+        d = load(rep / f"flow_w{w}_follow.json")
+        if d:
+            label = "unguided (w = 1, the paper's sampling)" if w == "1" else f"guidance w = {w}"
+            print(follow_row(f"DAJI, {label}", d, tv))
     if nf:
         print(follow_row("DAJI w/o self-conditioning", nf, tv))
-    # The previous defaults: stages 4 and 3 (real text), stage 2 (padded text features).
+    # Earlier measurements: stage 6 with the clamp at the URDF limits (before session 15),
+    # stage 5 with DAJI-Act stages 4 and 2 (the default until session 14).
+    for f, label in (("stage6_follow.json", "stage 6, Act targets clamped at the URDF limits"),
+                     ("stage5_act4_follow.json", "stage 5 + Act stage 4"),
+                     ("stage5_act2_follow.json", "stage 5 + Act stage 2 (the default until session 14)")):
+        d = load(rep / f)
+        if d:
+            print(follow_row(f"{label}, guidance w = {guidance(d)}", d, tv))
+    # Stages 4 and 3 (real text), stage 2 (padded text features), all with Act stage 2.
     s4f = load(rep / "stage4_follow.json")
     if s4f:
-        print(follow_row(f"stage 4 (previous default), guidance w = {guidance(s4f)}", s4f, tv))
+        print(follow_row(f"stage 4 (Act stage 2), guidance w = {guidance(s4f)}", s4f, tv))
     s3f = load(rep / "stage3_follow.json")
     if s3f:
-        print(follow_row(f"stage 3, guidance w = {guidance(s3f)}", s3f, tv))
+        print(follow_row(f"stage 3 (Act stage 2), guidance w = {guidance(s3f)}", s3f, tv))
     s2f, s2w1 = load(rep / "stage2_follow.json"), load(rep / "stage2_w1_follow.json")
     if s2f:
         print(follow_row(f"stage 2 (padded text), guidance w = {guidance(s2f)}", s2f, tv))
@@ -100,10 +110,17 @@ def main():
         print(follow_row(f"stage 2 sweep: guidance w = {guidance(d)}", d, tv))
     print()
     print("Per behaviour, success % / accuracy % (nominal) / accuracy % (teacher's velocity):\n")
-    heads = ["teacher", "DAJI"] + (["w/o self-cond."] if nf else []) + (["stage 4"] if s4f else []) + (["stage 3"] if s3f else []) + (["stage 2 (padded text)"] if s2f else [])
+    extra = [(n, load(rep / f)) for n, f in (("DAJI w = 3", "flow_w3_follow.json"),
+                                              ("w/o self-cond.", "nosc_follow.json"),
+                                              ("stage 5 + Act 2", "stage5_act2_follow.json"),
+                                              ("stage 4", "stage4_follow.json"),
+                                              ("stage 3", "stage3_follow.json"),
+                                              ("stage 2 (padded text)", "stage2_follow.json"))]
+    extra = [(n, d) for n, d in extra if d]
+    heads = ["teacher", "DAJI"] + [n for n, _ in extra]
     print("| behaviour | " + " | ".join(heads) + " |")
     print("|---|" + "---|" * len(heads))
-    docs = [tf, ff] + ([nf] if nf else []) + ([s4f] if s4f else []) + ([s3f] if s3f else []) + ([s2f] if s2f else [])
+    docs = [tf, ff] + [d for _, d in extra]
     for s in tf["summary"]:
         k = s["scenario"]
         cells = []
@@ -124,12 +141,17 @@ def main():
     print(stream_row(f"DAJI: Flow + Act (ours), guidance w = {guidance(fs)}", fs))
     if ns:
         print(stream_row("DAJI w/o self-conditioning", ns))
+    for f, label in (("stage6_stream.json", "stage 6, Act targets clamped at the URDF limits"),
+                     ("stage5_act2_stream.json", "stage 5 + Act stage 2 (the default until session 14)")):
+        d = load(rep / f)
+        if d:
+            print(stream_row(f"{label}, guidance w = {guidance(d)}", d))
     s4s = load(rep / "stage4_stream.json")
     if s4s:
-        print(stream_row(f"stage 4 (previous default), guidance w = {guidance(s4s)}", s4s))
+        print(stream_row(f"stage 4 (Act stage 2), guidance w = {guidance(s4s)}", s4s))
     s3s = load(rep / "stage3_stream.json")
     if s3s:
-        print(stream_row(f"stage 3, guidance w = {guidance(s3s)}", s3s))
+        print(stream_row(f"stage 3 (Act stage 2), guidance w = {guidance(s3s)}", s3s))
     s2s = load(rep / "stage2_stream.json")
     if s2s:
         print(stream_row(f"stage 2 (padded text), guidance w = {guidance(s2s)}", s2s))

@@ -65,6 +65,10 @@ pub enum TrainCmd {
         /// so its labels depend on the visited state only (not on its own unexecuted history).
         #[arg(long)]
         teacher_sees_executed: bool,
+        /// How far past the URDF limits the student's targets may go while collecting (the
+        /// Act node's `limit_overshoot`; default 0, as every shipped stage was collected).
+        #[arg(long)]
+        limit_overshoot: Option<f32>,
         /// Continue the run in OUT from its last checkpoint.
         #[arg(long)]
         resume: bool,
@@ -196,6 +200,9 @@ pub enum TrainCmd {
         guidance: Option<f64>,
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Every phrasing from every start (default: one per start, rotating).
+        #[arg(long)]
+        every_phrasing: bool,
         #[arg(long)]
         json: Option<PathBuf>,
     },
@@ -223,6 +230,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             prefill_ticks,
             warmup_steps,
             teacher_sees_executed,
+            limit_overshoot,
             resume,
         } => {
             for (k, v) in [
@@ -256,6 +264,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 prefill_ticks: prefill_ticks.unwrap_or(d.prefill_ticks),
                 warmup_steps: warmup_steps.unwrap_or(d.warmup_steps),
                 teacher_sees_executed,
+                limit_overshoot: limit_overshoot.unwrap_or(d.limit_overshoot),
                 ..d
             };
             anyhow::ensure!(
@@ -403,8 +412,18 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             chunks,
             guidance,
             seed,
+            every_phrasing,
             json,
-        } => probe(&model, &data, &phrasings, chunks, guidance, seed, json),
+        } => probe(
+            &model,
+            &data,
+            &phrasings,
+            chunks,
+            guidance,
+            seed,
+            every_phrasing,
+            json,
+        ),
         TrainCmd::Behaviours => {
             for b in BEHAVIOURS {
                 println!(
@@ -421,6 +440,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn probe(
     model: &std::path::Path,
     data: &std::path::Path,
@@ -428,6 +448,7 @@ fn probe(
     chunks: usize,
     guidance: Option<f64>,
     seed: u64,
+    every_phrasing: bool,
     json: Option<PathBuf>,
 ) -> anyhow::Result<()> {
     use daji_nodes::phrases::Split;
@@ -451,7 +472,16 @@ fn probe(
         Start::From(at("walk_forward")?),
     ];
     let cal = calibration(&data, &Library::new(&data, daji_msgs::CHUNK_LEN));
-    let rows = probe(model, &data, split, chunks, &starts, guidance, seed)?;
+    let rows = probe(
+        model,
+        &data,
+        split,
+        chunks,
+        &starts,
+        guidance,
+        seed,
+        every_phrasing,
+    )?;
     println!(
         "probe: {} ({phrasings} phrasings), {chunks} chunks per rollout; nearest-chunk labels \
          are right on {} of the dataset's own switch-sequence chunks",
@@ -462,8 +492,8 @@ fn probe(
         ))
     );
     println!(
-        "{:<15} {:<13} {:>6} {:>6}  most planned (second half)",
-        "behaviour", "start", "hit%", "late%"
+        "{:<15} {:<13} {:>6} {:>6}  {:<32} phrasing",
+        "behaviour", "start", "hit%", "late%", "most planned (second half)"
     );
     for r in &rows {
         let late = &r.labels[r.labels.len() / 2..];
@@ -481,12 +511,13 @@ fn probe(
             .map(|(n, b)| format!("{b} {n}"))
             .collect();
         println!(
-            "{:<15} {:<13} {:>6.0} {:>6.0}  {}",
+            "{:<15} {:<13} {:>6.0} {:>6.0}  {:<32} {:?}",
             r.behaviour,
             r.start,
             100.0 * r.hit,
             100.0 * r.hit_late,
-            top.join(", ")
+            top.join(", "),
+            r.text
         );
     }
     let mean = |f: fn(&daji_nodes::train::probe::ProbeRow) -> f64| {

@@ -286,7 +286,7 @@ fn stale_or_broken_state_gives_damping_and_estop_latches_within_one_tick() {
 }
 
 #[test]
-fn out_of_limit_targets_are_clamped_to_the_urdf_and_rate_limited() {
+fn out_of_limit_targets_are_clamped_to_the_urdf_band_and_rate_limited() {
     // 50× the teacher's action scale: raw targets land far outside the joint limits.
     let m = init_model(
         "act",
@@ -301,6 +301,11 @@ fn out_of_limit_targets_are_clamped_to_the_urdf_and_rate_limited() {
         (-2.5307, 2.8798),
         "left hip pitch, from the URDF"
     );
+    // The node's default band: the URDF limits widened by `limit_overshoot`.
+    let o = daji_nodes::act::ActParams::new("m".into()).limit_overshoot;
+    assert!(o > 0.0 && o < 0.5, "{o}");
+    let limits: [(f32, f32); NUM_JOINTS] =
+        std::array::from_fn(|i| (limits[i].0 - o, limits[i].1 + o));
     for i in 0..4 {
         rig.chunks
             .publish(&rig.chunk(i, i * CHUNK_LEN as u64, 2.0 - i as f32))
@@ -335,7 +340,13 @@ fn out_of_limit_targets_are_clamped_to_the_urdf_and_rate_limited() {
 fn lockstep_60_s_with_a_scripted_intent_stream_every_command_finite_and_in_limits() {
     let m = init_model("act", "lockstep", &["--random-output"]);
     let script = "[[node]]\nname = \"intents\"\nkind = \"intent-script\"\nrespawn = \"never\"\nparams = { seed = 3, scale = 0.5 }\n";
-    let rig = Rig::start("actls", &m, ", wait_for_intent_ms = 5000", script);
+    // Targets strictly inside the URDF limits: no overshoot allowed.
+    let rig = Rig::start(
+        "actls",
+        &m,
+        ", wait_for_intent_ms = 5000, limit_overshoot = 0.0",
+        script,
+    );
     let limits =
         daji_nodes::kinematics::joint_limits(&std::fs::read_to_string(g1_urdf()).unwrap()).unwrap();
     let cfg = daji_sim::SimConfig {

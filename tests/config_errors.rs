@@ -223,6 +223,17 @@ fn act_node_with_a_missing_or_broken_model() {
         ))),
     );
     assert!(e.contains("node[0].params.max_joint_speed"), "{e}");
+    let e = launch_fails(
+        "acto",
+        Some(&act(&format!(
+            "model = \"{}\", limit_overshoot = 0.8",
+            seeded.display()
+        ))),
+    );
+    assert!(
+        e.contains("node[0].params.limit_overshoot") && e.contains("0.8"),
+        "{e}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

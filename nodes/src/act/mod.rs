@@ -90,6 +90,12 @@ pub struct ActParams {
     /// Kept inside the URDF limits, rad.
     #[serde(default)]
     pub limit_margin: f32,
+    /// How far past a URDF limit a PD target may go, rad. A position-controlled joint held
+    /// against gravity near a limit needs its target beyond it: the teacher's T-pose holds the
+    /// shoulder roll at ~1.9 rad (limit 2.25) with targets up to 2.46. At the limit the PD
+    /// then presses with at most kp·overshoot (4.3 N·m on the G1's arms at 0.3 rad).
+    #[serde(default = "overshoot")]
+    pub limit_overshoot: f32,
     #[serde(default = "hundred")]
     pub state_timeout_ms: u64,
     #[serde(default = "hundred")]
@@ -117,6 +123,9 @@ fn periodic() -> Trigger {
 fn ten() -> f32 {
     10.0
 }
+fn overshoot() -> f32 {
+    0.3
+}
 fn hundred() -> u64 {
     100
 }
@@ -134,6 +143,7 @@ impl ActParams {
             precision: f16(),
             max_joint_speed: ten(),
             limit_margin: 0.0,
+            limit_overshoot: overshoot(),
             state_timeout_ms: hundred(),
             intent_grace_ms: hundred(),
             wait_for_intent_ms: 0,
@@ -154,6 +164,12 @@ impl ActParams {
             return Err((
                 "limit_margin".into(),
                 format!("expected 0 ≤ rad < 0.5, found {}", self.limit_margin),
+            ));
+        }
+        if !(self.limit_overshoot.is_finite() && (0.0..0.5).contains(&self.limit_overshoot)) {
+            return Err((
+                "limit_overshoot".into(),
+                format!("expected 0 ≤ rad < 0.5, found {}", self.limit_overshoot),
             ));
         }
         if !(self.damping_kd.is_finite() && self.damping_kd >= 0.0) {
@@ -251,7 +267,7 @@ impl ActController {
             noise: [0.0; NUM_JOINTS],
             safety: SafetyLayer::new(
                 limits,
-                params.limit_margin,
+                params.limit_margin - params.limit_overshoot,
                 params.max_joint_speed * dt as f32,
             ),
             intents: IntentBuffer::new((dt * 1e9).round() as u64),
@@ -267,6 +283,9 @@ impl ActController {
 
     /// Loads the model and URDF named by `params` (paths relative to `base`).
     pub fn load(params: ActParams, base: &Path) -> anyhow::Result<Self> {
+        params
+            .check()
+            .map_err(|(k, m)| anyhow::anyhow!("act parameter {k}: {m}"))?;
         let model = ActModel::load(&base.join(&params.model))?;
         let urdf_path = base.join(&params.urdf);
         let urdf = std::fs::read_to_string(&urdf_path)

@@ -1,6 +1,7 @@
 //! The last stage before the motors: every DAJI-Act target passes through here.
 //!
-//! - clamp to the URDF position limits (minus a margin);
+//! - clamp to the URDF position limits, narrowed by a margin or widened by an overshoot (a PD
+//!   target may have to pass a limit to hold a joint near it against gravity);
 //! - rate limit: a target moves at most `max_step` rad per tick from the previous target
 //!   (from the measured position for the first one), so neither a bad latent nor a jump
 //!   between behaviours can slam a joint;
@@ -21,7 +22,8 @@ pub struct SafetyLayer {
 }
 
 impl SafetyLayer {
-    /// `limits` from the URDF; `margin` rad kept inside them; `max_step` rad per tick.
+    /// `limits` from the URDF; `margin` rad kept inside them (negative: allowed past them);
+    /// `max_step` rad per tick.
     pub fn new(limits: &[(f32, f32); NUM_JOINTS], margin: f32, max_step: f32) -> Self {
         Self {
             lower: std::array::from_fn(|i| limits[i].0 + margin),
@@ -167,6 +169,18 @@ mod tests {
         let mut m = [0.0f32; NUM_JOINTS];
         m[3] = 3.0;
         assert_eq!(s.apply(&[1.0; NUM_JOINTS], &m)[3], 1.0);
+    }
+
+    #[test]
+    fn a_negative_margin_lets_targets_pass_the_limits_by_that_much() {
+        let limits = [(-1.0f32, 1.0f32); NUM_JOINTS];
+        let mut s = SafetyLayer::new(&limits, -0.3, 10.0);
+        let mut want = [0.0f32; NUM_JOINTS];
+        want[0] = 1.2; // within the overshoot: sent as asked
+        want[1] = -1.5; // beyond it: to the widened band
+        let out = s.apply(&want, &[0.0; NUM_JOINTS]);
+        assert_eq!((out[0], out[1]), (1.2, -1.3));
+        assert_eq!(s.limits().1[0], 1.3);
     }
 
     #[test]

@@ -103,6 +103,11 @@ pub struct ActTrainConfig {
     /// drifts 0.03–0.09 rad from the executed one (`examples/teacher_history.rs`).
     #[serde(default)]
     pub teacher_sees_executed: bool,
+    /// The collection's safety band: how far past the URDF limits the student's targets may
+    /// go (the Act node's `limit_overshoot`). 0, targets clamped at the limits, is what every
+    /// shipped stage was collected with; the node deploys with 0.3.
+    #[serde(default)]
+    pub limit_overshoot: f32,
 }
 
 fn one() -> f64 {
@@ -143,6 +148,7 @@ impl Default for ActTrainConfig {
             prefill_ticks: 0,
             warmup_steps: 0,
             teacher_sees_executed: false,
+            limit_overshoot: 0.0,
         }
     }
 }
@@ -261,11 +267,12 @@ fn obs_scales() -> ActObsScales {
     }
 }
 
-fn act_params(model: &Path, urdf: &Path, seed: u64) -> ActParams {
+fn act_params(model: &Path, cfg: &ActTrainConfig) -> ActParams {
     ActParams {
-        urdf: urdf.to_path_buf(),
+        urdf: cfg.urdf.clone(),
         trigger: Trigger::State,
-        noise_seed: seed,
+        noise_seed: cfg.seed,
+        limit_overshoot: cfg.limit_overshoot,
         ..ActParams::new(model.to_path_buf())
     }
 }
@@ -290,7 +297,7 @@ fn collect(
     let probe = G1Sim::new(&sim_cfg, base)?;
     let mut teacher = CompositeTeacher::load(&cfg.walker, &probe)?;
     drop(probe);
-    let act = ActController::load(act_params(model, &cfg.urdf, cfg.seed), base)?;
+    let act = ActController::load(act_params(model, cfg), base)?;
     let mut student = ReferenceAct::new(act);
     let dt = 1.0 / teacher.walker.spec.control_hz;
     let ep_ticks = (cfg.episode_s / dt).round() as usize;
@@ -388,6 +395,12 @@ fn options_note(cfg: &ActTrainConfig) -> String {
     }
     if cfg.teacher_sees_executed {
         s += ", the teacher sees the executed command";
+    }
+    if cfg.limit_overshoot > 0.0 {
+        s += &format!(
+            ", student targets up to {} rad past the URDF limits",
+            cfg.limit_overshoot
+        );
     }
     s
 }

@@ -109,7 +109,9 @@ pub fn calibration(data: &LatentData, lib: &Library) -> Option<f64> {
     (n > 0).then(|| hit as f64 / n as f64)
 }
 
-/// Open-loop rollouts of `model` for every behaviour from every start in `starts`.
+/// Open-loop rollouts of `model` for every behaviour from every start in `starts`, with one
+/// phrasing per start (rotating through them) or, with `every_phrasing`, each of them.
+#[allow(clippy::too_many_arguments)]
 pub fn probe(
     model: &Path,
     data: &LatentData,
@@ -118,6 +120,7 @@ pub fn probe(
     starts: &[Start],
     guidance: Option<f64>,
     seed: u64,
+    every_phrasing: bool,
 ) -> anyhow::Result<Vec<ProbeRow>> {
     let p = FlowParams {
         model: model.to_path_buf(),
@@ -149,10 +152,22 @@ pub fn probe(
     for (bi, b) in data.behaviours.iter().enumerate() {
         let texts = phrasings(b, split);
         anyhow::ensure!(!texts.is_empty(), "behaviour {b} has no phrasings");
-        for (si, start) in starts.iter().enumerate() {
-            let text = texts[si % texts.len()];
+        // One phrasing per start (rotating), or every phrasing from every start.
+        let runs: Vec<(usize, usize)> = (0..starts.len())
+            .flat_map(|si| {
+                let ps: Vec<usize> = if every_phrasing {
+                    (0..texts.len()).collect()
+                } else {
+                    vec![si % texts.len()]
+                };
+                ps.into_iter().map(move |pi| (si, pi))
+            })
+            .collect();
+        for (si, pi) in runs {
+            let (start, text) = (&starts[si], texts[pi]);
+            let run = (bi * 31 + si) as u64 + if every_phrasing { 1000 * pi as u64 } else { 0 };
             gen.clear_history();
-            gen.set_seed(seed ^ ((bi * 31 + si) as u64).wrapping_mul(0x9E37_79B9));
+            gen.set_seed(seed ^ run.wrapping_mul(0x9E37_79B9));
             let mut frame0 = 0u64;
             if let Start::From(f) = start {
                 let h = history(*f).ok_or_else(|| {
