@@ -8,11 +8,11 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use daji_nodes::act::{ActController, ActParams, Trigger};
+use daji_nodes::act::ActController;
 use daji_nodes::controller::Controller;
 use daji_nodes::eval::FallCriteria;
 use daji_nodes::teacher::{behaviour, CompositeTeacher, ReferenceAct, Script, ARM_START};
-use daji_nodes::train::act::ActTrainConfig;
+use daji_nodes::train::act::{act_params, ActTrainConfig};
 use daji_sim::{G1Sim, PushConfig, SimConfig};
 
 fn mean_abs(a: &[f32], b: &[f32]) -> f64 {
@@ -53,15 +53,8 @@ fn main() -> anyhow::Result<()> {
     let mut own = CompositeTeacher::load(&cfg.walker, &probe)?;
     let mut exec = CompositeTeacher::load(&cfg.walker, &probe)?;
     drop(probe);
-    let act = ActController::load(
-        ActParams {
-            urdf: cfg.urdf.clone(),
-            trigger: Trigger::State,
-            noise_seed: 1,
-            ..ActParams::new(model.into())
-        },
-        base,
-    )?;
+    // The student as the collection runs it (its seed, lockstep, its safety band).
+    let act = ActController::load(act_params(Path::new(model), &cfg), base)?;
     let mut student = ReferenceAct::new(act);
     let ticks = 1000;
     let fall = FallCriteria::default();

@@ -267,7 +267,9 @@ fn obs_scales() -> ActObsScales {
     }
 }
 
-fn act_params(model: &Path, cfg: &ActTrainConfig) -> ActParams {
+/// The Act node's parameters for the student at `model` during `cfg`'s collection: lockstep,
+/// the run's noise seed and safety band.
+pub fn act_params(model: &Path, cfg: &ActTrainConfig) -> ActParams {
     ActParams {
         urdf: cfg.urdf.clone(),
         trigger: Trigger::State,
