@@ -58,6 +58,6 @@ $daji train probe --model "$model" --phrasings train --json "$out/probe_train.js
 # The video: a scripted instruction sequence, one instruction every 5 s (held-out phrasings).
 $daji eval "$graph" --flow-model "$model" --seeds 1 --seconds 15 --switch-every 5 \
   --behaviours seq:walk_forward,raise_arms,turn_left \
-  --video "$model/instructions.gif" | tee "$out/video.txt"
+  --video "$model/instructions.gif" | tee "$out/flow_video.txt"
 python3 scripts/plot_flow_report.py "$model" "$model/report.svg"
 python3 scripts/flow_report_md.py "$model" > "$out/tables.md"
