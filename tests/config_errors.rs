@@ -215,25 +215,21 @@ fn act_node_with_a_missing_or_broken_model() {
         e.contains("weights.safetensors") && e.contains("not a valid safetensors file"),
         "{e}"
     );
-    let e = launch_fails(
-        "actp",
-        Some(&act(&format!(
-            "model = \"{}\", max_joint_speed = -1.0",
-            seeded.display()
-        ))),
-    );
-    assert!(e.contains("node[0].params.max_joint_speed"), "{e}");
-    let e = launch_fails(
-        "acto",
-        Some(&act(&format!(
-            "model = \"{}\", limit_overshoot = 0.8",
-            seeded.display()
-        ))),
-    );
-    assert!(
-        e.contains("node[0].params.limit_overshoot") && e.contains("0.8"),
-        "{e}"
-    );
+    // Out-of-range parameters are named, with the value found.
+    for (graph, param, found) in [
+        ("actp", "max_joint_speed = -1.0", "-1"),
+        ("acto", "limit_overshoot = 0.8", "0.8"),
+    ] {
+        let e = launch_fails(
+            graph,
+            Some(&act(&format!("model = \"{}\", {param}", seeded.display()))),
+        );
+        let key = param.split(' ').next().unwrap();
+        assert!(
+            e.contains(&format!("node[0].params.{key}")) && e.contains(found),
+            "{e}"
+        );
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -11,12 +11,12 @@ use std::path::Path;
 use std::sync::Arc;
 
 use daji_msgs::NUM_JOINTS;
-use daji_nodes::act::{ActController, ActParams, Trigger};
+use daji_nodes::act::{ActController, ActParams};
 use daji_nodes::controller::Controller;
 use daji_nodes::teacher::{
     behaviour, CompositeTeacher, ReferenceAct, Script, ARM_JOINTS, ARM_START,
 };
-use daji_nodes::train::act::ActTrainConfig;
+use daji_nodes::train::act::{act_params, ActTrainConfig};
 use daji_sim::{G1Sim, SimConfig};
 
 fn main() -> anyhow::Result<()> {
@@ -29,12 +29,12 @@ fn main() -> anyhow::Result<()> {
     let probe = G1Sim::new(&sim_cfg, base)?;
     let mut exec = CompositeTeacher::load(&cfg.walker, &probe)?;
     drop(probe);
+    // The student as the collection runs it, with the node's deployed safety band.
+    let deployed = ActParams::new(model.into()).limit_overshoot;
     let act = ActController::load(
         ActParams {
-            urdf: cfg.urdf.clone(),
-            trigger: Trigger::State,
-            noise_seed: 1,
-            ..ActParams::new(model.into())
+            limit_overshoot: deployed,
+            ..act_params(Path::new(model), &cfg)
         },
         base,
     )?;

@@ -153,16 +153,15 @@ pub fn probe(
         let texts = phrasings(b, split);
         anyhow::ensure!(!texts.is_empty(), "behaviour {b} has no phrasings");
         // One phrasing per start (rotating), or every phrasing from every start.
-        let runs: Vec<(usize, usize)> = (0..starts.len())
-            .flat_map(|si| {
-                let ps: Vec<usize> = if every_phrasing {
-                    (0..texts.len()).collect()
-                } else {
-                    vec![si % texts.len()]
-                };
-                ps.into_iter().map(move |pi| (si, pi))
-            })
-            .collect();
+        let runs = (0..starts.len()).flat_map(|si| {
+            let pi = si % texts.len();
+            let ps = if every_phrasing {
+                0..texts.len()
+            } else {
+                pi..pi + 1
+            };
+            ps.map(move |pi| (si, pi))
+        });
         for (si, pi) in runs {
             let (start, text) = (&starts[si], texts[pi]);
             let run = (bi * 31 + si) as u64 + if every_phrasing { 1000 * pi as u64 } else { 0 };
