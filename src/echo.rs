@@ -114,7 +114,7 @@ fn echo<T: Describe>(
     count: Option<u64>,
     timeout: Option<f64>,
 ) -> Result<u64, TransportError> {
-    let sub = t.subscriber::<T>(topic)?;
+    let sub = t.observer::<T>(topic)?;
     let start = Instant::now();
     let mut n = 0;
     while daji_runtime::signal::requested().is_none() {

@@ -159,12 +159,13 @@ fn a_60_s_recording_is_read_back_by_two_independent_readers_and_replays_bit_for_
         "{text}"
     );
 
-    // Play the states back onto another graph, 5× faster (250 states/s: a loaded CI machine
-    // once lost 2 of 3045 to the subscriber's buffer at 20×).
+    // Play the states back onto another graph, 5× faster (250 states/s). The test observes
+    // with the recorder's deep queue: with a controller's 4-state queue a loaded CI machine
+    // lost 2 of 3045 at 20× and 5 of 3036 at 5×.
     let g2 = unique_graph("play");
     let _c2 = CleanGraph(g2.clone());
     let t = Transport::new(&g2, "test-observer").unwrap();
-    let sub = t.subscriber::<RobotState>(topics::ROBOT_STATE).unwrap();
+    let sub = t.observer::<RobotState>(topics::ROBOT_STATE).unwrap();
     let mut play = daji()
         .args(["bag", "play"])
         .arg(&dir)

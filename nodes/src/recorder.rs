@@ -292,14 +292,14 @@ impl<T: Message + Recordable> Source for Typed<T> {
 
 fn source(t: &Transport, topic: &str) -> Result<Box<dyn Source>, TransportError> {
     Ok(match topic {
-        topics::ROBOT_STATE => Box::new(Typed(t.subscriber::<RobotState>(topic)?)),
-        topics::JOINT_COMMAND => Box::new(Typed(t.subscriber::<JointCommand>(topic)?)),
-        topics::INTENT_CHUNK => Box::new(Typed(t.subscriber::<IntentChunk>(topic)?)),
-        topics::EXECUTED_INTENT => Box::new(Typed(t.subscriber::<ExecutedIntent>(topic)?)),
-        topics::INSTRUCTION => Box::new(Typed(t.subscriber::<Instruction>(topic)?)),
-        topics::DIAGNOSTICS => Box::new(Typed(t.subscriber::<NodeStatus>(topic)?)),
-        topics::VELOCITY_COMMAND => Box::new(Typed(t.subscriber::<VelocityCommand>(topic)?)),
-        topics::ESTOP => Box::new(Typed(t.subscriber::<EStop>(topic)?)),
+        topics::ROBOT_STATE => Box::new(Typed(t.observer::<RobotState>(topic)?)),
+        topics::JOINT_COMMAND => Box::new(Typed(t.observer::<JointCommand>(topic)?)),
+        topics::INTENT_CHUNK => Box::new(Typed(t.observer::<IntentChunk>(topic)?)),
+        topics::EXECUTED_INTENT => Box::new(Typed(t.observer::<ExecutedIntent>(topic)?)),
+        topics::INSTRUCTION => Box::new(Typed(t.observer::<Instruction>(topic)?)),
+        topics::DIAGNOSTICS => Box::new(Typed(t.observer::<NodeStatus>(topic)?)),
+        topics::VELOCITY_COMMAND => Box::new(Typed(t.observer::<VelocityCommand>(topic)?)),
+        topics::ESTOP => Box::new(Typed(t.observer::<EStop>(topic)?)),
         other => return Err(TransportError::InvalidTopic(other.to_string())),
     })
 }

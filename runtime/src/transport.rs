@@ -58,6 +58,9 @@ pub mod topics {
 const MAX_PUBLISHERS: usize = 16;
 const MAX_SUBSCRIBERS: usize = 16;
 const MAX_NODES: usize = 48;
+/// Queue of an [`Transport::observer`]: a recorder or a tool that must see every sample of a
+/// keep-last topic rides out 32 periods (0.64 s of 50 Hz states) without being scheduled.
+pub const OBSERVER_DEPTH: usize = 32;
 
 #[derive(Debug, thiserror::Error)]
 pub enum TransportError {
@@ -235,7 +238,7 @@ impl Transport {
             .max_publishers(MAX_PUBLISHERS)
             .max_subscribers(MAX_SUBSCRIBERS)
             .max_nodes(MAX_NODES)
-            .subscriber_max_buffer_size(T::QUEUE_DEPTH.max(T::HISTORY).max(1))
+            .subscriber_max_buffer_size(queue_depth::<T>().max(OBSERVER_DEPTH))
             .history_size(T::HISTORY)
             .enable_safe_overflow(true)
             .open_or_create();
@@ -313,11 +316,27 @@ impl Transport {
         })
     }
 
-    /// A subscriber of `T` on `topic`.
+    /// A subscriber of `T` on `topic` that keeps the type's last [`Message::QUEUE_DEPTH`]
+    /// samples: a controller wants the newest state, not a backlog.
     pub fn subscriber<T: Message>(&self, topic: &str) -> Result<Subscriber<T>, TransportError> {
+        self.subscriber_with_depth(topic, queue_depth::<T>())
+    }
+
+    /// A subscriber of `T` on `topic` with an [`OBSERVER_DEPTH`] queue, for recorders and tools
+    /// that must see every sample even when the machine is loaded.
+    pub fn observer<T: Message>(&self, topic: &str) -> Result<Subscriber<T>, TransportError> {
+        self.subscriber_with_depth(topic, queue_depth::<T>().max(OBSERVER_DEPTH))
+    }
+
+    fn subscriber_with_depth<T: Message>(
+        &self,
+        topic: &str,
+        depth: usize,
+    ) -> Result<Subscriber<T>, TransportError> {
         let port = self
             .pubsub::<T>(topic)?
             .subscriber_builder()
+            .buffer_size(depth)
             .create()
             .map_err(|e| iox_err("creating a subscriber", topic, e))?;
         let listener = self
@@ -331,6 +350,11 @@ impl Transport {
             topic: topic.to_string(),
         })
     }
+}
+
+/// A subscriber's default queue: the type's depth, and at least its history.
+fn queue_depth<T: Message>() -> usize {
+    T::QUEUE_DEPTH.max(T::HISTORY).max(1)
 }
 
 /// Sends `T` on one topic and wakes its subscribers.

@@ -86,6 +86,26 @@ fn latest_drains_to_the_newest() {
 }
 
 #[test]
+fn an_observer_keeps_a_burst_that_a_subscriber_drops() {
+    let g = graph("ob");
+    let a = Transport::new(g.name(), "a").unwrap();
+    let sub = a.subscriber::<RobotState>(topics::ROBOT_STATE).unwrap();
+    let obs = a.observer::<RobotState>(topics::ROBOT_STATE).unwrap();
+    let publisher = a.publisher::<RobotState>(topics::ROBOT_STATE).unwrap();
+    let n = transport::OBSERVER_DEPTH as u64;
+    for t in 0..n {
+        publisher.publish_with(|s| s.tick = t).unwrap();
+    }
+    let ticks = |s: &transport::Subscriber<RobotState>| {
+        std::iter::from_fn(|| s.receive().unwrap().map(|m| m.tick)).collect::<Vec<_>>()
+    };
+    // The controller's queue keeps the newest QUEUE_DEPTH; the recorder's keeps them all.
+    let d = RobotState::QUEUE_DEPTH as u64;
+    assert_eq!(ticks(&sub), (n - d..n).collect::<Vec<_>>());
+    assert_eq!(ticks(&obs), (0..n).collect::<Vec<_>>());
+}
+
+#[test]
 fn a_subscriber_sleeps_until_notified() {
     let g = graph("wk");
     let a = Transport::new(g.name(), "a").unwrap();
