@@ -96,14 +96,31 @@ fn velocity_scenarios(a: &EvalArgs) -> anyhow::Result<Vec<Scenario>> {
     a.scenarios
         .split(',')
         .map(|s| {
-            Scenario::builtin(s.trim()).ok_or_else(|| {
+            let s = s.trim();
+            if let Some(v) = s.strip_prefix("vel:") {
+                return constant_command(s, v);
+            }
+            Scenario::builtin(s).ok_or_else(|| {
                 anyhow::anyhow!(
-                    "unknown scenario {s:?}; expected one of {}",
+                    "unknown scenario {s:?}; expected one of {} or vel:VX:VY:YAW",
                     Scenario::BUILTIN.join(", ")
                 )
             })
         })
         .collect()
+}
+
+/// `vel:VX:VY:YAW`: a constant velocity command, each part a finite number.
+fn constant_command(name: &str, parts: &str) -> anyhow::Result<Scenario> {
+    let v: Vec<f64> = parts
+        .split(':')
+        .map(|p| p.trim().parse::<f64>().ok().filter(|x| x.is_finite()))
+        .collect::<Option<_>>()
+        .filter(|v: &Vec<f64>| v.len() == 3)
+        .ok_or_else(|| {
+            anyhow::anyhow!("scenario {name:?}: expected vel:VX:VY:YAW with three finite numbers")
+        })?;
+    Ok(Scenario::constant(name, [v[0], v[1], v[2]]))
 }
 
 /// Behaviour references (built with the composite teacher's gait clock) and the controller

@@ -113,7 +113,8 @@ enum Cmd {
         /// Controller node of the graph (default: its onnx-policy or posture node).
         #[arg(long)]
         node: Option<String>,
-        /// Comma-separated: stand, forward, backward, turn, circle, sidestep, switch.
+        /// Comma-separated: stand, forward, backward, turn, circle, sidestep, switch, or
+        /// vel:VX:VY:YAW for a constant command (m/s, m/s, rad/s).
         #[arg(long, default_value = "stand,forward,backward,turn,circle")]
         scenarios: String,
         #[arg(long, default_value_t = 5)]

@@ -179,6 +179,10 @@ pub enum TrainCmd {
         /// Train on 15 phrasings per behaviour instead of 7 (the held-out ones stay out).
         #[arg(long)]
         extra_phrasings: bool,
+        /// Probability that a phrased sample's cross-attention sees the null text's tokens
+        /// while the pooled text keeps the phrasing (needs --pooled-text).
+        #[arg(long, value_name = "P")]
+        token_dropout: Option<f64>,
     },
     /// Which behaviour DAJI-Flow plans for each behaviour's phrasing, open loop without the
     /// simulator (Flow's history is its own chunks, as Act executes them): each chunk gets
@@ -203,6 +207,9 @@ pub enum TrainCmd {
         /// Every phrasing from every start (default: one per start, rotating).
         #[arg(long)]
         every_phrasing: bool,
+        /// Sentence-only sampling: the instruction enters through the pooled text alone.
+        #[arg(long)]
+        sentence_only: bool,
         #[arg(long)]
         json: Option<PathBuf>,
     },
@@ -329,6 +336,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             p_foreign_history,
             text_aux_weight,
             extra_phrasings,
+            token_dropout,
         } => {
             let d = FlowTrainConfig::default();
             let cfg = FlowTrainConfig {
@@ -357,6 +365,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 p_foreign_history: p_foreign_history.unwrap_or(d.p_foreign_history),
                 text_aux_weight: text_aux_weight.unwrap_or(d.text_aux_weight),
                 extra_phrasings,
+                token_dropout: token_dropout.unwrap_or(d.token_dropout),
                 ..d
             };
             anyhow::ensure!(
@@ -413,6 +422,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             guidance,
             seed,
             every_phrasing,
+            sentence_only,
             json,
         } => probe(
             &model,
@@ -421,7 +431,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             chunks,
             guidance,
             seed,
-            every_phrasing,
+            (every_phrasing, sentence_only),
             json,
         ),
         TrainCmd::Behaviours => {
@@ -448,7 +458,7 @@ fn probe(
     chunks: usize,
     guidance: Option<f64>,
     seed: u64,
-    every_phrasing: bool,
+    (every_phrasing, sentence_only): (bool, bool),
     json: Option<PathBuf>,
 ) -> anyhow::Result<()> {
     use daji_nodes::phrases::Split;
@@ -481,6 +491,7 @@ fn probe(
         guidance,
         seed,
         every_phrasing,
+        sentence_only,
     )?;
     println!(
         "probe: {} ({phrasings} phrasings), {chunks} chunks per rollout; nearest-chunk labels \

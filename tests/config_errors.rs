@@ -254,6 +254,16 @@ fn flow_node_with_a_bad_guidance() {
         e.contains("node[0].params.guidance") && e.contains("trained with text dropout"),
         "{e}"
     );
+    // Nor a pooled-text branch to carry the instruction alone.
+    let file = format!(
+        "[graph]\nname = \"GRAPH\"\n[[node]]\nname = \"flow\"\nkind = \"flow\"\nparams = {{ model = \"{}\", sentence_only = true }}\n",
+        seeded.display()
+    );
+    let e = launch_fails("flows", Some(&file));
+    assert!(
+        e.contains("node[0].params.sentence_only") && e.contains("pooled-text branch"),
+        "{e}"
+    );
 }
 
 #[test]

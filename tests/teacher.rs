@@ -198,7 +198,7 @@ fn eval_prints_the_table_and_writes_json_and_csv() {
         .arg("configs/teacher-walk.toml")
         .args([
             "--scenarios",
-            "stand,forward,switch",
+            "stand,vel:0.5:0:0,switch",
             "--seeds",
             "2",
             "--seconds",
@@ -217,7 +217,7 @@ fn eval_prints_the_table_and_writes_json_and_csv() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(
-        stdout.contains("succ%") && stdout.contains("forward"),
+        stdout.contains("succ%") && stdout.contains("vel:0.5:0:0"),
         "{stdout}"
     );
     let doc: serde_json::Value =
@@ -242,6 +242,24 @@ fn eval_prints_the_table_and_writes_json_and_csv() {
     assert!(summary[2]["switch_peak_jerk"].as_f64().unwrap() > 0.0);
     let rows = std::fs::read_to_string(&csv).unwrap();
     assert_eq!(rows.lines().count(), 1 + 6, "{rows}");
+
+    // A constant command that is not three numbers is refused before anything runs.
+    let bad = daji()
+        .current_dir(repo())
+        .args([
+            "eval",
+            "configs/teacher-walk.toml",
+            "--scenarios",
+            "vel:0:fast:0",
+        ])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success());
+    assert!(
+        e.contains("scenario \"vel:0:fast:0\": expected vel:VX:VY:YAW with three finite numbers"),
+        "{e}"
+    );
 }
 
 #[test]

@@ -53,6 +53,11 @@ pub struct FlowParams {
     /// Classifier-free guidance weight; the model's own (its manifest's `guidance`) if absent.
     #[serde(default)]
     pub guidance: Option<f64>,
+    /// Sentence-only sampling: the cross-attention sees the null text's tokens and the
+    /// instruction enters through the pooled text alone (models with `text_pool` and a null
+    /// text, trained with token dropout).
+    #[serde(default)]
+    pub sentence_only: bool,
 }
 
 fn stand_still() -> String {
@@ -83,6 +88,8 @@ pub struct FlowGenerator {
     instruction: (u64, String, Tensor),
     /// Guidance weight and H_text of the model's null text (None: unguided sampling).
     guide: Option<(f64, Tensor)>,
+    /// H_text of the null text for the cross-attention under sentence-only sampling.
+    sentence_only: Option<Tensor>,
     /// Frame index (robot time / dt) → latent; executed latents overwrite planned ones.
     frames: BTreeMap<u64, [f32; LATENT_DIM]>,
 }
@@ -110,6 +117,7 @@ impl FlowGenerator {
             dt_ns: (1e9 / control_hz).round() as u64,
             instruction: (0, default_instruction.to_string(), h),
             guide: None,
+            sentence_only: None,
             frames: BTreeMap::new(),
         };
         g.set_guidance(g.model.manifest.guidance)?;
@@ -124,7 +132,21 @@ impl FlowGenerator {
         if let Some(w) = p.guidance {
             g.set_guidance(w)?;
         }
+        g.set_sentence_only(p.sentence_only)?;
         Ok(g)
+    }
+
+    /// Sentence-only sampling on or off (see [`FlowParams::sentence_only`]).
+    pub fn set_sentence_only(&mut self, on: bool) -> anyhow::Result<()> {
+        self.sentence_only = None;
+        if on {
+            let m = &self.model.manifest;
+            model::check_sentence_only(m)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", self.model.file.display()))?;
+            let null = m.null_text.clone().unwrap_or_default();
+            self.sentence_only = Some(self.text.encode(&null)?);
+        }
+        Ok(())
     }
 
     /// Classifier-free guidance weight from now on (1: unguided, one network pass per Euler
@@ -194,7 +216,10 @@ impl FlowGenerator {
             .then(|| Tensor::from_vec(hist.clone(), (hist.len() / a.d_z, a.d_z), &dev))
             .transpose()?;
         let net = &self.model.net;
-        let prep = net.prepare(&self.instruction.2, hist_t.as_ref())?;
+        let prep = match &self.sentence_only {
+            Some(null) => net.prepare_split(null, &self.instruction.2, hist_t.as_ref())?,
+            None => net.prepare(&self.instruction.2, hist_t.as_ref())?,
+        };
         let null = match &self.guide {
             Some((w, h)) => Some((net.prepare(h, hist_t.as_ref())?, *w)),
             None => None,
@@ -251,6 +276,10 @@ fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigEr
     if let Some(w) = p.guidance {
         model::check_guidance(w, m.manifest.null_text.as_deref())
             .map_err(|e| err("guidance", format!("{e} ({})", m.file.display())))?;
+    }
+    if p.sentence_only {
+        model::check_sentence_only(&m.manifest)
+            .map_err(|e| err("sentence_only", format!("{e} ({})", m.file.display())))?;
     }
     Ok(())
 }

@@ -71,6 +71,16 @@ pub fn check_guidance(w: f64, null_text: Option<&str>) -> Result<(), String> {
     Ok(())
 }
 
+/// Sentence-only sampling needs the pooled-text branch (the instruction's only way in) and a
+/// null text (what the cross-attention sees instead).
+pub fn check_sentence_only(m: &FlowManifest) -> Result<(), String> {
+    if m.arch.text_pool && m.null_text.is_some() {
+        Ok(())
+    } else {
+        Err("sentence-only sampling needs a model with the pooled-text branch (text_pool) and a null text (trained with text dropout); this one lacks them".into())
+    }
+}
+
 pub use crate::model_file::ModelError;
 
 pub struct FlowModel {

@@ -469,6 +469,17 @@ impl FlowNet {
 
     /// C = [H_text; H_obs], with the cross-attention keys and values of every block.
     pub fn prepare(&self, h_text: &Tensor, hist: Option<&Tensor>) -> Result<Prepared> {
+        self.prepare_split(h_text, h_text, hist)
+    }
+
+    /// [`Self::prepare`] with the cross-attention on `h_text` and the pooled text of
+    /// `text_pool` from `h_pooled` (sentence-only sampling: `h_text` is the null text's).
+    pub fn prepare_split(
+        &self,
+        h_text: &Tensor,
+        h_pooled: &Tensor,
+        hist: Option<&Tensor>,
+    ) -> Result<Prepared> {
         let c = match hist {
             Some(z) if z.dim(0)? > 0 => Tensor::cat(&[h_text, &self.e_obs(z)?], 0)?,
             _ => h_text.clone(),
@@ -478,8 +489,8 @@ impl FlowNet {
             .iter()
             .map(|b| b.cross_attn.kv(&c))
             .collect::<Result<_>>()?;
-        let n_tok = Tensor::new(&[h_text.dim(0)? as f32], &self.device)?;
-        let text = match self.text_embedding(&h_text.sum_keepdim(0)?, &n_tok)? {
+        let n_tok = Tensor::new(&[h_pooled.dim(0)? as f32], &self.device)?;
+        let text = match self.text_embedding(&h_pooled.sum_keepdim(0)?, &n_tok)? {
             Some(g) => {
                 let m = self.arch.euler_steps;
                 let mods = (0..m)
@@ -585,7 +596,10 @@ pub struct FlowBatch {
     pub s: Vec<f64>,
     /// H_text [B, L_text, d_text].
     pub text: Tensor,
-    /// Real tokens of every sample's text [B, 1] (the pooled text of `text_pool`).
+    /// Token sums of the text that `text_pool` pools [B, d_text]: `text`'s own, or under
+    /// token dropout the phrasing whose tokens the cross-attention does not see.
+    pub text_sum: Tensor,
+    /// Real tokens of that pooled text [B, 1].
     pub text_len: Tensor,
     /// History [B, max_obs, d_z].
     pub hist: Tensor,
@@ -670,7 +684,7 @@ impl FlowNet {
         }
         let feats = Tensor::from_vec(f, (n_b, a.time_dim), &self.device)?;
         let mut t = self.t_mlp[1].forward(&self.t_mlp[0].forward(&feats)?.silu()?)?;
-        if let Some(g) = self.text_embedding(&b.text.sum(1)?, &b.text_len)? {
+        if let Some(g) = self.text_embedding(&b.text_sum, &b.text_len)? {
             t = (t + g)?;
         }
         let st = t.silu()?;
@@ -930,16 +944,41 @@ mod tests {
         let dev = Device::Cpu;
         let mut rng = daji_sim::Rng::new(5);
         let mut randn = |shape: &[usize]| randn(&mut rng, shape);
-        // Two samples: (text tokens, history frames, flow time).
-        let cases = [(5usize, 37usize, 0.25), (3, 0, 0.6)];
+        // Two samples: (text tokens, history frames, flow time, tokens of a separate pooled
+        // text as token dropout gives it, 0 for none).
+        let cases = [(5usize, 37usize, 0.25, 0usize), (3, 0, 0.6, 4)];
         let (l_text, l_obs) = (5, arch.max_obs);
         let mut want = Vec::new();
         let (mut xs, mut texts, mut hists, mut mask) = (vec![], vec![], vec![], vec![]);
-        for &(lt, lh, s) in &cases {
+        let (mut sums, mut lens) = (vec![], vec![]);
+        for &(lt, lh, s, lp) in &cases {
             let x = randn(&[arch.chunk_len, arch.d_z]);
             let text = randn(&[lt, arch.d_text]);
             let hist = randn(&[lh.max(1), arch.d_z]);
-            let prep = net.prepare(&text, (lh > 0).then_some(&hist)).unwrap();
+            let pooled = if lp > 0 {
+                randn(&[lp, arch.d_text])
+            } else {
+                text.clone()
+            };
+            let prep = net
+                .prepare_split(&text, &pooled, (lh > 0).then_some(&hist))
+                .unwrap();
+            if lp == 0 {
+                let same = net.prepare(&text, (lh > 0).then_some(&hist)).unwrap();
+                let d = (net.velocity(&x, s, &same).unwrap() - net.velocity(&x, s, &prep).unwrap())
+                    .unwrap();
+                assert_eq!(
+                    d.abs()
+                        .unwrap()
+                        .max_all()
+                        .unwrap()
+                        .to_scalar::<f32>()
+                        .unwrap(),
+                    0.0
+                );
+            }
+            sums.push(pooled.sum_keepdim(0).unwrap());
+            lens.push(pooled.dim(0).unwrap() as f32);
             want.push(net.velocity(&x, s, &prep).unwrap());
             xs.push(x);
             let pad_t = Tensor::zeros((l_text - lt, arch.d_text), DType::F32, &dev).unwrap();
@@ -960,7 +999,8 @@ mod tests {
             x: Tensor::stack(&xs, 0).unwrap(),
             s: cases.iter().map(|c| c.2).collect(),
             text: Tensor::stack(&texts, 0).unwrap(),
-            text_len: Tensor::new(&[[cases[0].0 as f32], [cases[1].0 as f32]], &dev).unwrap(),
+            text_sum: Tensor::cat(&sums, 0).unwrap(),
+            text_len: Tensor::from_vec(lens, (2, 1), &dev).unwrap(),
             hist: Tensor::stack(&hists, 0).unwrap(),
             mask: Tensor::from_vec(mask, (2, 1, 1, l_text + l_obs), &dev).unwrap(),
         };

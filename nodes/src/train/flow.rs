@@ -111,6 +111,12 @@ pub struct FlowTrainConfig {
     /// first 7); the held-out ones stay out.
     #[serde(default)]
     pub extra_phrasings: bool,
+    /// Probability that a sample that keeps its phrasing shows the cross-attention the null
+    /// text's tokens while the pooled-text branch still gets the phrasing: the sentence as a
+    /// whole must then plan the chunk, not single words of it ("to the right" is in turning
+    /// and in sidestepping). Needs `text_pool`. 0 (the paper) drops no tokens.
+    #[serde(default)]
+    pub token_dropout: f64,
 }
 
 fn val_items() -> usize {
@@ -158,6 +164,7 @@ impl Default for FlowTrainConfig {
             p_foreign_history: 0.0,
             text_aux_weight: 0.0,
             extra_phrasings: false,
+            token_dropout: 0.0,
         }
     }
 }
@@ -332,9 +339,22 @@ impl TextCache {
     }
 }
 
+/// What a training sample hides of its phrasing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Drop {
+    None,
+    /// The null text everywhere (classifier-free guidance's ∅).
+    Text,
+    /// The null text's tokens in the cross-attention, the phrasing in the pooled text.
+    Tokens,
+}
+
 /// One chunk to learn: its text, history and target.
 struct Item {
     text: Tensor,
+    /// H_text whose mean drives the pooled-text branch when it is not `text`: the phrasing,
+    /// while a token-dropped sample's cross-attention sees the null text.
+    pooled: Option<Tensor>,
     /// The behaviour its text names (None for the null text): the read-out's target.
     text_label: Option<usize>,
     hist: Vec<f32>,
@@ -377,14 +397,23 @@ fn batch_of(items: &[Item], arch: &FlowArch) -> candle_core::Result<FlowBatch> {
         dst.copy_from_slice(&it.hist);
     }
     let nb = items.len();
-    let text_len: Vec<f32> = items
+    let pooled: Vec<&Tensor> = items
         .iter()
-        .map(|i| i.text.dim(0).unwrap_or(1) as f32)
+        .map(|i| i.pooled.as_ref().unwrap_or(&i.text))
         .collect();
+    let text_len: Vec<f32> = pooled
+        .iter()
+        .map(|t| t.dim(0).unwrap_or(1) as f32)
+        .collect();
+    let sums = pooled
+        .iter()
+        .map(|t| t.sum_keepdim(0))
+        .collect::<candle_core::Result<Vec<_>>>()?;
     Ok(FlowBatch {
         x: Tensor::zeros((nb, arch.chunk_len, d_z), DType::F32, &dev)?,
         s: vec![0.0; nb],
         text: Tensor::stack(&texts, 0)?,
+        text_sum: Tensor::cat(&sums, 0)?,
         text_len: Tensor::from_vec(text_len, (nb, 1), &dev)?,
         hist: Tensor::from_vec(hist, (nb, l_obs, d_z), &dev)?,
         mask: Tensor::from_vec(mask, (nb, 1, 1, l_text + l_obs), &dev)?,
@@ -489,7 +518,10 @@ impl TextHead {
     fn loss(&self, net: &FlowNet, items: &[Item]) -> candle_core::Result<Option<Tensor>> {
         let (texts, labels): (Vec<&Tensor>, Vec<u32>) = items
             .iter()
-            .filter_map(|i| i.text_label.map(|l| (&i.text, l as u32)))
+            .filter_map(|i| {
+                i.text_label
+                    .map(|l| (i.pooled.as_ref().unwrap_or(&i.text), l as u32))
+            })
             .unzip();
         if texts.is_empty() {
             return Ok(None);
@@ -640,19 +672,28 @@ impl Trainer<'_> {
         ))
     }
 
-    /// Training phrasing `pick` (mod their count) of behaviour `label`, or the null text.
-    fn text_for(&self, label: usize, pick: u64, dropped: bool) -> Tensor {
-        if dropped {
-            return self.null_text.clone();
-        }
+    /// Training phrasing `pick` (mod their count) of behaviour `label`, or the null text;
+    /// with the pooled text apart from it when the tokens are dropped.
+    fn text_for(&self, label: usize, pick: u64, drop: Drop) -> (Tensor, Option<Tensor>) {
         let p = &self.train_text.h[label];
-        p[(pick % p.len() as u64) as usize].clone()
+        let phrasing = || p[(pick % p.len() as u64) as usize].clone();
+        match drop {
+            Drop::Text => (self.null_text.clone(), None),
+            Drop::Tokens => (self.null_text.clone(), Some(phrasing())),
+            Drop::None => (phrasing(), None),
+        }
     }
 
-    /// Whether the next sample gets the null text (draws nothing without text dropout, so
-    /// such runs keep their random streams).
-    fn drop_text(&self, rng: &mut daji_sim::Rng) -> bool {
-        self.cfg.text_dropout > 0.0 && rng.uniform() < self.cfg.text_dropout
+    /// What the next sample drops (draws nothing without text or token dropout, so such
+    /// runs keep their random streams).
+    fn drop_text(&self, rng: &mut daji_sim::Rng) -> Drop {
+        if self.cfg.text_dropout > 0.0 && rng.uniform() < self.cfg.text_dropout {
+            Drop::Text
+        } else if self.cfg.token_dropout > 0.0 && rng.uniform() < self.cfg.token_dropout {
+            Drop::Tokens
+        } else {
+            Drop::None
+        }
     }
 
     /// A teacher-forced step. Returns (flow loss, grad norm, the read-out's cross-entropy
@@ -668,10 +709,12 @@ impl Trainer<'_> {
             let (q, t) = self.pick(rng, 1);
             let label = self.data.sequences[q].1[t];
             let pick = rng.next_u64();
-            let dropped = self.drop_text(rng);
+            let drop = self.drop_text(rng);
+            let (text, pooled) = self.text_for(label, pick, drop);
             items.push(Item {
-                text: self.text_for(label, pick, dropped),
-                text_label: (!dropped).then_some(label),
+                text,
+                pooled,
+                text_label: (drop != Drop::Text).then_some(label),
                 hist: self.history(rng, q, t, label),
                 target: self.frames(q, t, t + l).to_vec(),
                 weight: 1.0,
@@ -720,12 +763,14 @@ impl Trainer<'_> {
             let chunk_items: Vec<Item> = starts
                 .iter()
                 .zip(&hists)
-                .map(|(&(q, t, pick, dropped), h)| {
+                .map(|(&(q, t, pick, drop), h)| {
                     let a = t + k * l;
                     let label = self.data.sequences[q].1[a];
+                    let (text, pooled) = self.text_for(label, pick, drop);
                     Item {
-                        text: self.text_for(label, pick, dropped),
-                        text_label: (!dropped).then_some(label),
+                        text,
+                        pooled,
+                        text_label: (drop != Drop::Text).then_some(label),
                         hist: h.clone(),
                         target: self.frames(q, a, a + l).to_vec(),
                         weight: if k == 0 {
@@ -780,6 +825,7 @@ impl Trainer<'_> {
             let p = &held_out.h[label];
             items.push(Item {
                 text: p[(rng.next_u64() % p.len() as u64) as usize].clone(),
+                pooled: None,
                 text_label: Some(label),
                 hist: self
                     .frames(q, t.saturating_sub(self.arch.max_obs), t)
@@ -1090,6 +1136,15 @@ pub fn train(
         "text dropout must be in [0, 1), found {}",
         cfg.text_dropout
     );
+    anyhow::ensure!(
+        (0.0..1.0).contains(&cfg.token_dropout),
+        "token dropout must be in [0, 1), found {}",
+        cfg.token_dropout
+    );
+    anyhow::ensure!(
+        cfg.token_dropout == 0.0 || cfg.text_pool,
+        "token dropout needs the pooled-text branch (--pooled-text): it alone then carries the phrasing"
+    );
     let null_text = enc.encode(&cfg.null_text)?;
     let train_text = TextCache::new(
         &mut enc,
@@ -1181,7 +1236,7 @@ pub fn train(
     }
     let frames: usize = data.sequences.iter().map(|s| s.1.len()).sum();
     println!(
-        "daji train flow: {} preset, {} steps × batch {} (self-conditioning {}: {} chunks × {} sequences, p_sc 0 → 1 over steps {}–{}; text dropout {}; pooled text {}{}; switch samples {}; foreign histories {}; text read-out loss weight {}), {} sequences / {} frames, {} behaviours, {} training phrasings, seed {}{}",
+        "daji train flow: {} preset, {} steps × batch {} (self-conditioning {}: {} chunks × {} sequences, p_sc 0 → 1 over steps {}–{}; text dropout {}; pooled text {}{}; switch samples {}; foreign histories {}; text read-out loss weight {}; token dropout {}), {} sequences / {} frames, {} behaviours, {} training phrasings, seed {}{}",
         cfg.preset,
         cfg.steps,
         cfg.batch,
@@ -1200,6 +1255,7 @@ pub fn train(
         cfg.p_switch,
         cfg.p_foreign_history,
         cfg.text_aux_weight,
+        cfg.token_dropout,
         data.sequences.len(),
         frames,
         data.behaviours.len(),
@@ -1303,7 +1359,7 @@ pub fn train(
     }
     let last = state.log.last();
     let provenance = format!(
-        "trained by `daji train flow` ({}seed {}, {} steps of batch {}, lr {:.0e} cosine, scheduled self-conditioning {}{}{}{}{}{}{}{}) on {} ({} sequences, {} frames of E_ref latents of daji-act-g1) with {} training phrasings; held-out-phrasing flow loss {:.4}, sampled-chunk MSE {:.4}",
+        "trained by `daji train flow` ({}seed {}, {} steps of batch {}, lr {:.0e} cosine, scheduled self-conditioning {}{}{}{}{}{}{}{}{}) on {} ({} sequences, {} frames of E_ref latents of daji-act-g1) with {} training phrasings; held-out-phrasing flow loss {:.4}, sampled-chunk MSE {:.4}",
         cfg.init_from
             .as_ref()
             .map_or(String::new(), |p| format!("from the weights of {}, ", p.display())),
@@ -1347,6 +1403,10 @@ pub fn train(
         clause(cfg.text_aux_weight > 0.0, || format!(
             ", plus {} × the cross-entropy of a linear behaviour read-out of the pooled-text embedding (teacher-forced steps; the read-out is not part of the model)",
             cfg.text_aux_weight
+        )),
+        clause(cfg.token_dropout > 0.0, || format!(
+            ", {} of the phrased samples with the null text's tokens in the cross-attention and the phrasing in the pooled text",
+            cfg.token_dropout
         )),
         cfg.pad_to.map_or(String::new(), |n| format!(
             ", text features padded to {n} [PAD] tokens"
@@ -1423,5 +1483,46 @@ mod tests {
             sequences: vec![(vec![0.0; 300], vec![0; 300])],
         };
         assert_eq!(d.foreign_window(&mut daji_sim::Rng::new(1), 0, 120), None);
+    }
+
+    /// A token-dropped item: the cross-attention gets the null text's tokens (and masks the
+    /// padding after them), the pooled text sums the phrasing's own tokens.
+    #[test]
+    fn a_token_dropped_item_pools_the_phrasing_and_attends_to_the_null_text() {
+        let arch = FlowArch {
+            d_z: 2,
+            d_text: 3,
+            max_obs: 4,
+            ..FlowArch::small()
+        };
+        let t = |rows: &[[f32; 3]]| {
+            Tensor::from_vec(rows.concat(), (rows.len(), 3), &Device::Cpu).unwrap()
+        };
+        let null = t(&[[1.0, 1.0, 1.0], [2.0, 2.0, 2.0]]);
+        let phrasing = t(&[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 4.0]]);
+        let item = |text: &Tensor, pooled: Option<&Tensor>| Item {
+            text: text.clone(),
+            pooled: pooled.cloned(),
+            text_label: Some(0),
+            hist: vec![0.0; 4],
+            target: vec![0.0; 2 * arch.chunk_len],
+            weight: 1.0,
+        };
+        let b = batch_of(
+            &[item(&phrasing, None), item(&null, Some(&phrasing))],
+            &arch,
+        )
+        .unwrap();
+        assert_eq!(
+            b.text_sum.to_vec2::<f32>().unwrap(),
+            vec![vec![1.0, 1.0, 4.0]; 2]
+        );
+        assert_eq!(b.text_len.to_vec2::<f32>().unwrap(), vec![vec![3.0]; 2]);
+        let mask = b.mask.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        // Text positions 0–2 of each row (3 tokens + 4 history slots, 2 of them real).
+        assert_eq!(&mask[0..3], &[0.0, 0.0, 0.0]);
+        assert_eq!(&mask[7..10], &[0.0, 0.0, -1e9]);
+        let text = b.text.get(1).unwrap().to_vec2::<f32>().unwrap();
+        assert_eq!(text[..2], null.to_vec2::<f32>().unwrap()[..]);
     }
 }

@@ -121,6 +121,7 @@ pub fn probe(
     guidance: Option<f64>,
     seed: u64,
     every_phrasing: bool,
+    sentence_only: bool,
 ) -> anyhow::Result<Vec<ProbeRow>> {
     let p = FlowParams {
         model: model.to_path_buf(),
@@ -129,6 +130,7 @@ pub fn probe(
         lead_chunks: 1,
         control_hz: 50.0,
         guidance,
+        sentence_only,
     };
     let mut gen = FlowGenerator::load(&p, Path::new("."))?;
     let a = gen.model.manifest.arch.clone();
