@@ -85,9 +85,13 @@ def main():
             print(follow_row(f"DAJI, {label}", d, tv))
     if nf:
         print(follow_row("DAJI w/o self-conditioning", nf, tv))
-    # Earlier measurements: stage 6 with the clamp at the URDF limits (before session 15),
-    # stage 5 with DAJI-Act stages 4 and 2 (the default until session 14).
-    for f, label in (("stage6_follow.json", "stage 6, Act targets clamped at the URDF limits"),
+    # Earlier measurements: stage 6 (the default until session 16) with the Act safety band,
+    # with token dropout 0.5 and at w = 3; with the clamp at the URDF limits (before session
+    # 15); stage 5 with DAJI-Act stages 4 and 2 (the default until session 14).
+    for f, label in (("stage6_band_follow.json", "stage 6 + Act stage 4 (the default until session 16)"),
+                     ("tok5_follow.json", "stage 6 + token dropout 0.5 (not shipped)"),
+                     ("stage6_band_w3_follow.json", "stage 6 at w = 3 (not shipped)"),
+                     ("stage6_follow.json", "stage 6, Act targets clamped at the URDF limits"),
                      ("stage5_act4_follow.json", "stage 5 + Act stage 4"),
                      ("stage5_act2_follow.json", "stage 5 + Act stage 2 (the default until session 14)")):
         d = load(rep / f)
@@ -111,6 +115,8 @@ def main():
     print()
     print("Per behaviour, success % / accuracy % (nominal) / accuracy % (teacher's velocity):\n")
     extra = [(n, load(rep / f)) for n, f in (("DAJI w = 3", "flow_w3_follow.json"),
+                                              ("stage 6", "stage6_band_follow.json"),
+                                              ("token dropout 0.5", "tok5_follow.json"),
                                               ("w/o self-cond.", "nosc_follow.json"),
                                               ("stage 5 + Act 2", "stage5_act2_follow.json"),
                                               ("stage 4", "stage4_follow.json"),
@@ -141,7 +147,8 @@ def main():
     print(stream_row(f"DAJI: Flow + Act (ours), guidance w = {guidance(fs)}", fs))
     if ns:
         print(stream_row("DAJI w/o self-conditioning", ns))
-    for f, label in (("stage6_stream.json", "stage 6, Act targets clamped at the URDF limits"),
+    for f, label in (("stage6_band_stream.json", "stage 6 + Act stage 4 (the default until session 16)"),
+                     ("stage6_stream.json", "stage 6, Act targets clamped at the URDF limits"),
                      ("stage5_act2_stream.json", "stage 5 + Act stage 2 (the default until session 14)")):
         d = load(rep / f)
         if d:

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Trains the shipped DAJI-Flow model (models/daji-flow-g1) in six stages, and the stage-1
+# Trains the shipped DAJI-Flow model (models/daji-flow-g1) in seven stages, and the stage-1
 # ablation without self-conditioning (the paper's Table 5), on the latents of the shipped
 # DAJI-Act. Measured in models/daji-flow-g1/REPORT.md.
 # - Stage 1 (models/daji-flow-g1-stage1): the paper's recipe, 2000 steps of flow matching
@@ -21,10 +21,14 @@
 # - Stage 5 (models/daji-flow-g1-stage5): 600 steps from stage 4 with the same options plus an
 #   auxiliary loss (--text-aux-weight 0.1): the cross-entropy of a linear behaviour read-out
 #   of the pooled-text embedding, so that the embedding tells left from right.
-# - Stage 6 (models/daji-flow-g1): 600 steps from stage 5 with the same options on 15
+# - Stage 6 (models/daji-flow-g1-stage6): 600 steps from stage 5 with the same options on 15
 #   training phrasings per behaviour instead of 7 (--extra-phrasings; the held-out ones stay
 #   out).
-# About 79 + 25 + 30 + 18 + 18 + 13 min on 2 CPU cores, the ablation 40 min more. Checkpoints along the
+# - Stage 7 (models/daji-flow-g1): 600 steps from stage 6 with the same options plus token
+#   dropout (--token-dropout 0.8): 80 % of the phrased samples show the cross-attention the
+#   null text's tokens while the pooled text keeps the phrasing, so the sentence as a whole
+#   must plan the chunk.
+# About 79 + 25 + 30 + 18 + 18 + 13 + 11 min on 2 CPU cores, the ablation 40 min more. Checkpoints along the
 # way; rerunning this script after an interruption resumes where it stopped.
 #   scripts/train_flow.sh
 set -euo pipefail
@@ -35,6 +39,7 @@ stage2=models/daji-flow-g1-stage2
 stage3=models/daji-flow-g1-stage3
 stage4=models/daji-flow-g1-stage4
 stage5=models/daji-flow-g1-stage5
+stage6=models/daji-flow-g1-stage6
 main=models/daji-flow-g1
 ablation1=models/daji-flow-g1-nosc-stage1
 done_steps() {
@@ -67,14 +72,18 @@ run $stage4 600 --data models/latents --init-from $stage3 --pooled-text --text-l
 run $stage5 600 --data models/latents --init-from $stage4 --pooled-text --text-lr-mult 10 \
   --lr 2e-4 --warmup 50 --text-dropout 0.1 --guidance 2 --p-switch 0.4 --p-start 0.25 \
   --text-aux-weight 0.1 --no-self-conditioning --seed 7
-run $main 600 --data models/latents --init-from $stage5 --pooled-text --text-lr-mult 10 \
+run $stage6 600 --data models/latents --init-from $stage5 --pooled-text --text-lr-mult 10 \
   --lr 2e-4 --warmup 50 --text-dropout 0.1 --guidance 2 --p-switch 0.4 --p-start 0.25 \
   --text-aux-weight 0.1 --no-self-conditioning --extra-phrasings --seed 9
+run $main 600 --data models/latents --init-from $stage6 --pooled-text --text-lr-mult 10 \
+  --lr 2e-4 --warmup 50 --text-dropout 0.1 --guidance 2 --p-switch 0.4 --p-start 0.25 \
+  --text-aux-weight 0.1 --no-self-conditioning --extra-phrasings --token-dropout 0.8 --seed 12
 cp $stage1/train_log.csv $main/train_log_stage1.csv
 cp $stage2/train_log.csv $main/train_log_stage2.csv
 cp $stage3/train_log.csv $main/train_log_stage3.csv
 cp $stage4/train_log.csv $main/train_log_stage4.csv
 cp $stage5/train_log.csv $main/train_log_stage5.csv
+cp $stage6/train_log.csv $main/train_log_stage6.csv
 # Ablation at stage 1: branch from the snapshot where self-conditioning starts (step 1000)
 # and finish the same schedule teacher-forced only, so both runs share everything before it.
 n=$(done_steps $ablation1)
