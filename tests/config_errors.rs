@@ -261,7 +261,8 @@ fn flow_node_with_a_bad_guidance() {
     );
     let e = launch_fails("flows", Some(&file));
     assert!(
-        e.contains("node[0].params.sentence_only") && e.contains("pooled-text branch"),
+        e.contains("node[0].params.sentence_only")
+            && e.contains("lacks the pooled-text branch (text_pool) and a null text"),
         "{e}"
     );
 }

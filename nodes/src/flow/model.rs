@@ -74,10 +74,22 @@ pub fn check_guidance(w: f64, null_text: Option<&str>) -> Result<(), String> {
 /// Sentence-only sampling needs the pooled-text branch (the instruction's only way in) and a
 /// null text (what the cross-attention sees instead).
 pub fn check_sentence_only(m: &FlowManifest) -> Result<(), String> {
-    if m.arch.text_pool && m.null_text.is_some() {
+    let missing: Vec<&str> = [
+        (!m.arch.text_pool).then_some("the pooled-text branch (text_pool)"),
+        m.null_text
+            .is_none()
+            .then_some("a null text (trained with text dropout)"),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    if missing.is_empty() {
         Ok(())
     } else {
-        Err("sentence-only sampling needs a model with the pooled-text branch (text_pool) and a null text (trained with text dropout); this one lacks them".into())
+        Err(format!(
+            "sentence-only sampling needs a model with the pooled-text branch and a null text; this one lacks {}",
+            missing.join(" and ")
+        ))
     }
 }
 

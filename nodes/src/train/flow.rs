@@ -341,7 +341,7 @@ impl TextCache {
 
 /// What a training sample hides of its phrasing.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Drop {
+enum TextDrop {
     None,
     /// The null text everywhere (classifier-free guidance's ∅).
     Text,
@@ -401,23 +401,30 @@ fn batch_of(items: &[Item], arch: &FlowArch) -> candle_core::Result<FlowBatch> {
         .iter()
         .map(|i| i.pooled.as_ref().unwrap_or(&i.text))
         .collect();
-    let text_len: Vec<f32> = pooled
-        .iter()
-        .map(|t| t.dim(0).unwrap_or(1) as f32)
-        .collect();
-    let sums = pooled
-        .iter()
-        .map(|t| t.sum_keepdim(0))
-        .collect::<candle_core::Result<Vec<_>>>()?;
+    let (text_sum, text_len) = pooled_sums(&pooled)?;
     Ok(FlowBatch {
         x: Tensor::zeros((nb, arch.chunk_len, d_z), DType::F32, &dev)?,
         s: vec![0.0; nb],
         text: Tensor::stack(&texts, 0)?,
-        text_sum: Tensor::cat(&sums, 0)?,
-        text_len: Tensor::from_vec(text_len, (nb, 1), &dev)?,
+        text_sum,
+        text_len,
         hist: Tensor::from_vec(hist, (nb, l_obs, d_z), &dev)?,
         mask: Tensor::from_vec(mask, (nb, 1, 1, l_text + l_obs), &dev)?,
     })
+}
+
+/// Token sums [N, d_text] and token counts [N, 1] of `texts` (H_text each): what the
+/// pooled-text branch reads.
+fn pooled_sums(texts: &[&Tensor]) -> candle_core::Result<(Tensor, Tensor)> {
+    let sums = texts
+        .iter()
+        .map(|t| t.sum_keepdim(0))
+        .collect::<candle_core::Result<Vec<_>>>()?;
+    let lens: Vec<f32> = texts.iter().map(|t| t.dim(0).unwrap_or(1) as f32).collect();
+    Ok((
+        Tensor::cat(&sums, 0)?,
+        Tensor::from_vec(lens, (texts.len(), 1), &Device::Cpu)?,
+    ))
 }
 
 /// One logged step (or the mean of a logging window).
@@ -498,17 +505,9 @@ impl TextHead {
 
     /// Logits [N, classes] of `texts` (H_text each) through `net`'s pooled-text branch.
     fn logits(&self, net: &FlowNet, texts: &[&Tensor]) -> candle_core::Result<Tensor> {
-        let sums = texts
-            .iter()
-            .map(|t| t.sum_keepdim(0))
-            .collect::<candle_core::Result<Vec<_>>>()?;
-        let lens: Vec<f32> = texts.iter().map(|t| t.dim(0).unwrap_or(1) as f32).collect();
-        let n = texts.len();
+        let (sums, lens) = pooled_sums(texts)?;
         let g = net
-            .text_embedding(
-                &Tensor::cat(&sums, 0)?,
-                &Tensor::from_vec(lens, (n, 1), &Device::Cpu)?,
-            )?
+            .text_embedding(&sums, &lens)?
             .ok_or_else(|| candle_core::Error::Msg("no pooled-text branch".into()))?;
         g.matmul(&self.w.as_tensor().t()?)?
             .broadcast_add(self.b.as_tensor())
@@ -674,25 +673,25 @@ impl Trainer<'_> {
 
     /// Training phrasing `pick` (mod their count) of behaviour `label`, or the null text;
     /// with the pooled text apart from it when the tokens are dropped.
-    fn text_for(&self, label: usize, pick: u64, drop: Drop) -> (Tensor, Option<Tensor>) {
+    fn text_for(&self, label: usize, pick: u64, drop: TextDrop) -> (Tensor, Option<Tensor>) {
         let p = &self.train_text.h[label];
         let phrasing = || p[(pick % p.len() as u64) as usize].clone();
         match drop {
-            Drop::Text => (self.null_text.clone(), None),
-            Drop::Tokens => (self.null_text.clone(), Some(phrasing())),
-            Drop::None => (phrasing(), None),
+            TextDrop::Text => (self.null_text.clone(), None),
+            TextDrop::Tokens => (self.null_text.clone(), Some(phrasing())),
+            TextDrop::None => (phrasing(), None),
         }
     }
 
     /// What the next sample drops (draws nothing without text or token dropout, so such
     /// runs keep their random streams).
-    fn drop_text(&self, rng: &mut daji_sim::Rng) -> Drop {
+    fn drop_text(&self, rng: &mut daji_sim::Rng) -> TextDrop {
         if self.cfg.text_dropout > 0.0 && rng.uniform() < self.cfg.text_dropout {
-            Drop::Text
+            TextDrop::Text
         } else if self.cfg.token_dropout > 0.0 && rng.uniform() < self.cfg.token_dropout {
-            Drop::Tokens
+            TextDrop::Tokens
         } else {
-            Drop::None
+            TextDrop::None
         }
     }
 
@@ -714,7 +713,7 @@ impl Trainer<'_> {
             items.push(Item {
                 text,
                 pooled,
-                text_label: (drop != Drop::Text).then_some(label),
+                text_label: (drop != TextDrop::Text).then_some(label),
                 hist: self.history(rng, q, t, label),
                 target: self.frames(q, t, t + l).to_vec(),
                 weight: 1.0,
@@ -770,7 +769,7 @@ impl Trainer<'_> {
                     Item {
                         text,
                         pooled,
-                        text_label: (drop != Drop::Text).then_some(label),
+                        text_label: (drop != TextDrop::Text).then_some(label),
                         hist: h.clone(),
                         target: self.frames(q, a, a + l).to_vec(),
                         weight: if k == 0 {

@@ -156,11 +156,11 @@ pub fn probe(
         anyhow::ensure!(!texts.is_empty(), "behaviour {b} has no phrasings");
         // One phrasing per start (rotating), or every phrasing from every start.
         let runs = (0..starts.len()).flat_map(|si| {
-            let pi = si % texts.len();
+            let own = si % texts.len();
             let ps = if every_phrasing {
                 0..texts.len()
             } else {
-                pi..pi + 1
+                own..own + 1
             };
             ps.map(move |pi| (si, pi))
         });
