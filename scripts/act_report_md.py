@@ -41,11 +41,12 @@ def main():
     print(f"- success ratio DAJI-Act / teacher: {ss['success_pct'] / ts['success_pct'] * 100:.1f} % (goal ≥ 95 %)")
     print(f"- velocity tracking error ratio: {ss['velocity_error'] / ts['velocity_error']:.2f}× (goal ≤ 1.3×)")
     print(f"- arm tracking error ratio: {ss['arm_error_rad'] / ts['arm_error_rad']:.2f}× (goal ≤ 1.3×)")
+    print(f"- behaviour accuracy (the DAJI-Flow criteria): teacher {ts['accuracy_pct']:.1f} %, DAJI-Act {ss['accuracy_pct']:.1f} %")
     print()
     n60 = t60["all"]["rollouts"] // len(t60["summary"]) if t60 else 0
     print(f"Per behaviour (20 s: {seeds} seeds; Succ.@60s: {n60} rollouts of 60 s with pushes, the share that stayed up):\n")
-    print("| behaviour | succ % teacher / ours | velocity error teacher / ours | arm error (rad) teacher / ours | Succ.@60s % teacher / ours |")
-    print("|---|---|---|---|---|")
+    print("| behaviour | succ % teacher / ours | accuracy % teacher / ours | velocity error teacher / ours | arm error (rad) teacher / ours | Succ.@60s % teacher / ours |")
+    print("|---|---|---|---|---|---|")
     tb = {s["scenario"]: s for s in t20["summary"]}
     sb = {s["scenario"]: s for s in s20["summary"]}
     t6 = {s["scenario"]: s for s in t60["summary"]} if t60 else {}
@@ -54,7 +55,8 @@ def main():
         a, b = tb[k], sb[k]
         l6 = (f"{t6[k]['success_pct']:.0f} / {s6[k]['success_pct']:.0f}"
               if k in t6 and k in s6 else "—")
-        print(f"| {k} | {a['success_pct']:.0f} / {b['success_pct']:.0f} | {a['velocity_error']:.3f} / {b['velocity_error']:.3f} | "
+        print(f"| {k} | {a['success_pct']:.0f} / {b['success_pct']:.0f} | {a['accuracy_pct']:.0f} / {b['accuracy_pct']:.0f} | "
+              f"{a['velocity_error']:.3f} / {b['velocity_error']:.3f} | "
               f"{a['arm_error_rad']:.3f} / {b['arm_error_rad']:.3f} | {l6} |")
     if t60 and s60:
         print()

@@ -20,13 +20,15 @@ daji=target/release/daji
 graph=configs/g1_daji_lockstep.toml
 follow=(--behaviours all --seeds 5 --seconds 20)
 stream=(--behaviours random:10 --switch-every 5 --seconds 60 --seeds 1)
+# The composite teacher DAJI-Act stage 5 was distilled from: PPO, FastSAC on the sidesteps.
+teacher=(--teacher --sidestep-walker configs/policies/holosoma_g1_walk_fastsac.toml --sidestep-gain 2)
 # The teacher rows depend on DAJI-Act and the seeds only, not on the Flow model: kept when
 # present (delete report/teacher_* to re-measure them).
 [ -f "$out/teacher_follow.json" ] ||
-  $daji eval "$graph" "${follow[@]}" --teacher --json "$out/teacher_follow.json" | tee "$out/teacher_follow.txt"
+  $daji eval "$graph" "${follow[@]}" "${teacher[@]}" --json "$out/teacher_follow.json" | tee "$out/teacher_follow.txt"
 $daji eval "$graph" "${follow[@]}" --flow-model "$model" --json "$out/flow_follow.json" | tee "$out/flow_follow.txt"
 [ -f "$out/teacher_stream.json" ] ||
-  $daji eval "$graph" "${stream[@]}" --teacher --json "$out/teacher_stream.json" | tee "$out/teacher_stream.txt"
+  $daji eval "$graph" "${stream[@]}" "${teacher[@]}" --json "$out/teacher_stream.json" | tee "$out/teacher_stream.txt"
 $daji eval "$graph" "${stream[@]}" --flow-model "$model" --json "$out/flow_stream.json" | tee "$out/flow_stream.txt"
 if [ -f "$ablation/manifest.toml" ]; then
   $daji eval "$graph" "${follow[@]}" --flow-model "$ablation" --json "$out/nosc_follow.json" | tee "$out/nosc_follow.txt"

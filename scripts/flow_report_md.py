@@ -73,7 +73,9 @@ def main():
     print(f"{ff['all']['rollouts']} lockstep rollouts of 20 s per row: every behaviour × 5 seeds, ±0.05 rad initial "
           "joint noise, no pushes. DAJI is instructed with the behaviour's held-out phrasings (never seen in training, "
           "alternating between its two); the teacher row is the composite teacher on the scripted reference itself "
-          "(no language), the upper bound.\n")
+          "(no language), the upper bound. \"Teacher's velocity\": each walking behaviour judged against the velocity the "
+          "teacher of the first row achieves instead of the nominal one (so rows measured against the PPO-only teacher "
+          "read differently in earlier reports).\n")
     print("| row | rollouts | success % | accuracy % (nominal) | accuracy % (teacher's velocity) | velocity error | hand r (gestures) | PJ / MJ |")
     print("|---|---|---|---|---|---|---|---|")
     print(follow_row("teacher (scripted reference)", tf, tv))
@@ -88,7 +90,11 @@ def main():
     # Earlier measurements: stage 6 (the default until session 16) with the Act safety band,
     # with token dropout 0.5 and at w = 3; with the clamp at the URDF limits (before session
     # 15); stage 5 with DAJI-Act stages 4 and 2 (the default until session 14).
-    for f, label in (("stage6_band_follow.json", "stage 6 + Act stage 4 (the default until session 16)"),
+    t4 = load(rep / "act4_teacher_follow.json")
+    if t4:
+        print(follow_row("teacher with the PPO walker only (DAJI-Act stage 4's)", t4, tv))
+    for f, label in (("act4_flow_follow.json", "stage 7 + Act stage 4 (the default until session 17)"),
+                     ("stage6_band_follow.json", "stage 6 + Act stage 4 (the default until session 16)"),
                      ("tok5_follow.json", "stage 6 + token dropout 0.5 (not shipped)"),
                      ("stage6_band_w3_follow.json", "stage 6 at w = 3 (not shipped)"),
                      ("stage6_follow.json", "stage 6, Act targets clamped at the URDF limits"),
@@ -147,7 +153,11 @@ def main():
     print(stream_row(f"DAJI: Flow + Act (ours), guidance w = {guidance(fs)}", fs))
     if ns:
         print(stream_row("DAJI w/o self-conditioning", ns))
-    for f, label in (("stage6_band_stream.json", "stage 6 + Act stage 4 (the default until session 16)"),
+    t4s = load(rep / "act4_teacher_stream.json")
+    if t4s:
+        print(stream_row("teacher with the PPO walker only, hard switches", t4s))
+    for f, label in (("act4_flow_stream.json", "stage 7 + Act stage 4 (the default until session 17)"),
+                     ("stage6_band_stream.json", "stage 6 + Act stage 4 (the default until session 16)"),
                      ("stage6_stream.json", "stage 6, Act targets clamped at the URDF limits"),
                      ("stage5_act2_stream.json", "stage 5 + Act stage 2 (the default until session 14)")):
         d = load(rep / f)

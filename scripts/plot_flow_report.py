@@ -63,7 +63,8 @@ def main():
                 line(out, [(tx(s), ty(v)) for s, v in c], color)
                 out.append(f'<text x="{x0 + PANEL_W - 5}" y="{TOP + 14 + 13 * i}" text-anchor="end" font-size="10" fill="{color}">{esc(name)}</text>')
     series = [("teacher_follow.json", "#999", "teacher (scripted)"),
-              ("flow_follow.json", "#1f77b4", "DAJI stage 7 (shipped), guided"),
+              ("flow_follow.json", "#1f77b4", "DAJI stage 7 + Act stage 5 (shipped)"),
+              ("act4_flow_follow.json", "#bcbd22", "stage 7 + Act stage 4"),
               ("stage5_act2_follow.json", "#d62728", "stage 5, stage-2 Act"),
               ("stage4_follow.json", "#17becf", "stage 4, guided"),
               ("stage3_follow.json", "#8c564b", "stage 3, guided"),

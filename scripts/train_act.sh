@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Trains the shipped DAJI-Act model (models/daji-act-g1) from scratch: the four stages of its
-# MODEL_CARD.md. About 2 h 30 min on 2 CPU cores; each stage checkpoints every iteration, and
+# Trains the shipped DAJI-Act model (models/daji-act-g1) from scratch: the five stages of its
+# MODEL_CARD.md. About 2 h 45 min on 2 CPU cores; each stage checkpoints every iteration, and
 # rerunning this script after an interruption resumes where it stopped.
 #   scripts/train_act.sh [OUT_DIR]
 set -euo pipefail
@@ -8,6 +8,7 @@ cd "$(dirname "$0")/.."
 out=${1:-models/daji-act-g1}
 stage2=$out-stage2
 stage3=$out-stage3
+stage4=$out-stage4
 daji=target/release/daji
 done_iters() {
   python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['done'])" "$1/checkpoint/state.json" 2>/dev/null || echo 0
@@ -28,16 +29,22 @@ n=$(done_iters "$stage2")
 # the initial student's own rollouts, standing gestures 3× as often.
 fine_tune() {
   local from=$1 to=$2 seed=$3 n
+  shift 3
   n=$(done_iters "$to")
   if [ "$n" -eq 0 ]; then
     $daji train act --out "$to" --init-from "$from" --freeze-encoder --teacher-sees-executed \
       --warm-iterations 0 --prefill-ticks 240000 --warmup-steps 250 --iterations 10 --lr 5e-5 \
-      --gesture-weight 3 --long-segments 0.5 --seed "$seed"
+      --gesture-weight 3 --long-segments 0.5 --seed "$seed" "$@"
   elif [ "$n" -lt 10 ]; then
     $daji train act --out "$to" --resume --iterations 10
   fi
 }
 fine_tune "$stage2" "$stage3" 3
-fine_tune "$stage3" "$out" 4
+fine_tune "$stage3" "$stage4" 4
+# Stage 5: the same fine-tune with the pure sidesteps labelled by the FastSAC walker, its
+# lateral command ×2 (the PPO walker cannot sidestep at the behaviours' 0.3 m/s; FastSAC
+# commanded 0.6 reaches 0.27). The references, and so every latent, are unchanged.
+fine_tune "$stage4" "$out" 5 --sidestep-walker configs/policies/holosoma_g1_walk_fastsac.toml --sidestep-gain 2
 cp "$stage2/train_log.csv" "$out/train_log_stage2.csv"
 cp "$stage3/train_log.csv" "$out/train_log_stage3.csv"
+cp "$stage4/train_log.csv" "$out/train_log_stage4.csv"

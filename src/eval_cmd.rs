@@ -25,6 +25,8 @@ pub struct EvalArgs {
     pub behaviours: Option<String>,
     pub teacher: bool,
     pub walker: PathBuf,
+    /// With `teacher`: the walker that labels the pure sidesteps.
+    pub sidestep: Option<daji_nodes::teacher::SidestepTeacher>,
     /// Phrasings DAJI-Flow is instructed with (graphs with a flow node).
     pub phrasings: daji_nodes::phrases::Split,
     /// random:N sequences switch behaviour every this many seconds (else 3–8 s at random).
@@ -133,7 +135,7 @@ fn behaviour_scenarios(
 ) -> anyhow::Result<(Vec<Scenario>, Box<dyn Controller>)> {
     use daji_nodes::teacher::{behaviour, CompositeTeacher, Script, BEHAVIOURS};
     let probe = G1Sim::new(cfg, Path::new("."))?;
-    let teacher = CompositeTeacher::load(&a.walker, &probe)?;
+    let teacher = CompositeTeacher::load_with(&a.walker, a.sidestep.as_ref(), &probe)?;
     let dt = 1.0 / teacher.walker.spec.control_hz;
     let ticks = (a.seconds / dt).round() as usize;
     if let Some(seq) = list.strip_prefix("seq:") {

@@ -148,6 +148,13 @@ enum Cmd {
         /// The walker policy of the composite teacher (also the gait clock of references).
         #[arg(long, default_value = "configs/policies/holosoma_g1_walk.toml")]
         walker: PathBuf,
+        /// With --teacher: a second walker that labels the pure sidesteps, as in
+        /// `daji train act --sidestep-walker`.
+        #[arg(long, requires = "teacher")]
+        sidestep_walker: Option<PathBuf>,
+        /// The sidestep walker's lateral command is the behaviour's times this.
+        #[arg(long, requires = "sidestep_walker", default_value_t = 2.0)]
+        sidestep_gain: f64,
         /// With a flow node in the graph, DAJI-Flow drives the act node from instructions:
         /// the behaviours' held-out phrasings (never seen in training) or the training ones.
         #[arg(long, default_value = "held-out", value_parser = ["held-out", "train"])]
@@ -463,6 +470,8 @@ fn main() -> ExitCode {
             behaviours,
             teacher,
             walker,
+            sidestep_walker,
+            sidestep_gain,
             phrasings,
             switch_every,
             flow_model,
@@ -480,6 +489,10 @@ fn main() -> ExitCode {
                 behaviours,
                 teacher,
                 walker,
+                sidestep: sidestep_walker.map(|walker| daji_nodes::teacher::SidestepTeacher {
+                    walker,
+                    lateral_gain: sidestep_gain,
+                }),
                 graph,
                 node,
                 scenarios,

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use clap::Subcommand;
-use daji_nodes::teacher::BEHAVIOURS;
+use daji_nodes::teacher::{SidestepTeacher, BEHAVIOURS};
 use daji_nodes::train::act::{train, ActTrainConfig};
 use daji_nodes::train::flow::FlowTrainConfig;
 
@@ -69,6 +69,13 @@ pub enum TrainCmd {
         /// Act node's `limit_overshoot`; default 0, as every shipped stage was collected).
         #[arg(long)]
         limit_overshoot: Option<f32>,
+        /// A second walker that labels the pure sidesteps (e.g.
+        /// configs/policies/holosoma_g1_walk_fastsac.toml); E_ref's input is unchanged.
+        #[arg(long)]
+        sidestep_walker: Option<PathBuf>,
+        /// The sidestep walker's lateral command is the behaviour's times this.
+        #[arg(long, requires = "sidestep_walker", default_value_t = 2.0)]
+        sidestep_gain: f64,
         /// Continue the run in OUT from its last checkpoint.
         #[arg(long)]
         resume: bool,
@@ -238,6 +245,8 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             warmup_steps,
             teacher_sees_executed,
             limit_overshoot,
+            sidestep_walker,
+            sidestep_gain,
             resume,
         } => {
             for (k, v) in [
@@ -272,6 +281,10 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 warmup_steps: warmup_steps.unwrap_or(d.warmup_steps),
                 teacher_sees_executed,
                 limit_overshoot: limit_overshoot.unwrap_or(d.limit_overshoot),
+                sidestep: sidestep_walker.map(|walker| SidestepTeacher {
+                    walker,
+                    lateral_gain: sidestep_gain,
+                }),
                 ..d
             };
             anyhow::ensure!(

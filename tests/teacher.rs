@@ -351,3 +351,126 @@ fn a_teacher_told_the_executed_command_labels_from_that_history() {
         "told another command: {other_gap} rad apart"
     );
 }
+
+/// `--sidestep-walker`: the second walker's labels replace the main walker's on the pure
+/// sidesteps only. Elsewhere the labels are exactly those of the main walker alone told the
+/// same executed commands; on a sidestep they differ. A sidestep walker whose lateral gain is
+/// not a positive number is refused with the value named.
+#[test]
+fn a_sidestep_walker_labels_only_the_pure_sidesteps() {
+    use daji_nodes::controller::Controller;
+    use daji_nodes::teacher::{
+        behaviour, is_sidestep, CompositeTeacher, Script, SidestepTeacher, ARM_START,
+    };
+    use std::sync::Arc;
+    let cfg = daji_sim::SimConfig {
+        model: g1_model(),
+        ..Default::default()
+    };
+    let mut sim = daji_sim::G1Sim::new(&cfg, &repo()).unwrap();
+    let mut side = SidestepTeacher {
+        walker: repo().join("configs/policies/holosoma_g1_walk_fastsac.toml"),
+        lateral_gain: 2.0,
+    };
+    let mut driver = CompositeTeacher::load_with(&walk_policy(), Some(&side), &sim).unwrap();
+    let mut plain = CompositeTeacher::load(&walk_policy(), &sim).unwrap();
+    let b = |n| behaviour(n).unwrap();
+    let script = Script {
+        segments: vec![
+            (0.0, b("walk_forward")),
+            (2.0, b("sidestep_right")),
+            (4.0, b("turn_left")),
+        ],
+    };
+    let reference = Arc::new(driver.reference(script, 300));
+    driver.follow(Arc::clone(&reference));
+    plain.follow(Arc::clone(&reference));
+    let (mut same_gap, mut side_gap) = (0.0f32, 0.0f32);
+    let mut state = sim.state();
+    for k in 0..300 {
+        let cmd = driver.step(&state).unwrap();
+        plain.step(&state).unwrap();
+        let gap = (0..ARM_START)
+            .map(|i| (plain.targets[i] - driver.targets[i]).abs())
+            .fold(0.0f32, f32::max);
+        if is_sidestep(reference.commands[k]) {
+            side_gap = side_gap.max(gap);
+        } else {
+            same_gap = same_gap.max(gap);
+        }
+        plain.executed(&cmd);
+        sim.tick(Some(&cmd), (sim.sim_time() * 1e9).round() as u64);
+        state = sim.state();
+    }
+    assert!(
+        !daji_nodes::eval::FallCriteria::default().fallen(&state),
+        "the teacher fell across the walker hand-overs"
+    );
+    assert!(same_gap < 1e-5, "off the sidestep: {same_gap} rad apart");
+    assert!(
+        side_gap > 1e-2,
+        "on the sidestep: only {side_gap} rad apart"
+    );
+    side.lateral_gain = 0.0;
+    let e = CompositeTeacher::load_with(&walk_policy(), Some(&side), &sim)
+        .err()
+        .expect("a zero lateral gain was accepted")
+        .to_string();
+    assert!(
+        e.contains("lateral gain 0 must be a positive number"),
+        "{e}"
+    );
+}
+
+/// The reason for `--sidestep-walker`: the PPO walker sidesteps right at about −0.13 m/s for the
+/// behaviour's −0.3 (short of the −0.21 that counts as right), FastSAC commanded ×2 reaches it.
+#[test]
+fn the_sidestep_teacher_reaches_the_sidestep_speed_that_ppo_misses() {
+    let run = |extra: &[&str]| -> f64 {
+        let json = std::env::temp_dir().join(format!(
+            "daji-side-{}-{}.json",
+            std::process::id(),
+            extra.len()
+        ));
+        let out = daji()
+            .current_dir(repo())
+            .args([
+                "eval",
+                "configs/teacher-walk.toml",
+                "--behaviours",
+                "sidestep_right",
+                "--teacher",
+                "--seeds",
+                "1",
+                "--seconds",
+                "10",
+            ])
+            .args(extra)
+            .arg("--json")
+            .arg(&json)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let s = &doc["summary"][0];
+        assert_eq!(s["success_pct"], 100.0, "{s}");
+        s["achieved"][1].as_f64().unwrap()
+    };
+    let ppo = run(&[]);
+    let fastsac = run(&[
+        "--sidestep-walker",
+        "configs/policies/holosoma_g1_walk_fastsac.toml",
+        "--sidestep-gain",
+        "2",
+    ]);
+    assert!(ppo > -0.21, "PPO alone sidesteps at {ppo} m/s");
+    assert!(
+        fastsac < -0.21,
+        "the sidestep walker sidesteps at {fastsac} m/s"
+    );
+}

@@ -80,7 +80,7 @@ pub enum Gains {
     Metadata { metadata: String },
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GaitSpec {
     pub period_s: f64,

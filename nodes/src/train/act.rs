@@ -33,7 +33,7 @@ use crate::act::{ActArch, ActController, ActModel, ActNet, ActParams, Trigger};
 use crate::controller::Controller;
 use crate::eval::FallCriteria;
 use crate::obs::{ActObsScales, ACT_OBS_DIM};
-use crate::teacher::{CompositeTeacher, ReferenceAct, Script, ARM_START, REF_DIM};
+use crate::teacher::{CompositeTeacher, ReferenceAct, Script, SidestepTeacher, ARM_START, REF_DIM};
 
 /// Model action units: legs and waist as the walker (0.25 rad per unit), arms 0.5 (gestures
 /// reach 3.1 rad from the default pose).
@@ -108,6 +108,10 @@ pub struct ActTrainConfig {
     /// shipped stage was collected with; the node deploys with 0.3.
     #[serde(default)]
     pub limit_overshoot: f32,
+    /// A second walker that labels the pure sidesteps (E_ref's input, and so every latent,
+    /// is unchanged by it).
+    #[serde(default)]
+    pub sidestep: Option<SidestepTeacher>,
 }
 
 fn one() -> f64 {
@@ -149,6 +153,7 @@ impl Default for ActTrainConfig {
             warmup_steps: 0,
             teacher_sees_executed: false,
             limit_overshoot: 0.0,
+            sidestep: None,
         }
     }
 }
@@ -297,7 +302,7 @@ fn collect(
         max_velocity: cfg.push_velocity,
     });
     let probe = G1Sim::new(&sim_cfg, base)?;
-    let mut teacher = CompositeTeacher::load(&cfg.walker, &probe)?;
+    let mut teacher = CompositeTeacher::load_with(&cfg.walker, cfg.sidestep.as_ref(), &probe)?;
     drop(probe);
     let act = ActController::load(act_params(model, cfg), base)?;
     let mut student = ReferenceAct::new(act);
@@ -402,6 +407,13 @@ fn options_note(cfg: &ActTrainConfig) -> String {
         s += &format!(
             ", student targets up to {} rad past the URDF limits",
             cfg.limit_overshoot
+        );
+    }
+    if let Some(st) = &cfg.sidestep {
+        s += &format!(
+            ", pure sidesteps labelled by {} with the lateral command ×{}",
+            st.walker.display(),
+            st.lateral_gain
         );
     }
     s
@@ -682,7 +694,7 @@ pub fn train(
     };
     std::fs::create_dir_all(&ckpt)?;
     let probe = G1Sim::new(&cfg.sim(), Path::new("."))?;
-    let teacher = CompositeTeacher::load(&cfg.walker, &probe)?;
+    let teacher = CompositeTeacher::load_with(&cfg.walker, cfg.sidestep.as_ref(), &probe)?;
     drop(probe);
     let student_dir = ckpt.join("student");
     let learner_init = ckpt.join("init.safetensors");
