@@ -355,7 +355,7 @@ fn a_teacher_told_the_executed_command_labels_from_that_history() {
 /// `--sidestep-walker`: the second walker's labels replace the main walker's on the pure
 /// sidesteps only. Elsewhere the labels are exactly those of the main walker alone told the
 /// same executed commands; on a sidestep they differ. A sidestep walker whose lateral gain is
-/// not a positive number is refused with the value named.
+/// not a positive number, or that has another gait clock, is refused with the reason named.
 #[test]
 fn a_sidestep_walker_labels_only_the_pure_sidesteps() {
     use daji_nodes::controller::Controller;
@@ -420,6 +420,16 @@ fn a_sidestep_walker_labels_only_the_pure_sidesteps() {
         e.contains("lateral gain 0 must be a positive number"),
         "{e}"
     );
+    // A policy without the walker's gait clock (the dance tracker) cannot label sidesteps.
+    let dance = SidestepTeacher {
+        walker: repo().join("configs/policies/holosoma_g1_dance.toml"),
+        lateral_gain: 2.0,
+    };
+    let e = CompositeTeacher::load_with(&walk_policy(), Some(&dance), &sim)
+        .err()
+        .expect("the dance tracker was accepted as a sidestep walker")
+        .to_string();
+    assert!(e.contains("its gait clock differs"), "{e}");
 }
 
 /// The reason for `--sidestep-walker`: the PPO walker sidesteps right at about −0.13 m/s for the
