@@ -190,6 +190,10 @@ pub enum TrainCmd {
         /// while the pooled text keeps the phrasing (needs --pooled-text).
         #[arg(long, value_name = "P")]
         token_dropout: Option<f64>,
+        /// Probability that a sample's phrasing has one word left out (each
+        /// leave-one-word-out variant encoded once).
+        #[arg(long, value_name = "P")]
+        word_dropout: Option<f64>,
     },
     /// Which behaviour DAJI-Flow plans for each behaviour's phrasing, open loop without the
     /// simulator (Flow's history is its own chunks, as Act executes them): each chunk gets
@@ -350,6 +354,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             text_aux_weight,
             extra_phrasings,
             token_dropout,
+            word_dropout,
         } => {
             let d = FlowTrainConfig::default();
             let cfg = FlowTrainConfig {
@@ -379,6 +384,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 text_aux_weight: text_aux_weight.unwrap_or(d.text_aux_weight),
                 extra_phrasings,
                 token_dropout: token_dropout.unwrap_or(d.token_dropout),
+                word_dropout: word_dropout.unwrap_or(d.word_dropout),
                 ..d
             };
             anyhow::ensure!(

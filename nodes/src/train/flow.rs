@@ -117,6 +117,11 @@ pub struct FlowTrainConfig {
     /// and in sidestepping). Needs `text_pool`. 0 (the paper) drops no tokens.
     #[serde(default)]
     pub token_dropout: f64,
+    /// Probability that a phrased sample gets its phrasing with one word left out (every
+    /// leave-one-word-out variant of a phrasing of 3 or more words is encoded once): no single
+    /// word can then carry the behaviour alone. 0 (the paper) keeps every phrasing whole.
+    #[serde(default)]
+    pub word_dropout: f64,
 }
 
 fn val_items() -> usize {
@@ -165,6 +170,7 @@ impl Default for FlowTrainConfig {
             text_aux_weight: 0.0,
             extra_phrasings: false,
             token_dropout: 0.0,
+            word_dropout: 0.0,
         }
     }
 }
@@ -311,6 +317,28 @@ impl LatentData {
 pub struct TextCache {
     /// Per behaviour (dataset order), per phrasing.
     pub h: Vec<Vec<Tensor>>,
+    /// Per behaviour, per phrasing: its leave-one-word-out variants (empty unless asked
+    /// for with [`TextCache::with_word_variants`], and for phrasings under 3 words).
+    pub variants: Vec<Vec<Vec<Tensor>>>,
+}
+
+/// `phrasing` with each of its words left out in turn (phrasings under 3 words: none).
+pub fn leave_one_word_out(phrasing: &str) -> Vec<String> {
+    let words: Vec<&str> = phrasing.split_whitespace().collect();
+    if words.len() < 3 {
+        return Vec::new();
+    }
+    (0..words.len())
+        .map(|i| {
+            words
+                .iter()
+                .enumerate()
+                .filter(|&(j, _)| j != i)
+                .map(|(_, w)| *w)
+                .collect::<Vec<_>>()
+                .join(" ")
+        })
+        .collect()
 }
 
 impl TextCache {
@@ -335,7 +363,34 @@ impl TextCache {
                     .collect::<anyhow::Result<_>>()?,
             );
         }
-        Ok(Self { h })
+        Ok(Self {
+            variants: vec![Vec::new(); h.len()],
+            h,
+        })
+    }
+
+    /// Also encodes every phrasing's leave-one-word-out variants (word dropout).
+    pub fn with_word_variants(
+        mut self,
+        enc: &mut dyn TextEncoder,
+        behaviours: &[String],
+        extra: bool,
+    ) -> anyhow::Result<Self> {
+        self.variants = behaviours
+            .iter()
+            .map(|b| {
+                training_phrasings(b, extra)
+                    .iter()
+                    .map(|p| {
+                        leave_one_word_out(p)
+                            .iter()
+                            .map(|v| enc.encode(v))
+                            .collect::<anyhow::Result<Vec<_>>>()
+                    })
+                    .collect::<anyhow::Result<Vec<_>>>()
+            })
+            .collect::<anyhow::Result<_>>()?;
+        Ok(self)
     }
 }
 
@@ -673,9 +728,26 @@ impl Trainer<'_> {
 
     /// Training phrasing `pick` (mod their count) of behaviour `label`, or the null text;
     /// with the pooled text apart from it when the tokens are dropped.
-    fn text_for(&self, label: usize, pick: u64, drop: TextDrop) -> (Tensor, Option<Tensor>) {
+    /// `word`: which of the phrasing's leave-one-word-out variants to use instead (word
+    /// dropout; the whole phrasing when it has none).
+    fn text_for(
+        &self,
+        label: usize,
+        pick: u64,
+        drop: TextDrop,
+        word: Option<u64>,
+    ) -> (Tensor, Option<Tensor>) {
         let p = &self.train_text.h[label];
-        let phrasing = || p[(pick % p.len() as u64) as usize].clone();
+        let i = (pick % p.len() as u64) as usize;
+        let phrasing = || {
+            let v = self.train_text.variants[label]
+                .get(i)
+                .filter(|v| !v.is_empty());
+            match (word, v) {
+                (Some(w), Some(v)) => v[(w % v.len() as u64) as usize].clone(),
+                _ => p[i].clone(),
+            }
+        };
         match drop {
             TextDrop::Text => (self.null_text.clone(), None),
             TextDrop::Tokens => (self.null_text.clone(), Some(phrasing())),
@@ -695,6 +767,13 @@ impl Trainer<'_> {
         }
     }
 
+    /// Whether the next sample's phrasing loses a word, and which (draws nothing without
+    /// word dropout, so such runs keep their random streams).
+    fn drop_word(&self, rng: &mut daji_sim::Rng) -> Option<u64> {
+        (self.cfg.word_dropout > 0.0 && rng.uniform() < self.cfg.word_dropout)
+            .then(|| rng.next_u64())
+    }
+
     /// A teacher-forced step. Returns (flow loss, grad norm, the read-out's cross-entropy
     /// when it is trained).
     fn step_tf(
@@ -709,7 +788,8 @@ impl Trainer<'_> {
             let label = self.data.sequences[q].1[t];
             let pick = rng.next_u64();
             let drop = self.drop_text(rng);
-            let (text, pooled) = self.text_for(label, pick, drop);
+            let word = self.drop_word(rng);
+            let (text, pooled) = self.text_for(label, pick, drop, word);
             items.push(Item {
                 text,
                 pooled,
@@ -747,12 +827,13 @@ impl Trainer<'_> {
         for _ in 0..nb {
             let (q, t) = self.pick(rng, k_sc);
             let pick = rng.next_u64();
-            starts.push((q, t, pick, self.drop_text(rng)));
+            let drop = self.drop_text(rng);
+            starts.push((q, t, pick, drop, self.drop_word(rng)));
         }
         // History buffers: ground truth before t, then generated chunks (last max_obs frames).
         let mut hists: Vec<Vec<f32>> = starts
             .iter()
-            .map(|&(q, t, _, _)| {
+            .map(|&(q, t, _, _, _)| {
                 self.frames(q, t.saturating_sub(self.arch.max_obs), t)
                     .to_vec()
             })
@@ -762,10 +843,10 @@ impl Trainer<'_> {
             let chunk_items: Vec<Item> = starts
                 .iter()
                 .zip(&hists)
-                .map(|(&(q, t, pick, drop), h)| {
+                .map(|(&(q, t, pick, drop, word), h)| {
                     let a = t + k * l;
                     let label = self.data.sequences[q].1[a];
-                    let (text, pooled) = self.text_for(label, pick, drop);
+                    let (text, pooled) = self.text_for(label, pick, drop, word);
                     Item {
                         text,
                         pooled,
@@ -1145,12 +1226,21 @@ pub fn train(
         "token dropout needs the pooled-text branch (--pooled-text): it alone then carries the phrasing"
     );
     let null_text = enc.encode(&cfg.null_text)?;
-    let train_text = TextCache::new(
+    anyhow::ensure!(
+        (0.0..1.0).contains(&cfg.word_dropout),
+        "word dropout must be in [0, 1), found {}",
+        cfg.word_dropout
+    );
+    let mut train_text = TextCache::new(
         &mut enc,
         &data.behaviours,
         Split::Train,
         cfg.extra_phrasings,
     )?;
+    if cfg.word_dropout > 0.0 {
+        train_text =
+            train_text.with_word_variants(&mut enc, &data.behaviours, cfg.extra_phrasings)?;
+    }
     let held_text = TextCache::new(&mut enc, &data.behaviours, Split::HeldOut, false)?;
     std::fs::create_dir_all(&ckpt)?;
     let weights_ckpt = ckpt.join("weights.safetensors");
@@ -1235,7 +1325,7 @@ pub fn train(
     }
     let frames: usize = data.sequences.iter().map(|s| s.1.len()).sum();
     println!(
-        "daji train flow: {} preset, {} steps × batch {} (self-conditioning {}: {} chunks × {} sequences, p_sc 0 → 1 over steps {}–{}; text dropout {}; pooled text {}{}; switch samples {}; foreign histories {}; text read-out loss weight {}; token dropout {}), {} sequences / {} frames, {} behaviours, {} training phrasings, seed {}{}",
+        "daji train flow: {} preset, {} steps × batch {} (self-conditioning {}: {} chunks × {} sequences, p_sc 0 → 1 over steps {}–{}; text dropout {}; pooled text {}{}; switch samples {}; foreign histories {}; text read-out loss weight {}; token dropout {}; word dropout {}), {} sequences / {} frames, {} behaviours, {} training phrasings, seed {}{}",
         cfg.preset,
         cfg.steps,
         cfg.batch,
@@ -1255,6 +1345,7 @@ pub fn train(
         cfg.p_foreign_history,
         cfg.text_aux_weight,
         cfg.token_dropout,
+        cfg.word_dropout,
         data.sequences.len(),
         frames,
         data.behaviours.len(),
@@ -1358,7 +1449,7 @@ pub fn train(
     }
     let last = state.log.last();
     let provenance = format!(
-        "trained by `daji train flow` ({}seed {}, {} steps of batch {}, lr {:.0e} cosine, scheduled self-conditioning {}{}{}{}{}{}{}{}{}) on {} ({} sequences, {} frames of E_ref latents of daji-act-g1) with {} training phrasings; held-out-phrasing flow loss {:.4}, sampled-chunk MSE {:.4}",
+        "trained by `daji train flow` ({}seed {}, {} steps of batch {}, lr {:.0e} cosine, scheduled self-conditioning {}{}{}{}{}{}{}{}{}{}) on {} ({} sequences, {} frames of E_ref latents of daji-act-g1) with {} training phrasings; held-out-phrasing flow loss {:.4}, sampled-chunk MSE {:.4}",
         cfg.init_from
             .as_ref()
             .map_or(String::new(), |p| format!("from the weights of {}, ", p.display())),
@@ -1406,6 +1497,10 @@ pub fn train(
         clause(cfg.token_dropout > 0.0, || format!(
             ", {} of the phrased samples with the null text's tokens in the cross-attention and the phrasing in the pooled text",
             cfg.token_dropout
+        )),
+        clause(cfg.word_dropout > 0.0, || format!(
+            ", {} of the samples with their phrasing missing one word",
+            cfg.word_dropout
         )),
         cfg.pad_to.map_or(String::new(), |n| format!(
             ", text features padded to {n} [PAD] tokens"
@@ -1482,6 +1577,22 @@ mod tests {
             sequences: vec![(vec![0.0; 300], vec![0; 300])],
         };
         assert_eq!(d.foreign_window(&mut daji_sim::Rng::new(1), 0, 120), None);
+    }
+
+    /// Word dropout's variants: each word left out once, in order; short phrasings have none.
+    #[test]
+    fn leave_one_word_out_drops_each_word_once() {
+        assert_eq!(
+            leave_one_word_out("step to the right"),
+            [
+                "to the right",
+                "step the right",
+                "step to right",
+                "step to the"
+            ]
+        );
+        assert!(leave_one_word_out("turn left").is_empty());
+        assert!(leave_one_word_out("  ").is_empty());
     }
 
     /// A token-dropped item: the cross-attention gets the null text's tokens (and masks the
