@@ -436,48 +436,34 @@ fn a_sidestep_walker_labels_only_the_pure_sidesteps() {
 /// behaviour's −0.3 (short of the −0.21 that counts as right), FastSAC commanded ×2 reaches it.
 #[test]
 fn the_sidestep_teacher_reaches_the_sidestep_speed_that_ppo_misses() {
-    let run = |extra: &[&str]| -> f64 {
-        let json = std::env::temp_dir().join(format!(
-            "daji-side-{}-{}.json",
-            std::process::id(),
-            extra.len()
-        ));
-        let out = daji()
-            .current_dir(repo())
-            .args([
-                "eval",
-                "configs/teacher-walk.toml",
-                "--behaviours",
-                "sidestep_right",
-                "--teacher",
-                "--seeds",
-                "1",
-                "--seconds",
-                "10",
-            ])
-            .args(extra)
-            .arg("--json")
-            .arg(&json)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let doc: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-        let s = &doc["summary"][0];
+    let run = |extra: &[&str], tag: &str| -> f64 {
+        let mut args = vec![
+            "eval",
+            "configs/teacher-walk.toml",
+            "--behaviours",
+            "sidestep_right",
+            "--teacher",
+            "--seeds",
+            "1",
+            "--seconds",
+            "10",
+        ];
+        args.extend_from_slice(extra);
+        let doc = eval_json(&args, tag);
+        let s = summary(&doc, "sidestep_right");
         assert_eq!(s["success_pct"], 100.0, "{s}");
         s["achieved"][1].as_f64().unwrap()
     };
-    let ppo = run(&[]);
-    let fastsac = run(&[
-        "--sidestep-walker",
-        "configs/policies/holosoma_g1_walk_fastsac.toml",
-        "--sidestep-gain",
-        "2",
-    ]);
+    let ppo = run(&[], "side-ppo");
+    let fastsac = run(
+        &[
+            "--sidestep-walker",
+            "configs/policies/holosoma_g1_walk_fastsac.toml",
+            "--sidestep-gain",
+            "2",
+        ],
+        "side-fastsac",
+    );
     assert!(ppo > -0.21, "PPO alone sidesteps at {ppo} m/s");
     assert!(
         fastsac < -0.21,

@@ -379,6 +379,17 @@ pub fn is_sidestep(cmd: [f64; 3]) -> bool {
     cmd[0] == 0.0 && cmd[2] == 0.0 && cmd[1] != 0.0
 }
 
+/// The joints a walker is shown at their default pose ("hide" composition): the arms.
+const ARMS_HIDDEN: [bool; NUM_JOINTS] = {
+    let mut m = [false; NUM_JOINTS];
+    let mut i = ARM_START;
+    while i < NUM_JOINTS {
+        m[i] = true;
+        i += 1;
+    }
+    m
+};
+
 /// The walker + scripted arms, as a [`Controller`] that follows a [`Reference`] tick by tick.
 pub struct CompositeTeacher {
     pub walker: PolicyController,
@@ -405,9 +416,7 @@ impl CompositeTeacher {
             "{}: the composite teacher needs a velocity-command walker with a gait clock",
             walker.spec.name
         );
-        let mut hidden = [false; NUM_JOINTS];
-        hidden[ARM_START..].iter_mut().for_each(|h| *h = true);
-        walker.hide_joints(hidden);
+        walker.hide_joints(ARMS_HIDDEN);
         let (kp, kd) = walker.gains();
         Ok(Self {
             default_q: walker.default_q(),
@@ -463,9 +472,7 @@ impl CompositeTeacher {
             w.spec.control_hz,
             self.walker.spec.control_hz
         );
-        let mut hidden = [false; NUM_JOINTS];
-        hidden[ARM_START..].iter_mut().for_each(|h| *h = true);
-        w.hide_joints(hidden);
+        w.hide_joints(ARMS_HIDDEN);
         self.sidestep = Some((w, s.lateral_gain));
         Ok(())
     }
