@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # Re-measures the DAJI-Flow report (models/daji-flow-g1/REPORT.md) with `daji eval` in
-# lockstep, fixed seeds: instruction following on held-out phrasings (every behaviour × 5
-# seeds × 20 s), streaming (10 rollouts of 60 s, a new instruction every 5 s) beside the
+# lockstep, fixed seeds: instruction following on held-out phrasings and on the fresh ones
+# (every behaviour × 5 seeds × 20 s each), streaming (10 rollouts of 60 s, a new instruction every 5 s) beside the
 # composite teacher with hard switches, the model unguided (w = 1) if it has a guidance, the
 # no-self-conditioning ablation on both, the open-loop probe, the figure and the video. About
-# 50 minutes on 2 cores (60 with the ablation; 8 minutes less when the teacher rows are kept).
+# 60 minutes on 2 cores (70 with the ablation; 8 minutes less when the teacher rows are kept).
 # Stage 1 (the paper's recipe) and its no-self-conditioning branch are evaluated too when
 # scripts/train_flow.sh's folders for them exist (the Table 5 ablation at stage 1).
 #   scripts/flow_report.sh [MODEL_DIR] [ABLATION_DIR] [STAGE1_DIR] [ABLATION_STAGE1_DIR]
@@ -27,6 +27,8 @@ teacher=(--teacher --sidestep-walker configs/policies/holosoma_g1_walk_fastsac.t
 [ -f "$out/teacher_follow.json" ] ||
   $daji eval "$graph" "${follow[@]}" "${teacher[@]}" --json "$out/teacher_follow.json" | tee "$out/teacher_follow.txt"
 $daji eval "$graph" "${follow[@]}" --flow-model "$model" --json "$out/flow_follow.json" | tee "$out/flow_follow.txt"
+# The same on the second held-out set, on which no choice was made (FRESH_PHRASES).
+$daji eval "$graph" "${follow[@]}" --phrasings fresh --flow-model "$model" --json "$out/fresh_follow.json" | tee "$out/fresh_follow.txt"
 [ -f "$out/teacher_stream.json" ] ||
   $daji eval "$graph" "${stream[@]}" "${teacher[@]}" --json "$out/teacher_stream.json" | tee "$out/teacher_stream.txt"
 $daji eval "$graph" "${stream[@]}" --flow-model "$model" --json "$out/flow_stream.json" | tee "$out/flow_stream.txt"

@@ -87,6 +87,18 @@ def main():
             print(follow_row(f"DAJI, {label}", d, tv))
     if nf:
         print(follow_row("DAJI w/o self-conditioning", nf, tv))
+    # Stage 8 (the first on 23 phrasings) and stage 7 (the default until session 18), with
+    # DAJI-Act stage 5; stage 7 also unguided and at w = 3.
+    for f, label in (("stage8_follow.json", "stage 8 (23 phrasings, 600 steps from stage 7)"),
+                     ("stage7_follow.json", "stage 7 (the default until session 18)")):
+        d = load(rep / f)
+        if d:
+            print(follow_row(f"{label}, guidance w = {guidance(d)}", d, tv))
+    for w in ("1", "3"):
+        d = load(rep / f"stage7_w{w}_follow.json")
+        if d:
+            label = "unguided (w = 1, the paper's sampling)" if w == "1" else f"guidance w = {w}"
+            print(follow_row(f"stage 7, {label}", d, tv))
     # Earlier measurements: stage 6 (the default until session 16) with the Act safety band,
     # with token dropout 0.5 and at w = 3; with the clamp at the URDF limits (before session
     # 15); stage 5 with DAJI-Act stages 4 and 2 (the default until session 14).
@@ -120,7 +132,9 @@ def main():
         print(follow_row(f"stage 2 sweep: guidance w = {guidance(d)}", d, tv))
     print()
     print("Per behaviour, success % / accuracy % (nominal) / accuracy % (teacher's velocity):\n")
-    extra = [(n, load(rep / f)) for n, f in (("DAJI w = 3", "flow_w3_follow.json"),
+    extra = [(n, load(rep / f)) for n, f in (("stage 8", "stage8_follow.json"),
+                                              ("stage 7", "stage7_follow.json"),
+                                              ("stage 7, w = 3", "stage7_w3_follow.json"),
                                               ("stage 6", "stage6_band_follow.json"),
                                               ("token dropout 0.5", "tok5_follow.json"),
                                               ("w/o self-cond.", "nosc_follow.json"),
@@ -142,6 +156,20 @@ def main():
             cells.append(f"{su['success_pct']:.0f} / {su['accuracy_pct']:.0f} / {rel:.0f}")
         print(f"| {k} | " + " | ".join(cells) + " |")
     print()
+    fresh = [(n, load(rep / f)) for n, f in (("DAJI: Flow + Act (ours)", "fresh_follow.json"),
+                                              ("stage 7 (the default until session 18)", "stage7_fresh_follow.json"))]
+    fresh = [(n, d) for n, d in fresh if d]
+    if fresh:
+        print("### Instruction following, fresh held-out phrasings\n")
+        print("The same 70 rollouts with a second held-out set (`daji eval --phrasings fresh`, `FRESH_PHRASES`): 28 "
+              "phrasings written in session 18 before any model was measured on them and used to choose nothing, "
+              "whereas the first held-out set had steered the choices of sessions 14–18. The teacher row above holds "
+              "(it reads no text).\n")
+        print("| row | rollouts | success % | accuracy % (nominal) | accuracy % (teacher's velocity) | velocity error | hand r (gestures) | PJ / MJ |")
+        print("|---|---|---|---|---|---|---|---|")
+        for n, d in fresh:
+            print(follow_row(f"{n}, guidance w = {guidance(d)}", d, tv))
+        print()
     print("### Streaming: a new instruction every 5 s\n")
     print(f"{fs['all']['rollouts']} lockstep rollouts of 60 s per row (12 segments each, random behaviours, never the same "
           "twice in a row; the same sequences for every row). Each segment is generated for its duration from the history "
@@ -156,7 +184,9 @@ def main():
     t4s = load(rep / "act4_teacher_stream.json")
     if t4s:
         print(stream_row("teacher with the PPO walker only, hard switches", t4s))
-    for f, label in (("act4_flow_stream.json", "stage 7 + Act stage 4 (the default until session 17)"),
+    for f, label in (("stage8_stream.json", "stage 8 + Act stage 5"),
+                     ("stage7_stream.json", "stage 7 + Act stage 5 (the default until session 18)"),
+                     ("act4_flow_stream.json", "stage 7 + Act stage 4 (the default until session 17)"),
                      ("stage6_band_stream.json", "stage 6 + Act stage 4 (the default until session 16)"),
                      ("stage6_stream.json", "stage 6, Act targets clamped at the URDF limits"),
                      ("stage5_act2_stream.json", "stage 5 + Act stage 2 (the default until session 14)")):

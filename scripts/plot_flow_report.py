@@ -21,14 +21,14 @@ W, H = 1100, 470
 
 
 def rows(path):
-    """A training log, preceded by its earlier stages' (train_log_stage1.csv to 5
+    """A training log, preceded by its earlier stages' (train_log_stage1.csv to 8
     beside it), whose steps come first: each stage starts from the
     previous one's weights."""
     path = Path(path)
     if not path.exists():
         return []
     out, offset = [], 0
-    for f in [path.with_name(path.stem + f"_stage{k}.csv") for k in (1, 2, 3, 4, 5, 6)] + [path]:
+    for f in [path.with_name(path.stem + f"_stage{k}.csv") for k in range(1, 9)] + [path]:
         if not f.exists():
             continue
         for r in csv.DictReader(open(f)):
@@ -44,7 +44,7 @@ def curve(path, key):
 def main():
     model, out_path = Path(sys.argv[1]), sys.argv[2]
     rep = model / "report"
-    runs = [(model / "train_log.csv", "#1f77b4", "stages 1 + 2 (padded text) + 3–7 (text)"),
+    runs = [(model / "train_log.csv", "#1f77b4", "stages 1 + 2 (padded text) + 3–9 (text)"),
             (rep / "nosc_train_log.csv", "#ff7f0e", "w/o self-cond."),
             (rep / "nosc_stage1_train_log.csv", "#ff7f0e", "w/o self-cond. (stage 1)")]
     out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" font-family="sans-serif">',
@@ -63,13 +63,14 @@ def main():
                 line(out, [(tx(s), ty(v)) for s, v in c], color)
                 out.append(f'<text x="{x0 + PANEL_W - 5}" y="{TOP + 14 + 13 * i}" text-anchor="end" font-size="10" fill="{color}">{esc(name)}</text>')
     series = [("teacher_follow.json", "#999", "teacher (scripted)"),
-              ("flow_follow.json", "#1f77b4", "DAJI stage 7 + Act stage 5 (shipped)"),
+              ("flow_follow.json", "#1f77b4", "DAJI stage 9 + Act stage 5 (shipped)"),
+              ("stage7_follow.json", "#aec7e8", "stage 7 + Act stage 5"),
               ("act4_flow_follow.json", "#bcbd22", "stage 7 + Act stage 4"),
               ("stage5_act2_follow.json", "#d62728", "stage 5, stage-2 Act"),
               ("stage4_follow.json", "#17becf", "stage 4, guided"),
               ("stage3_follow.json", "#8c564b", "stage 3, guided"),
               ("stage2_follow.json", "#9467bd", "stage 2 (padded text), guided"),
-              ("flow_w1_follow.json", "#2ca02c", "DAJI unguided (w = 1)"),
+              ("stage7_w1_follow.json", "#2ca02c", "stage 7 unguided (w = 1)"),
               ("nosc_follow.json", "#ff7f0e", "w/o self-cond."),
               ("nosc_stage1_follow.json", "#ff7f0e", "w/o self-cond. (stage 1)")]
     docs = [(json.load(open(rep / f)), c, n) for f, c, n in series if (rep / f).exists()]

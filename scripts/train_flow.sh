@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Trains the shipped DAJI-Flow model (models/daji-flow-g1) in seven stages, and the stage-1
+# Trains the shipped DAJI-Flow model (models/daji-flow-g1) in nine stages, and the stage-1
 # ablation without self-conditioning (the paper's Table 5), on the latents of the shipped
 # DAJI-Act. Measured in models/daji-flow-g1/REPORT.md.
 # - Stage 1 (models/daji-flow-g1-stage1): the paper's recipe, 2000 steps of flow matching
@@ -24,11 +24,14 @@
 # - Stage 6 (models/daji-flow-g1-stage6): 600 steps from stage 5 with the same options on 15
 #   training phrasings per behaviour instead of 7 (--extra-phrasings; the held-out ones stay
 #   out).
-# - Stage 7 (models/daji-flow-g1): 600 steps from stage 6 with the same options plus token
+# - Stage 7 (models/daji-flow-g1-stage7): 600 steps from stage 6 with the same options plus token
 #   dropout (--token-dropout 0.8): 80 % of the phrased samples show the cross-attention the
 #   null text's tokens while the pooled text keeps the phrasing, so the sentence as a whole
 #   must plan the chunk.
-# About 79 + 25 + 30 + 18 + 18 + 13 + 11 min on 2 CPU cores, the ablation 40 min more. Checkpoints along the
+# - Stage 8 (models/daji-flow-g1-stage8): 600 steps from stage 7 with the same options on 23
+#   training phrasings per behaviour (--more-phrasings).
+# - Stage 9 (models/daji-flow-g1): 600 more steps from stage 8 with the same options.
+# About 79 + 25 + 30 + 18 + 18 + 13 + 11 + 11 + 11 min on 2 CPU cores, the ablation 40 min more. Checkpoints along the
 # way; rerunning this script after an interruption resumes where it stopped.
 #   scripts/train_flow.sh
 set -euo pipefail
@@ -40,6 +43,8 @@ stage3=models/daji-flow-g1-stage3
 stage4=models/daji-flow-g1-stage4
 stage5=models/daji-flow-g1-stage5
 stage6=models/daji-flow-g1-stage6
+stage7=models/daji-flow-g1-stage7
+stage8=models/daji-flow-g1-stage8
 main=models/daji-flow-g1
 ablation1=models/daji-flow-g1-nosc-stage1
 done_steps() {
@@ -75,15 +80,23 @@ run $stage5 600 --data models/latents --init-from $stage4 --pooled-text --text-l
 run $stage6 600 --data models/latents --init-from $stage5 --pooled-text --text-lr-mult 10 \
   --lr 2e-4 --warmup 50 --text-dropout 0.1 --guidance 2 --p-switch 0.4 --p-start 0.25 \
   --text-aux-weight 0.1 --no-self-conditioning --extra-phrasings --seed 9
-run $main 600 --data models/latents --init-from $stage6 --pooled-text --text-lr-mult 10 \
+run $stage7 600 --data models/latents --init-from $stage6 --pooled-text --text-lr-mult 10 \
   --lr 2e-4 --warmup 50 --text-dropout 0.1 --guidance 2 --p-switch 0.4 --p-start 0.25 \
   --text-aux-weight 0.1 --no-self-conditioning --extra-phrasings --token-dropout 0.8 --seed 12
+run $stage8 600 --data models/latents --init-from $stage7 --pooled-text --text-lr-mult 10 \
+  --lr 2e-4 --warmup 50 --text-dropout 0.1 --guidance 2 --p-switch 0.4 --p-start 0.25 \
+  --text-aux-weight 0.1 --no-self-conditioning --more-phrasings --token-dropout 0.8 --seed 14
+run $main 600 --data models/latents --init-from $stage8 --pooled-text --text-lr-mult 10 \
+  --lr 2e-4 --warmup 50 --text-dropout 0.1 --guidance 2 --p-switch 0.4 --p-start 0.25 \
+  --text-aux-weight 0.1 --no-self-conditioning --more-phrasings --token-dropout 0.8 --seed 16
 cp $stage1/train_log.csv $main/train_log_stage1.csv
 cp $stage2/train_log.csv $main/train_log_stage2.csv
 cp $stage3/train_log.csv $main/train_log_stage3.csv
 cp $stage4/train_log.csv $main/train_log_stage4.csv
 cp $stage5/train_log.csv $main/train_log_stage5.csv
 cp $stage6/train_log.csv $main/train_log_stage6.csv
+cp $stage7/train_log.csv $main/train_log_stage7.csv
+cp $stage8/train_log.csv $main/train_log_stage8.csv
 # Ablation at stage 1: branch from the snapshot where self-conditioning starts (step 1000)
 # and finish the same schedule teacher-forced only, so both runs share everything before it.
 n=$(done_steps $ablation1)

@@ -157,7 +157,8 @@ enum Cmd {
         sidestep_gain: f64,
         /// With a flow node in the graph, DAJI-Flow drives the act node from instructions:
         /// the behaviours' held-out phrasings (never seen in training) or the training ones.
-        #[arg(long, default_value = "held-out", value_parser = ["held-out", "train"])]
+        /// `fresh`: a second held-out set that no choice was made on.
+        #[arg(long, default_value = "held-out", value_parser = ["held-out", "train", "fresh"])]
         phrasings: String,
         /// With --behaviours random:N: a new behaviour every this many seconds (streaming
         /// instruction switches) instead of every 3–8 s; with seq: its period (5 s).
@@ -477,12 +478,15 @@ fn main() -> ExitCode {
             flow_model,
             guidance,
         } => {
+            let phrasings = match daji_nodes::phrases::Split::parse(&phrasings) {
+                Ok(p) => p,
+                Err(e) => {
+                    eprintln!("daji: error: {e}");
+                    return ExitCode::from(exit::CONFIG as u8);
+                }
+            };
             let a = eval_cmd::EvalArgs {
-                phrasings: if phrasings == "train" {
-                    daji_nodes::phrases::Split::Train
-                } else {
-                    daji_nodes::phrases::Split::HeldOut
-                },
+                phrasings,
                 switch_every,
                 flow_model,
                 guidance,

@@ -186,6 +186,9 @@ pub enum TrainCmd {
         /// Train on 15 phrasings per behaviour instead of 7 (the held-out ones stay out).
         #[arg(long)]
         extra_phrasings: bool,
+        /// Train on 23 phrasings per behaviour (implies --extra-phrasings).
+        #[arg(long)]
+        more_phrasings: bool,
         /// Probability that a phrased sample's cross-attention sees the null text's tokens
         /// while the pooled text keeps the phrasing (needs --pooled-text).
         #[arg(long, value_name = "P")]
@@ -204,7 +207,7 @@ pub enum TrainCmd {
         model: PathBuf,
         #[arg(long, default_value = "models/latents")]
         data: PathBuf,
-        /// held-out or train.
+        /// held-out, train or fresh.
         #[arg(long, default_value = "held-out")]
         phrasings: String,
         /// Chunks generated per rollout (0.3 s each).
@@ -353,6 +356,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             p_foreign_history,
             text_aux_weight,
             extra_phrasings,
+            more_phrasings,
             token_dropout,
             word_dropout,
         } => {
@@ -383,6 +387,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 p_foreign_history: p_foreign_history.unwrap_or(d.p_foreign_history),
                 text_aux_weight: text_aux_weight.unwrap_or(d.text_aux_weight),
                 extra_phrasings,
+                more_phrasings,
                 token_dropout: token_dropout.unwrap_or(d.token_dropout),
                 word_dropout: word_dropout.unwrap_or(d.word_dropout),
                 ..d
@@ -482,11 +487,7 @@ fn probe(
 ) -> anyhow::Result<()> {
     use daji_nodes::phrases::Split;
     use daji_nodes::train::probe::{calibration, probe, text_similarity, Library, Start};
-    let split = match phrasings {
-        "held-out" => Split::HeldOut,
-        "train" => Split::Train,
-        p => anyhow::bail!("--phrasings {p:?}: expected held-out or train"),
-    };
+    let split = Split::parse(phrasings).map_err(anyhow::Error::msg)?;
     anyhow::ensure!(chunks >= 2, "--chunks must be ≥ 2");
     let data = daji_nodes::train::flow::LatentData::load(data)?;
     let at = |name: &str| {

@@ -281,6 +281,16 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success() && err.contains(reason), "{err}");
     }
+    // With --more-phrasings (which implies --extra-phrasings), 23 phrasings per behaviour.
+    let h = tmp("flowtrain-h");
+    let h_s = h.display().to_string();
+    let mut args = common.to_vec();
+    args.extend(["--out", &h_s, "--steps", "1", "--more-phrasings"]);
+    let log = run_ok(&args);
+    assert!(
+        log.contains("14 behaviours, 322 training phrasings"),
+        "{log}"
+    );
     run_ok(&["flow", "info", &f_s]);
     // The open-loop probe of the committed model on this dataset: every behaviour from each
     // start, each chunk labelled with a dataset behaviour, and "stand still" from an empty
@@ -350,8 +360,8 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
         .unwrap_or_else(|| panic!("{log}"));
     // Each row's share is rounded to a whole percent; every behaviour has 2 held-out phrasings.
     assert!((summary - hits).abs() < 0.5, "{summary} vs {hits}\n{log}");
-    // The guided model runs in the evaluation; guidance on a model without a null text is
-    // refused with the reason.
+    // The guided model runs in the evaluation (here on the second held-out set); guidance on
+    // a model without a null text is refused with the reason.
     let lockstep = [
         "eval",
         "configs/g1_daji_lockstep.toml",
@@ -360,11 +370,12 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
     ];
     let mut args = lockstep.to_vec();
     args.extend(["--seeds", "1", "--seconds", "1", "--flow-model", &e_s]);
+    args.extend(["--phrasings", "fresh"]);
     let v = eval_json(&args, "flowtrain-guided");
+    let controller = v["controller"].as_str().unwrap();
     assert!(
-        v["controller"].as_str().unwrap().contains("guidance 2.5"),
-        "{}",
-        v["controller"]
+        controller.contains("guidance 2.5") && controller.contains("(fresh held-out phrasings)"),
+        "{controller}"
     );
     let mut args = lockstep.to_vec();
     args.extend(["--flow-model", &a_s, "--guidance", "2"]);
@@ -374,7 +385,7 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
         !out.status.success() && err.contains("trained with text dropout"),
         "{err}"
     );
-    for p in [data, a, b, c, e, f, f2, g] {
+    for p in [data, a, b, c, e, f, f2, g, h] {
         let _ = std::fs::remove_dir_all(p);
     }
 }

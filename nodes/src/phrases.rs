@@ -391,32 +391,335 @@ pub const EXTRA_PHRASES: [(&str, &[&str]); 14] = [
     ),
 ];
 
-/// Which phrasings: those training uses, or those it never sees.
+/// A third set of training phrasings per behaviour (session 18), for `daji train flow
+/// --more-phrasings` (with [`EXTRA_PHRASES`]: 23 per behaviour). Written like the extra ones,
+/// avoiding the held-out phrasings' distinctive words; they add contrasts the first 15 lack
+/// (the same direction words with another verb: "step left" / "turn left"), adverbs
+/// ("carefully", "calmly") and other sentence shapes. Note for the evaluation: written after
+/// the held-out results of sessions 14–17 were known.
+pub const MORE_PHRASES: [(&str, &[&str]); 14] = [
+    (
+        "stand",
+        &[
+            "stay still",
+            "be still",
+            "remain still",
+            "stand perfectly still",
+            "stop walking",
+            "a person is standing",
+            "stand upright calmly",
+            "stay in place",
+        ],
+    ),
+    (
+        "walk_forward",
+        &[
+            "advance",
+            "walk straight on",
+            "move to the front",
+            "keep moving forward",
+            "a person is walking forward",
+            "continue straight ahead",
+            "take steps forward carefully",
+            "walk onward",
+        ],
+    ),
+    (
+        "walk_backward",
+        &[
+            "backpedal",
+            "move backward",
+            "step backwards",
+            "a person is walking backward",
+            "take steps backward",
+            "back off",
+            "walk backward carefully",
+            "move away backward",
+        ],
+    ),
+    (
+        "turn_left",
+        &[
+            "turn towards the left",
+            "rotate counterclockwise",
+            "spin counterclockwise",
+            "a person is turning left",
+            "pivot to the left",
+            "turn left on the spot",
+            "keep turning left",
+            "turn leftwards calmly",
+        ],
+    ),
+    (
+        "turn_right",
+        &[
+            "turn towards the right",
+            "rotate clockwise",
+            "spin clockwise",
+            "a person is turning right",
+            "pivot to the right",
+            "turn right on the spot",
+            "keep turning right",
+            "turn rightwards calmly",
+        ],
+    ),
+    (
+        "sidestep_left",
+        &[
+            "strafe to the left",
+            "shuffle to the left",
+            "move left without turning",
+            "step left",
+            "side-step left",
+            "a person is sidestepping left",
+            "walk sideways to the left",
+            "go sideways left carefully",
+        ],
+    ),
+    (
+        "sidestep_right",
+        &[
+            "strafe to the right",
+            "shuffle to the right",
+            "move right without turning",
+            "step right",
+            "side-step right",
+            "a person is sidestepping right",
+            "walk sideways to the right",
+            "go sideways right carefully",
+        ],
+    ),
+    (
+        "walk_circle",
+        &[
+            "walk in a big circle",
+            "circle",
+            "walk along a circular path",
+            "a person is walking in circles",
+            "do a lap",
+            "walk around in circles",
+            "walk and turn left at the same time",
+            "follow a circular path calmly",
+        ],
+    ),
+    (
+        "wave_right",
+        &[
+            "wave to me with your right hand",
+            "right hand hello",
+            "wave your right arm",
+            "a person is waving the right hand",
+            "wave with your right arm",
+            "lift the right arm and wave",
+            "wave hello, right hand",
+            "stand and wave the right hand",
+        ],
+    ),
+    (
+        "wave_left",
+        &[
+            "wave to me with your left hand",
+            "left hand hello",
+            "wave your left arm",
+            "a person is waving the left hand",
+            "wave with your left arm",
+            "lift the left arm and wave",
+            "wave hello, left hand",
+            "stand and wave the left hand",
+        ],
+    ),
+    (
+        "raise_arms",
+        &[
+            "lift your hands up high",
+            "both arms up",
+            "hold both arms up",
+            "put your arms up high",
+            "a person is raising both arms",
+            "raise your arms overhead",
+            "arms overhead",
+            "lift both hands overhead calmly",
+        ],
+    ),
+    (
+        "clap",
+        &[
+            "clap repeatedly",
+            "clap your hands repeatedly",
+            "a person is clapping",
+            "clap for me",
+            "put your hands together",
+            "hand clapping",
+            "clap with both hands",
+            "keep clapping your hands",
+        ],
+    ),
+    (
+        "t_pose",
+        &[
+            "arms out sideways",
+            "hold both arms out level",
+            "a person is in a t pose",
+            "open your arms wide",
+            "raise your arms to shoulder height",
+            "hold your arms out straight",
+            "spread your arms",
+            "lift your arms out sideways to shoulder level",
+        ],
+    ),
+    (
+        "walk_and_wave",
+        &[
+            "walk forward while waving your hand",
+            "wave hello and keep walking",
+            "march ahead and wave",
+            "a person is walking and waving",
+            "walk and wave at the same time",
+            "walk forward, waving",
+            "move forward while waving hello",
+            "wave while you move ahead",
+        ],
+    ),
+];
+
+/// A second held-out set (session 18), written before any model was measured on it and
+/// used to choose nothing: by session 18 the first held-out set had steered five sessions of
+/// choices (which fine-tune to ship, which phrasings to add), so it no longer measures
+/// generalisation cleanly. `daji eval --phrasings fresh`.
+pub const FRESH_PHRASES: [(&str, &[&str]); 14] = [
+    (
+        "stand",
+        &["stand still for a moment", "wait here without moving"],
+    ),
+    ("walk_forward", &["go straight", "start moving forward"]),
+    (
+        "walk_backward",
+        &["walk in reverse", "take a few steps back"],
+    ),
+    ("turn_left", &["turn to your left", "do a left turn"]),
+    ("turn_right", &["turn to your right", "do a right turn"]),
+    (
+        "sidestep_left",
+        &["move left with side steps", "side shuffle to the left"],
+    ),
+    (
+        "sidestep_right",
+        &["move right with side steps", "side shuffle to the right"],
+    ),
+    (
+        "walk_circle",
+        &["walk around a circle", "go round in a circle"],
+    ),
+    (
+        "wave_right",
+        &[
+            "wave at me with your right hand",
+            "wave hello using your right hand",
+        ],
+    ),
+    (
+        "wave_left",
+        &[
+            "wave at me with your left hand",
+            "wave hello using your left hand",
+        ],
+    ),
+    ("raise_arms", &["lift your arms up", "throw your hands up"]),
+    (
+        "clap",
+        &["clap your hands a few times", "give some applause"],
+    ),
+    (
+        "t_pose",
+        &["hold your arms straight out to your sides", "do the t pose"],
+    ),
+    (
+        "walk_and_wave",
+        &["walk ahead and wave hello", "wave while you walk forward"],
+    ),
+];
+
+/// Which phrasings: those training uses, those it never sees, or the second never-seen set.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Split {
     Train,
     HeldOut,
+    Fresh,
+}
+
+impl Split {
+    /// From a command line's `--phrasings` value.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "train" => Ok(Self::Train),
+            "held-out" => Ok(Self::HeldOut),
+            "fresh" => Ok(Self::Fresh),
+            p => Err(format!(
+                "--phrasings {p:?}: expected train, held-out or fresh"
+            )),
+        }
+    }
+
+    /// How reports name it.
+    pub fn label(self) -> &'static str {
+        match self {
+            Self::Train => "training",
+            Self::HeldOut => "held-out",
+            Self::Fresh => "fresh held-out",
+        }
+    }
 }
 
 /// The phrasings of `behaviour` in `split` (empty for an unknown behaviour).
 pub fn phrasings(behaviour: &str, split: Split) -> &'static [&'static str] {
+    if split == Split::Fresh {
+        return FRESH_PHRASES
+            .iter()
+            .find(|(b, _)| *b == behaviour)
+            .map_or(&[], |(_, f)| f);
+    }
     PHRASES
         .iter()
         .find(|(b, _, _)| *b == behaviour)
         .map_or(&[], |(_, t, h)| match split {
             Split::Train => t,
-            Split::HeldOut => h,
+            _ => h,
         })
 }
 
-/// The phrasings training samples for `behaviour`: its training ones, plus
-/// [`EXTRA_PHRASES`]' with `extra`.
-pub fn training_phrasings(behaviour: &str, extra: bool) -> Vec<&'static str> {
+/// How many of the training phrasing sets training samples from: the first 7 per behaviour,
+/// plus [`EXTRA_PHRASES`]' (15), plus [`MORE_PHRASES`]' (23).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PhraseSets {
+    Base,
+    Extra,
+    More,
+}
+
+impl PhraseSets {
+    /// From `daji train flow`'s `--extra-phrasings` / `--more-phrasings` (more implies extra).
+    pub fn from_flags(extra: bool, more: bool) -> Self {
+        match (extra, more) {
+            (_, true) => Self::More,
+            (true, false) => Self::Extra,
+            (false, false) => Self::Base,
+        }
+    }
+}
+
+/// The phrasings training samples for `behaviour` from `sets`.
+pub fn training_phrasings(behaviour: &str, sets: PhraseSets) -> Vec<&'static str> {
     let mut p = phrasings(behaviour, Split::Train).to_vec();
-    if extra {
-        if let Some((_, e)) = EXTRA_PHRASES.iter().find(|(b, _)| *b == behaviour) {
+    let add = |p: &mut Vec<&'static str>, table: &[(&str, &[&'static str])]| {
+        if let Some((_, e)) = table.iter().find(|(b, _)| *b == behaviour) {
             p.extend_from_slice(e);
         }
+    };
+    if sets != PhraseSets::Base {
+        add(&mut p, &EXTRA_PHRASES);
+    }
+    if sets == PhraseSets::More {
+        add(&mut p, &MORE_PHRASES);
     }
     p
 }
@@ -426,6 +729,7 @@ pub fn check() -> Result<(), String> {
     for b in BEHAVIOURS.iter() {
         if phrasings(b.name, Split::Train).is_empty()
             || phrasings(b.name, Split::HeldOut).is_empty()
+            || phrasings(b.name, Split::Fresh).is_empty()
         {
             return Err(format!("behaviour {} has no phrasings", b.name));
         }
@@ -434,6 +738,8 @@ pub fn check() -> Result<(), String> {
         .iter()
         .map(|(b, _, _)| b)
         .chain(EXTRA_PHRASES.iter().map(|(b, _)| b))
+        .chain(MORE_PHRASES.iter().map(|(b, _)| b))
+        .chain(FRESH_PHRASES.iter().map(|(b, _)| b))
     {
         if !BEHAVIOURS.iter().any(|x| x.name == *b) {
             return Err(format!("phrasings for unknown behaviour {b}"));
@@ -447,19 +753,31 @@ mod tests {
     use super::*;
 
     #[test]
-    fn every_behaviour_has_disjoint_train_and_held_out_phrasings() {
+    fn every_behaviour_has_disjoint_train_held_out_and_fresh_phrasings() {
         check().unwrap();
         let mut all: Vec<&str> = Vec::new();
         for (_, t, h) in PHRASES.iter() {
             all.extend(t.iter().chain(h.iter()));
         }
         for (b, e) in EXTRA_PHRASES.iter() {
-            assert_eq!(training_phrasings(b, true).len(), 15, "{b}");
+            assert_eq!(training_phrasings(b, PhraseSets::Extra).len(), 15, "{b}");
             all.extend(e.iter());
+        }
+        for (b, e) in MORE_PHRASES.iter() {
+            assert_eq!(training_phrasings(b, PhraseSets::More).len(), 23, "{b}");
+            assert_eq!(training_phrasings(b, PhraseSets::Base).len(), 7, "{b}");
+            all.extend(e.iter());
+        }
+        for (_, f) in FRESH_PHRASES.iter() {
+            all.extend(f.iter());
         }
         let n = all.len();
         all.sort();
         all.dedup();
         assert_eq!(all.len(), n, "a phrasing appears twice");
+        assert_eq!(Split::parse("fresh"), Ok(Split::Fresh));
+        assert!(Split::parse("test")
+            .unwrap_err()
+            .contains("expected train, held-out or fresh"));
     }
 }

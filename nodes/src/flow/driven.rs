@@ -78,10 +78,7 @@ impl Controller for FlowAct {
             self.gen.model.manifest.name,
             self.gen.guidance(),
             self.act.model.manifest.name,
-            match self.split {
-                Split::Train => "training",
-                Split::HeldOut => "held-out",
-            }
+            self.split.label()
         )
     }
 

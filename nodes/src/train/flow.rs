@@ -25,7 +25,7 @@ use super::{derive_seed, fmt_duration};
 use crate::flow::model::{seeded_weights, FlowManifest, FlowModel, TextSpec, MANIFEST_FORMAT};
 use crate::flow::net::{FlowArch, FlowBatch, FlowNet};
 use crate::flow::text::TextEncoder;
-use crate::phrases::{phrasings, training_phrasings, Split};
+use crate::phrases::{phrasings, training_phrasings, PhraseSets, Split};
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -111,6 +111,10 @@ pub struct FlowTrainConfig {
     /// first 7); the held-out ones stay out.
     #[serde(default)]
     pub extra_phrasings: bool,
+    /// Train on 23 phrasings per behaviour ([`crate::phrases::MORE_PHRASES`] besides the
+    /// 15 of `extra_phrasings`, which it implies).
+    #[serde(default)]
+    pub more_phrasings: bool,
     /// Probability that a sample that keeps its phrasing shows the cross-attention the null
     /// text's tokens while the pooled-text branch still gets the phrasing: the sentence as a
     /// whole must then plan the chunk, not single words of it ("to the right" is in turning
@@ -169,6 +173,7 @@ impl Default for FlowTrainConfig {
             p_foreign_history: 0.0,
             text_aux_weight: 0.0,
             extra_phrasings: false,
+            more_phrasings: false,
             token_dropout: 0.0,
             word_dropout: 0.0,
         }
@@ -176,6 +181,11 @@ impl Default for FlowTrainConfig {
 }
 
 impl FlowTrainConfig {
+    /// The training phrasings this run samples from.
+    pub fn phrase_sets(&self) -> PhraseSets {
+        PhraseSets::from_flags(self.extra_phrasings, self.more_phrasings)
+    }
+
     /// The network this run trains: the preset, with `text_pool`.
     pub fn arch(&self) -> Option<FlowArch> {
         FlowArch::preset(&self.preset).map(|a| FlowArch {
@@ -342,19 +352,18 @@ pub fn leave_one_word_out(phrasing: &str) -> Vec<String> {
 }
 
 impl TextCache {
-    /// The phrasings of `split`; with `extra`, the training split adds
-    /// [`crate::phrases::EXTRA_PHRASES`]'.
+    /// The phrasings of `split`; the training split's from `sets`.
     pub fn new(
         enc: &mut dyn TextEncoder,
         behaviours: &[String],
         split: Split,
-        extra: bool,
+        sets: PhraseSets,
     ) -> anyhow::Result<Self> {
         let mut h = Vec::new();
         for b in behaviours {
             let p = match split {
-                Split::Train => training_phrasings(b, extra),
-                Split::HeldOut => phrasings(b, split).to_vec(),
+                Split::Train => training_phrasings(b, sets),
+                Split::HeldOut | Split::Fresh => phrasings(b, split).to_vec(),
             };
             anyhow::ensure!(!p.is_empty(), "behaviour {b} has no phrasings");
             h.push(
@@ -374,12 +383,12 @@ impl TextCache {
         mut self,
         enc: &mut dyn TextEncoder,
         behaviours: &[String],
-        extra: bool,
+        sets: PhraseSets,
     ) -> anyhow::Result<Self> {
         self.variants = behaviours
             .iter()
             .map(|b| {
-                training_phrasings(b, extra)
+                training_phrasings(b, sets)
                     .iter()
                     .map(|p| {
                         leave_one_word_out(p)
@@ -1231,17 +1240,13 @@ pub fn train(
         "word dropout must be in [0, 1), found {}",
         cfg.word_dropout
     );
-    let mut train_text = TextCache::new(
-        &mut enc,
-        &data.behaviours,
-        Split::Train,
-        cfg.extra_phrasings,
-    )?;
+    let mut train_text =
+        TextCache::new(&mut enc, &data.behaviours, Split::Train, cfg.phrase_sets())?;
     if cfg.word_dropout > 0.0 {
         train_text =
-            train_text.with_word_variants(&mut enc, &data.behaviours, cfg.extra_phrasings)?;
+            train_text.with_word_variants(&mut enc, &data.behaviours, cfg.phrase_sets())?;
     }
-    let held_text = TextCache::new(&mut enc, &data.behaviours, Split::HeldOut, false)?;
+    let held_text = TextCache::new(&mut enc, &data.behaviours, Split::HeldOut, PhraseSets::Base)?;
     std::fs::create_dir_all(&ckpt)?;
     let weights_ckpt = ckpt.join("weights.safetensors");
     let init = ckpt.join("init.safetensors");

@@ -258,7 +258,7 @@ pub fn text_similarity(
     let train = features(Split::Train)?;
     let pooled = match split {
         Split::Train => train.clone(),
-        Split::HeldOut => features(Split::HeldOut)?,
+        held => features(held)?,
     };
     // Cosine is scale-free, so sums stand in for means.
     let sum = |f: &[Vec<Vec<f32>>]| -> Vec<Vec<f32>> {
