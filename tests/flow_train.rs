@@ -377,6 +377,15 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
         controller.contains("guidance 2.5") && controller.contains("(fresh held-out phrasings)"),
         "{controller}"
     );
+    // Each rollout names the instructions it was given: here one fresh phrasing, at the start.
+    let given = &v["rollouts"][0]["instructions"];
+    let fresh = daji_nodes::phrases::phrasings("walk_forward", daji_nodes::phrases::Split::Fresh);
+    assert!(
+        given.as_array().is_some_and(|g| g.len() == 1
+            && g[0][0].as_f64().is_some_and(|t| t < 0.05)
+            && fresh.contains(&g[0][1].as_str().unwrap_or(""))),
+        "{given}"
+    );
     let mut args = lockstep.to_vec();
     args.extend(["--flow-model", &a_s, "--guidance", "2"]);
     let out = daji().current_dir(repo()).args(&args).output().unwrap();

@@ -33,6 +33,11 @@ pub trait Controller {
             self.name()
         ))
     }
+    /// Language-driven controllers: the instructions given this episode so far, (robot time
+    /// s, text); the others give none.
+    fn instructions(&self) -> Vec<(f64, String)> {
+        Vec::new()
+    }
 }
 
 impl Controller for PolicyController {

@@ -143,6 +143,10 @@ pub struct RolloutResult {
     /// Controller step time, µs.
     pub latency_p50_us: f64,
     pub latency_p99_us: f64,
+    /// Language-driven controllers: every instruction given, (robot time s, text), so that a
+    /// report can tell which phrasing a rollout was told.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub instructions: Vec<(f64, String)>,
 }
 
 /// Walking accuracy: each nonzero command component within this fraction of its nominal
@@ -432,6 +436,7 @@ pub fn rollout(
         accurate: None,
         latency_p50_us: pct(0.5),
         latency_p99_us: pct(0.99),
+        instructions: controller.instructions(),
     };
     if let Some(r) = &scenario.reference {
         if let [(_, b)] = r.script.segments.as_slice() {

@@ -82,6 +82,10 @@ impl Controller for FlowAct {
         )
     }
 
+    fn instructions(&self) -> Vec<(f64, String)> {
+        self.given.clone()
+    }
+
     fn reset(&mut self) {
         self.act.reset_episode();
         self.schedule.reset();
