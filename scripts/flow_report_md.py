@@ -64,6 +64,15 @@ def stream_row(label, doc):
             f"{a['peak_jerk']:.3f} / {a['mean_jerk']:.4f} | {a['velocity_error']:.3f} | {a['arm_error_rad']:.3f} |")
 
 
+def guidance_rows(rep, prefix, name, tv):
+    """The rows of PREFIX_w1_follow.json (unguided) and PREFIX_w3_follow.json, where present."""
+    for w in ("1", "3"):
+        d = load(rep / f"{prefix}_w{w}_follow.json")
+        if d:
+            label = "unguided (w = 1, the paper's sampling)" if w == "1" else f"guidance w = {w}"
+            print(follow_row(f"{name}, {label}", d, tv))
+
+
 def main():
     rep = Path(sys.argv[1]) / "report"
     tf, ff, nf = (load(rep / f"{k}_follow.json") for k in ("teacher", "flow", "nosc"))
@@ -80,11 +89,7 @@ def main():
     print("|---|---|---|---|---|---|---|---|")
     print(follow_row("teacher (scripted reference)", tf, tv))
     print(follow_row(f"DAJI: Flow + Act (ours), guidance w = {guidance(ff)}", ff, tv))
-    for w in ("1", "3"):
-        d = load(rep / f"flow_w{w}_follow.json")
-        if d:
-            label = "unguided (w = 1, the paper's sampling)" if w == "1" else f"guidance w = {w}"
-            print(follow_row(f"DAJI, {label}", d, tv))
+    guidance_rows(rep, "flow", "DAJI", tv)
     if nf:
         print(follow_row("DAJI w/o self-conditioning", nf, tv))
     # Stage 8 (the first on 23 phrasings) and stage 7 (the default until session 18), with
@@ -94,11 +99,7 @@ def main():
         d = load(rep / f)
         if d:
             print(follow_row(f"{label}, guidance w = {guidance(d)}", d, tv))
-    for w in ("1", "3"):
-        d = load(rep / f"stage7_w{w}_follow.json")
-        if d:
-            label = "unguided (w = 1, the paper's sampling)" if w == "1" else f"guidance w = {w}"
-            print(follow_row(f"stage 7, {label}", d, tv))
+    guidance_rows(rep, "stage7", "stage 7", tv)
     # Earlier measurements: stage 6 (the default until session 16) with the Act safety band,
     # with token dropout 0.5 and at w = 3; with the clamp at the URDF limits (before session
     # 15); stage 5 with DAJI-Act stages 4 and 2 (the default until session 14).

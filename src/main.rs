@@ -156,10 +156,10 @@ enum Cmd {
         #[arg(long, requires = "sidestep_walker", default_value_t = 2.0)]
         sidestep_gain: f64,
         /// With a flow node in the graph, DAJI-Flow drives the act node from instructions:
-        /// the behaviours' held-out phrasings (never seen in training) or the training ones.
-        /// `fresh`: a second held-out set that no choice was made on.
-        #[arg(long, default_value = "held-out", value_parser = ["held-out", "train", "fresh"])]
-        phrasings: String,
+        /// the behaviours' phrasings, `held-out` (never seen in training), `train`, or `fresh`
+        /// (a second held-out set that no choice was made on).
+        #[arg(long, default_value = "held-out", value_parser = daji_nodes::phrases::Split::parse)]
+        phrasings: daji_nodes::phrases::Split,
         /// With --behaviours random:N: a new behaviour every this many seconds (streaming
         /// instruction switches) instead of every 3–8 s; with seq: its period (5 s).
         #[arg(long, requires = "behaviours")]
@@ -478,13 +478,6 @@ fn main() -> ExitCode {
             flow_model,
             guidance,
         } => {
-            let phrasings = match daji_nodes::phrases::Split::parse(&phrasings) {
-                Ok(p) => p,
-                Err(e) => {
-                    eprintln!("daji: error: {e}");
-                    return ExitCode::from(exit::CONFIG as u8);
-                }
-            };
             let a = eval_cmd::EvalArgs {
                 phrasings,
                 switch_every,

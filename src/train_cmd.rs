@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use clap::Subcommand;
+use daji_nodes::phrases::Split;
 use daji_nodes::teacher::{SidestepTeacher, BEHAVIOURS};
 use daji_nodes::train::act::{train, ActTrainConfig};
 use daji_nodes::train::flow::FlowTrainConfig;
@@ -208,8 +209,8 @@ pub enum TrainCmd {
         #[arg(long, default_value = "models/latents")]
         data: PathBuf,
         /// held-out, train or fresh.
-        #[arg(long, default_value = "held-out")]
-        phrasings: String,
+        #[arg(long, default_value = "held-out", value_parser = Split::parse)]
+        phrasings: Split,
         /// Chunks generated per rollout (0.3 s each).
         #[arg(long, default_value_t = 20)]
         chunks: usize,
@@ -451,7 +452,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
         } => probe(
             &model,
             &data,
-            &phrasings,
+            phrasings,
             chunks,
             guidance,
             seed,
@@ -478,16 +479,14 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
 fn probe(
     model: &std::path::Path,
     data: &std::path::Path,
-    phrasings: &str,
+    split: Split,
     chunks: usize,
     guidance: Option<f64>,
     seed: u64,
     (every_phrasing, sentence_only): (bool, bool),
     json: Option<PathBuf>,
 ) -> anyhow::Result<()> {
-    use daji_nodes::phrases::Split;
     use daji_nodes::train::probe::{calibration, probe, text_similarity, Library, Start};
-    let split = Split::parse(phrasings).map_err(anyhow::Error::msg)?;
     anyhow::ensure!(chunks >= 2, "--chunks must be ≥ 2");
     let data = daji_nodes::train::flow::LatentData::load(data)?;
     let at = |name: &str| {
@@ -514,9 +513,10 @@ fn probe(
         sentence_only,
     )?;
     println!(
-        "probe: {} ({phrasings} phrasings), {chunks} chunks per rollout; nearest-chunk labels \
+        "probe: {} ({} phrasings), {chunks} chunks per rollout; nearest-chunk labels \
          are right on {} of the dataset's own switch-sequence chunks",
         model.display(),
+        split.label(),
         cal.map_or("— (none in this dataset)".into(), |c| format!(
             "{:.1} %",
             100.0 * c
@@ -560,10 +560,11 @@ fn probe(
         100.0 * mean(|r| r.hit_late)
     );
     println!(
-        "text features ({phrasings} phrasings, mean of the token features as the pooled-text \
+        "text features ({} phrasings, mean of the token features as the pooled-text \
          branch reads them): cosine between two phrasings of a behaviour, to the nearest \
          other behaviour's mean, and how many phrasings are nearest their own behaviour's \
-         training-phrasing mean (leave-one-out for training phrasings)"
+         training-phrasing mean (leave-one-out for training phrasings)",
+        split.label()
     );
     println!(
         "{:<15} {:>7} {:>13}  nearest behaviour (cosine of the means)",

@@ -648,15 +648,13 @@ pub enum Split {
 }
 
 impl Split {
-    /// From a command line's `--phrasings` value.
+    /// From a command line's `--phrasings` value (clap's parser for it, which names the flag).
     pub fn parse(s: &str) -> Result<Self, String> {
         match s {
             "train" => Ok(Self::Train),
             "held-out" => Ok(Self::HeldOut),
             "fresh" => Ok(Self::Fresh),
-            p => Err(format!(
-                "--phrasings {p:?}: expected train, held-out or fresh"
-            )),
+            p => Err(format!("{p:?}: expected train, held-out or fresh")),
         }
     }
 
@@ -670,21 +668,22 @@ impl Split {
     }
 }
 
+/// `behaviour`'s row of a (behaviour, phrasings) table (empty for an unknown behaviour).
+fn row(table: &[(&str, &'static [&'static str])], behaviour: &str) -> &'static [&'static str] {
+    table
+        .iter()
+        .find(|(b, _)| *b == behaviour)
+        .map_or(&[], |(_, p)| p)
+}
+
 /// The phrasings of `behaviour` in `split` (empty for an unknown behaviour).
 pub fn phrasings(behaviour: &str, split: Split) -> &'static [&'static str] {
-    if split == Split::Fresh {
-        return FRESH_PHRASES
-            .iter()
-            .find(|(b, _)| *b == behaviour)
-            .map_or(&[], |(_, f)| f);
+    let main = PHRASES.iter().find(|(b, _, _)| *b == behaviour);
+    match split {
+        Split::Train => main.map_or(&[], |(_, t, _)| t),
+        Split::HeldOut => main.map_or(&[], |(_, _, h)| h),
+        Split::Fresh => row(&FRESH_PHRASES, behaviour),
     }
-    PHRASES
-        .iter()
-        .find(|(b, _, _)| *b == behaviour)
-        .map_or(&[], |(_, t, h)| match split {
-            Split::Train => t,
-            _ => h,
-        })
 }
 
 /// How many of the training phrasing sets training samples from: the first 7 per behaviour,
@@ -710,16 +709,11 @@ impl PhraseSets {
 /// The phrasings training samples for `behaviour` from `sets`.
 pub fn training_phrasings(behaviour: &str, sets: PhraseSets) -> Vec<&'static str> {
     let mut p = phrasings(behaviour, Split::Train).to_vec();
-    let add = |p: &mut Vec<&'static str>, table: &[(&str, &[&'static str])]| {
-        if let Some((_, e)) = table.iter().find(|(b, _)| *b == behaviour) {
-            p.extend_from_slice(e);
-        }
-    };
     if sets != PhraseSets::Base {
-        add(&mut p, &EXTRA_PHRASES);
+        p.extend_from_slice(row(&EXTRA_PHRASES, behaviour));
     }
     if sets == PhraseSets::More {
-        add(&mut p, &MORE_PHRASES);
+        p.extend_from_slice(row(&MORE_PHRASES, behaviour));
     }
     p
 }
