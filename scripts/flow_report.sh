@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # Re-measures the DAJI-Flow report (models/daji-flow-g1/REPORT.md) with `daji eval` in
-# lockstep, fixed seeds: instruction following on held-out phrasings and on the fresh ones
-# (every behaviour × 5 seeds × 20 s each), streaming (10 rollouts of 60 s, a new instruction every 5 s) beside the
+# lockstep, fixed seeds: instruction following on held-out phrasings, on the fresh ones and
+# on the validation ones (every behaviour × 5 seeds × 20 s each), streaming (10 rollouts of 60 s, a new instruction every 5 s) beside the
 # composite teacher with hard switches, the model unguided (w = 1) if it has a guidance, the
 # no-self-conditioning ablation on both, the open-loop probe, the figure and the video. About
-# 60 minutes on 2 cores (70 with the ablation; 8 minutes less when the teacher rows are kept).
+# 75 minutes on 2 cores (85 with the ablation; 8 minutes less when the teacher rows are kept).
 # Stage 1 (the paper's recipe) and its no-self-conditioning branch are evaluated too when
 # scripts/train_flow.sh's folders for them exist (the Table 5 ablation at stage 1).
 #   scripts/flow_report.sh [MODEL_DIR] [ABLATION_DIR] [STAGE1_DIR] [ABLATION_STAGE1_DIR]
@@ -29,6 +29,8 @@ teacher=(--teacher --sidestep-walker configs/policies/holosoma_g1_walk_fastsac.t
 $daji eval "$graph" "${follow[@]}" --flow-model "$model" --json "$out/flow_follow.json" | tee "$out/flow_follow.txt"
 # The same on the second held-out set, on which no choice was made (FRESH_PHRASES).
 $daji eval "$graph" "${follow[@]}" --phrasings fresh --flow-model "$model" --json "$out/fresh_follow.json" | tee "$out/fresh_follow.txt"
+# And on the validation set that choices between runs are made on (VAL_PHRASES).
+$daji eval "$graph" "${follow[@]}" --phrasings val --flow-model "$model" --json "$out/val_follow.json" | tee "$out/val_follow.txt"
 [ -f "$out/teacher_stream.json" ] ||
   $daji eval "$graph" "${stream[@]}" "${teacher[@]}" --json "$out/teacher_stream.json" | tee "$out/teacher_stream.txt"
 $daji eval "$graph" "${stream[@]}" --flow-model "$model" --json "$out/flow_stream.json" | tee "$out/flow_stream.txt"
@@ -59,6 +61,9 @@ fi
 # start, and one training phrasing per start.
 $daji train probe --model "$model" --every-phrasing --json "$out/probe.json" | tee "$out/probe.txt"
 $daji train probe --model "$model" --phrasings train --json "$out/probe_train.json" | tee "$out/probe_train.txt"
+for set in fresh val; do
+  $daji train probe --model "$model" --phrasings $set --every-phrasing --json "$out/probe_$set.json" | tee "$out/probe_$set.txt"
+done
 # The video: a scripted instruction sequence, one instruction every 5 s (held-out phrasings).
 $daji eval "$graph" --flow-model "$model" --seeds 1 --seconds 15 --switch-every 5 \
   --behaviours seq:walk_forward,raise_arms,turn_left \

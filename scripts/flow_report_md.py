@@ -73,6 +73,23 @@ def guidance_rows(rep, prefix, name, tv):
             print(follow_row(f"{name}, {label}", d, tv))
 
 
+def phrasing_set(rep, tv, key, title, text, rows):
+    """The table of one more phrasing set (`daji eval --phrasings KEY`): ROWS of (label, file)
+    that exist, each labelled with its guidance."""
+    docs = [(n, load(rep / f)) for n, f in rows]
+    docs = [(n, d) for n, d in docs if d]
+    if not docs:
+        return
+    print(f"### {title}\n")
+    print(text + "\n")
+    print("| row | rollouts | success % | accuracy % (nominal) | accuracy % (teacher's velocity) | velocity error | hand r (gestures) | PJ / MJ |")
+    print("|---|---|---|---|---|---|---|---|")
+    for n, d in docs:
+        label = n if "guidance w" in n else f"{n}, guidance w = {guidance(d)}"
+        print(follow_row(label, d, tv))
+    print()
+
+
 def main():
     rep = Path(sys.argv[1]) / "report"
     tf, ff, nf = (load(rep / f"{k}_follow.json") for k in ("teacher", "flow", "nosc"))
@@ -92,9 +109,11 @@ def main():
     guidance_rows(rep, "flow", "DAJI", tv)
     if nf:
         print(follow_row("DAJI w/o self-conditioning", nf, tv))
-    # Stage 8 (the first on 23 phrasings) and stage 7 (the default until session 18), with
-    # DAJI-Act stage 5; stage 7 also unguided and at w = 3.
-    for f, label in (("stage8_follow.json", "stage 8 (23 phrasings, 600 steps from stage 7)"),
+    # Stage 9 (the default until session 19), stage 8 (the first on 23 phrasings) and stage 7
+    # (the default until session 18), with DAJI-Act stage 5; stage 7 also unguided and at w = 3.
+    for f, label in (("s22_follow.json", "stage 10's recipe with seed 22 (not shipped)"),
+                     ("stage9_follow.json", "stage 9 (the default until session 19)"),
+                     ("stage8_follow.json", "stage 8 (23 phrasings, 600 steps from stage 7)"),
                      ("stage7_follow.json", "stage 7 (the default until session 18)")):
         d = load(rep / f)
         if d:
@@ -133,7 +152,8 @@ def main():
         print(follow_row(f"stage 2 sweep: guidance w = {guidance(d)}", d, tv))
     print()
     print("Per behaviour, success % / accuracy % (nominal) / accuracy % (teacher's velocity):\n")
-    extra = [(n, load(rep / f)) for n, f in (("stage 8", "stage8_follow.json"),
+    extra = [(n, load(rep / f)) for n, f in (("stage 9", "stage9_follow.json"),
+                                              ("stage 8", "stage8_follow.json"),
                                               ("stage 7", "stage7_follow.json"),
                                               ("stage 7, w = 3", "stage7_w3_follow.json"),
                                               ("stage 6", "stage6_band_follow.json"),
@@ -157,20 +177,25 @@ def main():
             cells.append(f"{su['success_pct']:.0f} / {su['accuracy_pct']:.0f} / {rel:.0f}")
         print(f"| {k} | " + " | ".join(cells) + " |")
     print()
-    fresh = [(n, load(rep / f)) for n, f in (("DAJI: Flow + Act (ours)", "fresh_follow.json"),
-                                              ("stage 7 (the default until session 18)", "stage7_fresh_follow.json"))]
-    fresh = [(n, d) for n, d in fresh if d]
-    if fresh:
-        print("### Instruction following, fresh held-out phrasings\n")
-        print("The same 70 rollouts with a second held-out set (`daji eval --phrasings fresh`, `FRESH_PHRASES`): 28 "
-              "phrasings written in session 18 before any model was measured on them and used to choose nothing, "
-              "whereas the first held-out set had steered the choices of sessions 14–18. The teacher row above holds "
-              "(it reads no text).\n")
-        print("| row | rollouts | success % | accuracy % (nominal) | accuracy % (teacher's velocity) | velocity error | hand r (gestures) | PJ / MJ |")
-        print("|---|---|---|---|---|---|---|---|")
-        for n, d in fresh:
-            print(follow_row(f"{n}, guidance w = {guidance(d)}", d, tv))
-        print()
+    phrasing_set(rep, tv, "fresh", "Instruction following, fresh held-out phrasings",
+                 "The same 70 rollouts with a second held-out set (`daji eval --phrasings fresh`, `FRESH_PHRASES`): 28 "
+                 "phrasings written in session 18 before any model was measured on them and used to choose nothing, "
+                 "whereas the first held-out set had steered the choices of sessions 14–18 (session 19 looked at the "
+                 "open-loop probe of stage 9 on them before designing the off-span text noise). The teacher row above "
+                 "holds (it reads no text).",
+                 (("DAJI: Flow + Act (ours)", "fresh_follow.json"),
+                  ("stage 10's recipe with seed 22 (not shipped)", "s22_fresh_follow.json"),
+                  ("stage 9 (the default until session 19)", "stage9_fresh_follow.json"),
+                  ("stage 7 (the default until session 18)", "stage7_fresh_follow.json")))
+    phrasing_set(rep, tv, "val", "Instruction following, validation phrasings",
+                 "The same 70 rollouts with the validation set (`daji eval --phrasings val`, `VAL_PHRASES`): 28 "
+                 "phrasings written in session 19 before any model ran on them, the set that session 19's choices "
+                 "(text noise, guidance) were made on.",
+                 (("DAJI: Flow + Act (ours)", "val_follow.json"),
+                  ("stage 9 (the default until session 19)", "stage9_val_follow.json"),
+                  ("stage 9, guidance w = 3", "stage9_val_w3_follow.json"),
+                  ("stage 9, guidance w = 4", "stage9_val_w4_follow.json"),
+                  ("stage 9 + 600 steps with isotropic text noise 0.5 (not shipped)", "noise5_val_follow.json")))
     print("### Streaming: a new instruction every 5 s\n")
     print(f"{fs['all']['rollouts']} lockstep rollouts of 60 s per row (12 segments each, random behaviours, never the same "
           "twice in a row; the same sequences for every row). Each segment is generated for its duration from the history "

@@ -21,14 +21,14 @@ W, H = 1100, 470
 
 
 def rows(path):
-    """A training log, preceded by its earlier stages' (train_log_stage1.csv to 8
+    """A training log, preceded by its earlier stages' (train_log_stage1.csv to 9
     beside it), whose steps come first: each stage starts from the
     previous one's weights."""
     path = Path(path)
     if not path.exists():
         return []
     out, offset = [], 0
-    for f in [path.with_name(path.stem + f"_stage{k}.csv") for k in range(1, 9)] + [path]:
+    for f in [path.with_name(path.stem + f"_stage{k}.csv") for k in range(1, 10)] + [path]:
         if not f.exists():
             continue
         for r in csv.DictReader(open(f)):
@@ -44,7 +44,7 @@ def curve(path, key):
 def main():
     model, out_path = Path(sys.argv[1]), sys.argv[2]
     rep = model / "report"
-    runs = [(model / "train_log.csv", "#1f77b4", "stages 1 + 2 (padded text) + 3–9 (text)"),
+    runs = [(model / "train_log.csv", "#1f77b4", "stages 1 + 2 (padded text) + 3–10 (text)"),
             (rep / "nosc_train_log.csv", "#ff7f0e", "w/o self-cond."),
             (rep / "nosc_stage1_train_log.csv", "#ff7f0e", "w/o self-cond. (stage 1)")]
     out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" font-family="sans-serif">',

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Trains the shipped DAJI-Flow model (models/daji-flow-g1) in nine stages, and the stage-1
+# Trains the shipped DAJI-Flow model (models/daji-flow-g1) in ten stages, and the stage-1
 # ablation without self-conditioning (the paper's Table 5), on the latents of the shipped
 # DAJI-Act. Measured in models/daji-flow-g1/REPORT.md.
 # - Stage 1 (models/daji-flow-g1-stage1): the paper's recipe, 2000 steps of flow matching
@@ -30,8 +30,12 @@
 #   must plan the chunk.
 # - Stage 8 (models/daji-flow-g1-stage8): 600 steps from stage 7 with the same options on 23
 #   training phrasings per behaviour (--more-phrasings).
-# - Stage 9 (models/daji-flow-g1): 600 more steps from stage 8 with the same options.
-# About 79 + 25 + 30 + 18 + 18 + 13 + 11 + 11 + 11 min on 2 CPU cores, the ablation 40 min more. Checkpoints along the
+# - Stage 9 (models/daji-flow-g1-stage9): 600 more steps from stage 8 with the same options.
+# - Stage 10 (models/daji-flow-g1): 600 steps from stage 9 with the same options plus Gaussian
+#   noise (1 × the feature's RMS) on the pooled text feature, kept out of the span of the
+#   behaviours' mean training features (--text-noise 1 --text-noise-off-span): the text
+#   branch learns to read a phrasing only by its part along the behaviours' mean features.
+# About 79 + 25 + 30 + 18 + 18 + 13 + 11 + 11 + 11 + 11 min on 2 CPU cores, the ablation 40 min more. Checkpoints along the
 # way; rerunning this script after an interruption resumes where it stopped.
 #   scripts/train_flow.sh
 set -euo pipefail
@@ -45,6 +49,7 @@ stage5=models/daji-flow-g1-stage5
 stage6=models/daji-flow-g1-stage6
 stage7=models/daji-flow-g1-stage7
 stage8=models/daji-flow-g1-stage8
+stage9=models/daji-flow-g1-stage9
 main=models/daji-flow-g1
 ablation1=models/daji-flow-g1-nosc-stage1
 done_steps() {
@@ -86,9 +91,13 @@ run $stage7 600 --data models/latents --init-from $stage6 --pooled-text --text-l
 run $stage8 600 --data models/latents --init-from $stage7 --pooled-text --text-lr-mult 10 \
   --lr 2e-4 --warmup 50 --text-dropout 0.1 --guidance 2 --p-switch 0.4 --p-start 0.25 \
   --text-aux-weight 0.1 --no-self-conditioning --more-phrasings --token-dropout 0.8 --seed 14
-run $main 600 --data models/latents --init-from $stage8 --pooled-text --text-lr-mult 10 \
+run $stage9 600 --data models/latents --init-from $stage8 --pooled-text --text-lr-mult 10 \
   --lr 2e-4 --warmup 50 --text-dropout 0.1 --guidance 2 --p-switch 0.4 --p-start 0.25 \
   --text-aux-weight 0.1 --no-self-conditioning --more-phrasings --token-dropout 0.8 --seed 16
+run $main 600 --data models/latents --init-from $stage9 --pooled-text --text-lr-mult 10 \
+  --lr 2e-4 --warmup 50 --text-dropout 0.1 --guidance 2 --p-switch 0.4 --p-start 0.25 \
+  --text-aux-weight 0.1 --no-self-conditioning --more-phrasings --token-dropout 0.8 \
+  --text-noise 1 --text-noise-off-span --seed 20
 cp $stage1/train_log.csv $main/train_log_stage1.csv
 cp $stage2/train_log.csv $main/train_log_stage2.csv
 cp $stage3/train_log.csv $main/train_log_stage3.csv
@@ -97,6 +106,7 @@ cp $stage5/train_log.csv $main/train_log_stage5.csv
 cp $stage6/train_log.csv $main/train_log_stage6.csv
 cp $stage7/train_log.csv $main/train_log_stage7.csv
 cp $stage8/train_log.csv $main/train_log_stage8.csv
+cp $stage9/train_log.csv $main/train_log_stage9.csv
 # Ablation at stage 1: branch from the snapshot where self-conditioning starts (step 1000)
 # and finish the same schedule teacher-forced only, so both runs share everything before it.
 n=$(done_steps $ablation1)

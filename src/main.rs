@@ -156,8 +156,9 @@ enum Cmd {
         #[arg(long, requires = "sidestep_walker", default_value_t = 2.0)]
         sidestep_gain: f64,
         /// With a flow node in the graph, DAJI-Flow drives the act node from instructions:
-        /// the behaviours' phrasings, `held-out` (never seen in training), `train`, or `fresh`
-        /// (a second held-out set that no choice was made on).
+        /// the behaviours' phrasings, `held-out` (never seen in training), `train`, `fresh`
+        /// (a second held-out set that no choice was made on) or `val` (the never-seen set
+        /// that choices between runs are made on).
         #[arg(long, default_value = "held-out", value_parser = daji_nodes::phrases::Split::parse)]
         phrasings: daji_nodes::phrases::Split,
         /// With --behaviours random:N: a new behaviour every this many seconds (streaming

@@ -198,6 +198,14 @@ pub enum TrainCmd {
         /// leave-one-word-out variant encoded once).
         #[arg(long, value_name = "P")]
         word_dropout: Option<f64>,
+        /// Gaussian noise of this standard deviation (relative to the feature's RMS) on every
+        /// training sample's pooled text feature (needs --pooled-text).
+        #[arg(long, value_name = "SIGMA")]
+        text_noise: Option<f64>,
+        /// Keep the text noise out of the span of the behaviours' mean training features
+        /// (and the null text's): it perturbs only what phrasings differ by beyond that.
+        #[arg(long, requires = "text_noise")]
+        text_noise_off_span: bool,
     },
     /// Which behaviour DAJI-Flow plans for each behaviour's phrasing, open loop without the
     /// simulator (Flow's history is its own chunks, as Act executes them): each chunk gets
@@ -208,7 +216,7 @@ pub enum TrainCmd {
         model: PathBuf,
         #[arg(long, default_value = "models/latents")]
         data: PathBuf,
-        /// held-out, train or fresh.
+        /// held-out, train, fresh or val.
         #[arg(long, default_value = "held-out", value_parser = Split::parse)]
         phrasings: Split,
         /// Chunks generated per rollout (0.3 s each).
@@ -360,6 +368,8 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             more_phrasings,
             token_dropout,
             word_dropout,
+            text_noise,
+            text_noise_off_span,
         } => {
             let d = FlowTrainConfig::default();
             let cfg = FlowTrainConfig {
@@ -391,6 +401,8 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 more_phrasings,
                 token_dropout: token_dropout.unwrap_or(d.token_dropout),
                 word_dropout: word_dropout.unwrap_or(d.word_dropout),
+                text_noise: text_noise.unwrap_or(d.text_noise),
+                text_noise_off_span,
                 ..d
             };
             anyhow::ensure!(

@@ -209,6 +209,9 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
         "0.5",
         "--extra-phrasings",
         "--no-self-conditioning",
+        "--text-noise",
+        "0.3",
+        "--text-noise-off-span",
     ];
     let mut args = common.to_vec();
     args.extend(["--out", &f_s, "--steps", "2"]);
@@ -217,7 +220,8 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
     assert!(
         log.contains("pooled text on at 10× the learning rate")
             && log.contains("foreign histories 0.5")
-            && log.contains("text read-out loss weight 0.5"),
+            && log.contains("text read-out loss weight 0.5")
+            && log.contains("text noise 0.3 off the text span)"),
         "{log}"
     );
     // With --extra-phrasings it trains on 15 phrasings per behaviour, and the read-out is
@@ -229,7 +233,8 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
             && log.contains("/210 training phrasings"),
         "{log}"
     );
-    // Stopped after 1 step and resumed, the run (read-out included) is the same bit for bit.
+    // Stopped after 1 step and resumed, the run (read-out and text noise included) is the
+    // same bit for bit.
     let f2 = tmp("flowtrain-f2");
     let f2_s = f2.display().to_string();
     let mut args = common.to_vec();
@@ -260,15 +265,20 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
     assert!(m.contains("its branch at 10× the learning rate"), "{m}");
     assert!(
         m.contains("0.5 of the teacher-forced samples with the history of another behaviour")
-            && m.contains("0.5 × the cross-entropy of a linear behaviour read-out"),
+            && m.contains("0.5 × the cross-entropy of a linear behaviour read-out")
+            && m.contains(
+                "Gaussian noise of 0.3 × its RMS on the pooled text feature off the span"
+            ),
         "{m}"
     );
-    // Refused, with the reason: without the pooled-text branch there is nothing to speed up,
-    // and a probability above 1.
+    // Refused, with the reason: without the pooled-text branch there is nothing to speed up
+    // or add noise to, a noise that is not a number and a probability above 1.
     let g = tmp("flowtrain-g");
     let g_s = g.display().to_string();
     for (flag, value, reason) in [
         ("--text-lr-mult", "10", "needs the pooled-text branch"),
+        ("--text-noise", "0.5", "needs the pooled-text branch"),
+        ("--text-noise", "NaN", "text noise must be ≥ 0"),
         (
             "--p-foreign-history",
             "1.5",

@@ -639,12 +639,79 @@ pub const FRESH_PHRASES: [(&str, &[&str]); 14] = [
     ),
 ];
 
-/// Which phrasings: those training uses, those it never sees, or the second never-seen set.
+/// A validation set (session 19), written before any model was run on it: the phrasings that
+/// choices between training runs are made on (`daji train probe --phrasings val`, `daji eval
+/// --phrasings val`), so that the held-out and fresh sets only report. Training never sees it.
+pub const VAL_PHRASES: [(&str, &[&str]); 14] = [
+    ("stand", &["don't go anywhere", "stop and stay there"]),
+    ("walk_forward", &["advance ahead", "walk toward the front"]),
+    ("walk_backward", &["head backwards", "walk back slowly"]),
+    (
+        "turn_left",
+        &["swivel to your left", "swing around to your left"],
+    ),
+    (
+        "turn_right",
+        &["swivel to your right", "swing around to your right"],
+    ),
+    (
+        "sidestep_left",
+        &["shift sideways to the left", "slide sideways leftwards"],
+    ),
+    (
+        "sidestep_right",
+        &["shift sideways to the right", "slide sideways rightwards"],
+    ),
+    (
+        "walk_circle",
+        &["walk round and round", "circle around while walking"],
+    ),
+    (
+        "wave_right",
+        &[
+            "give me a wave with your right hand",
+            "wave your right arm at me",
+        ],
+    ),
+    (
+        "wave_left",
+        &[
+            "give me a wave with your left hand",
+            "wave your left arm at me",
+        ],
+    ),
+    (
+        "raise_arms",
+        &["arms up over your head", "reach for the sky with both arms"],
+    ),
+    (
+        "clap",
+        &[
+            "bring your palms together repeatedly",
+            "clap like an audience",
+        ],
+    ),
+    (
+        "t_pose",
+        &[
+            "spread your arms out wide",
+            "make a letter t with your body",
+        ],
+    ),
+    (
+        "walk_and_wave",
+        &["keep waving as you move ahead", "walk on while waving"],
+    ),
+];
+
+/// Which phrasings: those training uses, those it never sees, the second never-seen set, or
+/// the never-seen set that runs are chosen on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Split {
     Train,
     HeldOut,
     Fresh,
+    Val,
 }
 
 impl Split {
@@ -654,7 +721,8 @@ impl Split {
             "train" => Ok(Self::Train),
             "held-out" => Ok(Self::HeldOut),
             "fresh" => Ok(Self::Fresh),
-            p => Err(format!("{p:?}: expected train, held-out or fresh")),
+            "val" => Ok(Self::Val),
+            p => Err(format!("{p:?}: expected train, held-out, fresh or val")),
         }
     }
 
@@ -664,6 +732,7 @@ impl Split {
             Self::Train => "training",
             Self::HeldOut => "held-out",
             Self::Fresh => "fresh held-out",
+            Self::Val => "validation",
         }
     }
 }
@@ -683,6 +752,7 @@ pub fn phrasings(behaviour: &str, split: Split) -> &'static [&'static str] {
         Split::Train => main.map_or(&[], |(_, t, _)| t),
         Split::HeldOut => main.map_or(&[], |(_, _, h)| h),
         Split::Fresh => row(&FRESH_PHRASES, behaviour),
+        Split::Val => row(&VAL_PHRASES, behaviour),
     }
 }
 
@@ -724,6 +794,7 @@ pub fn check() -> Result<(), String> {
         if phrasings(b.name, Split::Train).is_empty()
             || phrasings(b.name, Split::HeldOut).is_empty()
             || phrasings(b.name, Split::Fresh).is_empty()
+            || phrasings(b.name, Split::Val).is_empty()
         {
             return Err(format!("behaviour {} has no phrasings", b.name));
         }
@@ -734,6 +805,7 @@ pub fn check() -> Result<(), String> {
         .chain(EXTRA_PHRASES.iter().map(|(b, _)| b))
         .chain(MORE_PHRASES.iter().map(|(b, _)| b))
         .chain(FRESH_PHRASES.iter().map(|(b, _)| b))
+        .chain(VAL_PHRASES.iter().map(|(b, _)| b))
     {
         if !BEHAVIOURS.iter().any(|x| x.name == *b) {
             return Err(format!("phrasings for unknown behaviour {b}"));
@@ -747,7 +819,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn every_behaviour_has_disjoint_train_held_out_and_fresh_phrasings() {
+    fn every_behaviour_has_disjoint_train_held_out_fresh_and_val_phrasings() {
         check().unwrap();
         let mut all: Vec<&str> = Vec::new();
         for (_, t, h) in PHRASES.iter() {
@@ -762,7 +834,7 @@ mod tests {
             assert_eq!(training_phrasings(b, PhraseSets::Base).len(), 7, "{b}");
             all.extend(e.iter());
         }
-        for (_, f) in FRESH_PHRASES.iter() {
+        for (_, f) in FRESH_PHRASES.iter().chain(VAL_PHRASES.iter()) {
             all.extend(f.iter());
         }
         let n = all.len();
@@ -770,8 +842,9 @@ mod tests {
         all.dedup();
         assert_eq!(all.len(), n, "a phrasing appears twice");
         assert_eq!(Split::parse("fresh"), Ok(Split::Fresh));
+        assert_eq!(Split::parse("val"), Ok(Split::Val));
         assert!(Split::parse("test")
             .unwrap_err()
-            .contains("expected train, held-out or fresh"));
+            .contains("expected train, held-out, fresh or val"));
     }
 }

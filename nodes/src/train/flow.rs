@@ -126,6 +126,22 @@ pub struct FlowTrainConfig {
     /// word can then carry the behaviour alone. 0 (the paper) keeps every phrasing whole.
     #[serde(default)]
     pub word_dropout: f64,
+    /// Standard deviation, relative to the feature's RMS, of Gaussian noise added per dimension
+    /// to every training sample's pooled text feature (and to the read-out's): input-noise
+    /// regularisation, which acts as a penalty on the text branch's Jacobian. The branch then
+    /// cannot hang a behaviour on a direction that a few training phrasings happen to share
+    /// (open loop, "do a right turn" planned a left turn although its frozen features are
+    /// nearest the right turns'); the left/right difference, consistent across every mirrored
+    /// pair, is far larger than the noise along it. 0 (the paper) adds none.
+    #[serde(default)]
+    pub text_noise: f64,
+    /// Put `text_noise` only in the directions orthogonal to the training text's span: every
+    /// behaviour's mean pooled feature and the null text's. The branch then learns to read a
+    /// phrasing only by its part in that span, the part a nearest-class-mean read-out of the
+    /// frozen features uses (right on 93 % of the fresh phrasings, where the trained branch
+    /// had "do a right turn" turn left); along the span nothing is perturbed.
+    #[serde(default)]
+    pub text_noise_off_span: bool,
 }
 
 fn val_items() -> usize {
@@ -176,6 +192,8 @@ impl Default for FlowTrainConfig {
             more_phrasings: false,
             token_dropout: 0.0,
             word_dropout: 0.0,
+            text_noise: 0.0,
+            text_noise_off_span: false,
         }
     }
 }
@@ -363,7 +381,7 @@ impl TextCache {
         for b in behaviours {
             let p = match split {
                 Split::Train => training_phrasings(b, sets),
-                Split::HeldOut | Split::Fresh => phrasings(b, split).to_vec(),
+                Split::HeldOut | Split::Fresh | Split::Val => phrasings(b, split).to_vec(),
             };
             anyhow::ensure!(!p.is_empty(), "behaviour {b} has no phrasings");
             h.push(
@@ -491,6 +509,64 @@ fn pooled_sums(texts: &[&Tensor]) -> candle_core::Result<(Tensor, Tensor)> {
     ))
 }
 
+/// The text noise of a training forward ([`FlowTrainConfig::text_noise`]).
+struct TextNoise<'a> {
+    sigma: f64,
+    /// Orthonormal rows [k, d_text] whose span the noise is kept out of
+    /// (`text_noise_off_span`).
+    basis: Option<&'a Tensor>,
+    rng: &'a mut daji_sim::Rng,
+}
+
+/// `sums` (token sums [N, d_text] over `lens` [N, 1] tokens) with Gaussian noise of `sigma` ×
+/// the mean's RMS added to their mean, per dimension, less its part in `basis`' span: what
+/// the pooled-text branch reads is then the unit-RMS feature plus noise of about `sigma`.
+fn noisy_sums(sums: &Tensor, lens: &Tensor, noise: TextNoise) -> candle_core::Result<Tensor> {
+    let (n, d) = sums.dims2()?;
+    let rms = sums.broadcast_div(lens)?.sqr()?.mean_keepdim(1)?.sqrt()?;
+    let eps: Vec<f32> = (0..n * d)
+        .map(|_| (noise.sigma * noise.rng.gaussian()) as f32)
+        .collect();
+    let mut eps = Tensor::from_vec(eps, (n, d), &Device::Cpu)?;
+    if let Some(q) = noise.basis {
+        eps = (&eps - eps.matmul(&q.t()?)?.matmul(q)?)?;
+    }
+    sums + eps.broadcast_mul(&(rms * lens)?)?
+}
+
+/// An orthonormal basis [k, d_text] (Gram–Schmidt, in f64) of the span of `texts`' pooled
+/// features (H_text each, as the branch reads them: mean over tokens, unit RMS), dropping
+/// any that is (nearly) in the span of those before it.
+fn pooled_span_basis(texts: &[Vec<&Tensor>]) -> candle_core::Result<Tensor> {
+    let mut basis: Vec<Vec<f64>> = Vec::new();
+    let mut d = 0;
+    for group in texts {
+        let (sums, lens) = pooled_sums(group)?;
+        let p: Vec<Vec<f32>> = sums.broadcast_div(&lens)?.to_vec2()?;
+        d = p[0].len();
+        // The group's mean of unit-RMS features.
+        let mut v = vec![0.0f64; d];
+        for row in &p {
+            let rms = (row.iter().map(|x| (*x as f64).powi(2)).sum::<f64>() / d as f64).sqrt();
+            for (a, x) in v.iter_mut().zip(row) {
+                *a += *x as f64 / rms.max(1e-12) / p.len() as f64;
+            }
+        }
+        let norm0 = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        for b in &basis {
+            let dot: f64 = v.iter().zip(b).map(|(x, y)| x * y).sum();
+            v.iter_mut().zip(b).for_each(|(x, y)| *x -= dot * y);
+        }
+        let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if norm > 1e-6 * norm0.max(1e-12) {
+            basis.push(v.iter().map(|x| x / norm).collect());
+        }
+    }
+    let k = basis.len();
+    let flat: Vec<f32> = basis.into_iter().flatten().map(|x| x as f32).collect();
+    Tensor::from_vec(flat, (k, d), &Device::Cpu)
+}
+
 /// One logged step (or the mean of a logging window).
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct StepLog {
@@ -567,9 +643,18 @@ impl TextHead {
         Ok(())
     }
 
-    /// Logits [N, classes] of `texts` (H_text each) through `net`'s pooled-text branch.
-    fn logits(&self, net: &FlowNet, texts: &[&Tensor]) -> candle_core::Result<Tensor> {
-        let (sums, lens) = pooled_sums(texts)?;
+    /// Logits [N, classes] of `texts` (H_text each) through `net`'s pooled-text branch, with
+    /// the text noise of training.
+    fn logits(
+        &self,
+        net: &FlowNet,
+        texts: &[&Tensor],
+        noise: Option<TextNoise>,
+    ) -> candle_core::Result<Tensor> {
+        let (mut sums, lens) = pooled_sums(texts)?;
+        if let Some(noise) = noise {
+            sums = noisy_sums(&sums, &lens, noise)?;
+        }
         let g = net
             .text_embedding(&sums, &lens)?
             .ok_or_else(|| candle_core::Error::Msg("no pooled-text branch".into()))?;
@@ -578,7 +663,12 @@ impl TextHead {
     }
 
     /// Mean cross-entropy of the items that carry a text label; None if none does.
-    fn loss(&self, net: &FlowNet, items: &[Item]) -> candle_core::Result<Option<Tensor>> {
+    fn loss(
+        &self,
+        net: &FlowNet,
+        items: &[Item],
+        noise: Option<TextNoise>,
+    ) -> candle_core::Result<Option<Tensor>> {
         let (texts, labels): (Vec<&Tensor>, Vec<u32>) = items
             .iter()
             .filter_map(|i| {
@@ -590,7 +680,7 @@ impl TextHead {
             return Ok(None);
         }
         let n = labels.len();
-        let logits = self.logits(net, &texts)?;
+        let logits = self.logits(net, &texts, noise)?;
         let target = Tensor::from_vec(labels, n, &Device::Cpu)?;
         candle_nn::loss::cross_entropy(&logits, &target).map(Some)
     }
@@ -604,7 +694,7 @@ impl TextHead {
             .enumerate()
             .flat_map(|(b, p)| p.iter().map(move |t| (t, b as u32)))
             .unzip();
-        let pred: Vec<u32> = self.logits(net, &texts)?.argmax(1)?.to_vec1()?;
+        let pred: Vec<u32> = self.logits(net, &texts, None)?.argmax(1)?.to_vec1()?;
         Ok((
             pred.iter().zip(&labels).filter(|(a, b)| a == b).count(),
             labels.len(),
@@ -626,6 +716,8 @@ struct Trainer<'a> {
     switches: Vec<(usize, usize)>,
     /// The read-out of `text_aux_weight` (None when it is 0).
     text_head: Option<TextHead>,
+    /// The span `text_noise_off_span` keeps the noise out of.
+    noise_basis: Option<Tensor>,
 }
 
 impl Trainer<'_> {
@@ -694,16 +786,30 @@ impl Trainer<'_> {
         )
     }
 
+    /// A training forward's text noise; None without it, or when `train` is false
+    /// (validation).
+    fn text_noise<'r>(&'r self, train: bool, rng: &'r mut daji_sim::Rng) -> Option<TextNoise<'r>> {
+        (train && self.cfg.text_noise > 0.0).then_some(TextNoise {
+            sigma: self.cfg.text_noise,
+            basis: self.noise_basis.as_ref(),
+            rng,
+        })
+    }
+
     /// Flow-matching loss of `items` (weighted mean over samples) with fresh noise and times,
-    /// and every sample's own loss.
+    /// and every sample's own loss; `train`: with the text noise of the run.
     fn flow_loss(
         &self,
         net: &FlowNet,
         items: &[Item],
         rng: &mut daji_sim::Rng,
+        train: bool,
     ) -> candle_core::Result<(Tensor, Vec<f32>)> {
         let a = &self.arch;
         let mut b = batch_of(items, a)?;
+        if let Some(noise) = self.text_noise(train, rng) {
+            b.text_sum = noisy_sums(&b.text_sum, &b.text_len, noise)?;
+        }
         let n = items.len();
         let per = a.chunk_len * a.d_z;
         let eps: Vec<f32> = (0..n * per).map(|_| rng.gaussian() as f32).collect();
@@ -808,9 +914,9 @@ impl Trainer<'_> {
                 weight: 1.0,
             });
         }
-        let (loss, _) = self.flow_loss(&self.net, &items, rng)?;
+        let (loss, _) = self.flow_loss(&self.net, &items, rng, true)?;
         let ce = match &self.text_head {
-            Some(h) => h.loss(&self.net, &items)?,
+            Some(h) => h.loss(&self.net, &items, self.text_noise(true, rng))?,
             None => None,
         };
         let total = match &ce {
@@ -888,7 +994,7 @@ impl Trainer<'_> {
             }
             items.extend(chunk_items);
         }
-        let (loss, each) = self.flow_loss(&self.net, &items, rng)?;
+        let (loss, each) = self.flow_loss(&self.net, &items, rng, true)?;
         let grads = loss.backward()?;
         let norm = self.adam.apply(&grads, lr, self.cfg.grad_clip)?;
         let later = &each[nb..];
@@ -924,7 +1030,7 @@ impl Trainer<'_> {
             });
         }
         let loss = self
-            .flow_loss(&net, &items, &mut rng)?
+            .flow_loss(&net, &items, &mut rng, false)?
             .0
             .to_scalar::<f32>()? as f64;
         let mut b = batch_of(&items, &self.arch)?;
@@ -1234,6 +1340,19 @@ pub fn train(
         cfg.token_dropout == 0.0 || cfg.text_pool,
         "token dropout needs the pooled-text branch (--pooled-text): it alone then carries the phrasing"
     );
+    anyhow::ensure!(
+        cfg.text_noise >= 0.0 && cfg.text_noise.is_finite(),
+        "text noise must be ≥ 0, found {}",
+        cfg.text_noise
+    );
+    anyhow::ensure!(
+        !cfg.text_noise_off_span || cfg.text_noise > 0.0,
+        "--text-noise-off-span needs a text noise (--text-noise SIGMA)"
+    );
+    anyhow::ensure!(
+        cfg.text_noise == 0.0 || cfg.text_pool,
+        "text noise is on the pooled text feature: it needs the pooled-text branch (--pooled-text)"
+    );
     let null_text = enc.encode(&cfg.null_text)?;
     anyhow::ensure!(
         (0.0..1.0).contains(&cfg.word_dropout),
@@ -1300,6 +1419,15 @@ pub fn train(
             cfg.steps
         );
     }
+    // The span of every behaviour's mean training feature and the null text's.
+    let noise_basis = if cfg.text_noise_off_span {
+        let mut groups: Vec<Vec<&Tensor>> =
+            train_text.h.iter().map(|p| p.iter().collect()).collect();
+        groups.push(vec![&null_text]);
+        Some(pooled_span_basis(&groups)?)
+    } else {
+        None
+    };
     let mut tr = Trainer {
         cfg: &cfg,
         arch: arch.clone(),
@@ -1320,6 +1448,7 @@ pub fn train(
             })
             .collect(),
         text_head,
+        noise_basis,
     };
     let mut log_file = std::fs::OpenOptions::new()
         .create(true)
@@ -1330,7 +1459,7 @@ pub fn train(
     }
     let frames: usize = data.sequences.iter().map(|s| s.1.len()).sum();
     println!(
-        "daji train flow: {} preset, {} steps × batch {} (self-conditioning {}: {} chunks × {} sequences, p_sc 0 → 1 over steps {}–{}; text dropout {}; pooled text {}{}; switch samples {}; foreign histories {}; text read-out loss weight {}; token dropout {}; word dropout {}), {} sequences / {} frames, {} behaviours, {} training phrasings, seed {}{}",
+        "daji train flow: {} preset, {} steps × batch {} (self-conditioning {}: {} chunks × {} sequences, p_sc 0 → 1 over steps {}–{}; text dropout {}; pooled text {}{}; switch samples {}; foreign histories {}; text read-out loss weight {}; token dropout {}; word dropout {}; text noise {}{}), {} sequences / {} frames, {} behaviours, {} training phrasings, seed {}{}",
         cfg.preset,
         cfg.steps,
         cfg.batch,
@@ -1351,6 +1480,8 @@ pub fn train(
         cfg.text_aux_weight,
         cfg.token_dropout,
         cfg.word_dropout,
+        cfg.text_noise,
+        if cfg.text_noise_off_span { " off the text span" } else { "" },
         data.sequences.len(),
         frames,
         data.behaviours.len(),
@@ -1454,7 +1585,7 @@ pub fn train(
     }
     let last = state.log.last();
     let provenance = format!(
-        "trained by `daji train flow` ({}seed {}, {} steps of batch {}, lr {:.0e} cosine, scheduled self-conditioning {}{}{}{}{}{}{}{}{}{}) on {} ({} sequences, {} frames of E_ref latents of daji-act-g1) with {} training phrasings; held-out-phrasing flow loss {:.4}, sampled-chunk MSE {:.4}",
+        "trained by `daji train flow` ({}seed {}, {} steps of batch {}, lr {:.0e} cosine, scheduled self-conditioning {}{}{}{}{}{}{}{}{}{}{}) on {} ({} sequences, {} frames of E_ref latents of daji-act-g1) with {} training phrasings; held-out-phrasing flow loss {:.4}, sampled-chunk MSE {:.4}",
         cfg.init_from
             .as_ref()
             .map_or(String::new(), |p| format!("from the weights of {}, ", p.display())),
@@ -1507,6 +1638,15 @@ pub fn train(
             ", {} of the samples with their phrasing missing one word",
             cfg.word_dropout
         )),
+        clause(cfg.text_noise > 0.0, || format!(
+            ", Gaussian noise of {} × its RMS on the pooled text feature{}",
+            cfg.text_noise,
+            if cfg.text_noise_off_span {
+                " off the span of the behaviours' mean training features"
+            } else {
+                ""
+            }
+        )),
         cfg.pad_to.map_or(String::new(), |n| format!(
             ", text features padded to {n} [PAD] tokens"
         )),
@@ -1541,6 +1681,80 @@ mod tests {
                 (vec![0.0; 50], vec![2; 50]),
             ],
         }
+    }
+
+    /// The noise lands on the mean, not the sum: 1 token or 4, the mean moves by about σ × its
+    /// RMS per dimension, and the count is left alone.
+    #[test]
+    fn text_noise_is_sigma_times_the_mean_rms_per_dimension() {
+        let d = 4000;
+        let mut rng = daji_sim::Rng::new(5);
+        for tokens in [1.0f32, 4.0] {
+            // Mean 0.5 in every dimension (RMS 0.5), summed over `tokens`.
+            let sums = Tensor::from_vec(vec![0.5 * tokens; d], (1, d), &Device::Cpu).unwrap();
+            let lens = Tensor::from_vec(vec![tokens], (1, 1), &Device::Cpu).unwrap();
+            let noise = TextNoise {
+                sigma: 0.2,
+                basis: None,
+                rng: &mut rng,
+            };
+            let noisy = noisy_sums(&sums, &lens, noise).unwrap();
+            let dev: Vec<f32> = ((noisy - &sums).unwrap() / tokens as f64)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1()
+                .unwrap();
+            let rms = (dev.iter().map(|v| v * v).sum::<f32>() / d as f32).sqrt();
+            assert!((rms - 0.1).abs() < 0.005, "{tokens} tokens: rms {rms}");
+            let mean = dev.iter().sum::<f32>() / d as f32;
+            assert!(mean.abs() < 0.01, "{tokens} tokens: mean {mean}");
+        }
+    }
+
+    /// Off the span, the noise has no part along any group's mean feature, and the basis is
+    /// orthonormal; a group in the span of the earlier ones adds no row.
+    #[test]
+    fn off_span_text_noise_leaves_the_behaviour_means_alone() {
+        let d = 16;
+        let dev = Device::Cpu;
+        let t = |v: Vec<f32>, n: usize| Tensor::from_vec(v, (n, d), &dev).unwrap();
+        let e = |i: usize| {
+            (0..d)
+                .map(|k| if k == i { 4.0 } else { 0.0 })
+                .collect::<Vec<f32>>()
+        };
+        // Two "phrasings" of group a (tokens along e0 and e1), one of b along e2, and c = 2·b.
+        let a = [t(e(0), 1), t([e(1), e(1)].concat(), 2)];
+        let b = t(e(2), 1);
+        let c = t(e(2).iter().map(|x| 2.0 * x).collect(), 1);
+        let q = pooled_span_basis(&[vec![&a[0], &a[1]], vec![&b], vec![&c]]).unwrap();
+        assert_eq!(q.dims2().unwrap(), (2, d));
+        let gram: Vec<Vec<f32>> = q.matmul(&q.t().unwrap()).unwrap().to_vec2().unwrap();
+        for (i, row) in gram.iter().enumerate() {
+            for (j, g) in row.iter().enumerate() {
+                assert!((g - f32::from(i == j)).abs() < 1e-5, "gram {gram:?}");
+            }
+        }
+        let mut rng = daji_sim::Rng::new(9);
+        let sums = t(vec![1.0; d], 1);
+        let lens = Tensor::from_vec(vec![1.0f32], (1, 1), &dev).unwrap();
+        let noise = TextNoise {
+            sigma: 1.0,
+            basis: Some(&q),
+            rng: &mut rng,
+        };
+        let dev_ = (noisy_sums(&sums, &lens, noise).unwrap() - &sums).unwrap();
+        let along: Vec<f32> = dev_
+            .matmul(&q.t().unwrap())
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        assert!(along.iter().all(|x| x.abs() < 1e-5), "{along:?}");
+        let total: f32 = dev_.sqr().unwrap().sum_all().unwrap().to_scalar().unwrap();
+        assert!(total > 1.0, "the noise is there off the span: {total}");
     }
 
     #[test]
