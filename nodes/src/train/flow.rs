@@ -128,11 +128,10 @@ pub struct FlowTrainConfig {
     pub word_dropout: f64,
     /// Standard deviation, relative to the feature's RMS, of Gaussian noise added per dimension
     /// to every training sample's pooled text feature (and to the read-out's): input-noise
-    /// regularisation, which acts as a penalty on the text branch's Jacobian. The branch then
-    /// cannot hang a behaviour on a direction that a few training phrasings happen to share
-    /// (open loop, "do a right turn" planned a left turn although its frozen features are
-    /// nearest the right turns'); the left/right difference, consistent across every mirrored
-    /// pair, is far larger than the noise along it. 0 (the paper) adds none.
+    /// regularisation, which acts as a penalty on the text branch's Jacobian, so that the
+    /// branch cannot hang a behaviour on a direction that a few training phrasings happen to
+    /// share. Isotropic (0.5) it did not help (REPORT.md); off the span of the behaviours'
+    /// means (`text_noise_off_span`) it did. 0 (the paper) adds none.
     #[serde(default)]
     pub text_noise: f64,
     /// Put `text_noise` only in the directions orthogonal to the training text's span: every
@@ -540,7 +539,7 @@ fn noisy_sums(sums: &Tensor, lens: &Tensor, noise: TextNoise) -> candle_core::Re
 fn pooled_span_basis(texts: &[Vec<&Tensor>]) -> candle_core::Result<Tensor> {
     let mut basis: Vec<Vec<f64>> = Vec::new();
     let mut d = 0;
-    for group in texts {
+    for group in texts.iter().filter(|g| !g.is_empty()) {
         let (sums, lens) = pooled_sums(group)?;
         let p: Vec<Vec<f32>> = sums.broadcast_div(&lens)?.to_vec2()?;
         d = p[0].len();
