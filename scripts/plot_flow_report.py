@@ -3,10 +3,9 @@
 
   scripts/plot_flow_report.py MODEL_DIR OUT.svg
 
-Panels: (a) training flow-matching loss, (b) held-out-phrasing sampled-chunk MSE, both for
-the self-conditioned run (stage 1, then stage 2 from its weights) and the ablation, (c)
-per-behaviour accuracy of the teacher, DAJI (Flow + Act, guided and unguided) and the
-ablation on held-out phrasings.
+Panels: (a) training flow-matching loss, (b) development-phrasing sampled-chunk MSE, both for
+every stage of scripts/train_flow.sh in turn and the pretrain stage's no-self-conditioning
+ablation, (c) per-behaviour accuracy of the teacher and of DAJI on each phrasing set.
 """
 import csv
 import json
@@ -20,15 +19,18 @@ from plot_act_report import PANEL_H, PANEL_W, TOP, axes, esc, line  # noqa: E402
 W, H = 1100, 470
 
 
-def rows(path):
-    """A training log, preceded by its earlier stages' (train_log_stage1.csv to 9
-    beside it), whose steps come first: each stage starts from the
-    previous one's weights."""
+STAGES = ("pretrain", "guidance", "pooled-text", "text-lr", "text-readout", "extra-phrasings",
+          "token-dropout", "more-phrasings", "more-phrasings-longer")
+
+
+def rows(path, before=()):
+    """A training log, preceded by the logs in BEFORE (the stages it was trained from, in
+    order), whose steps come first: each stage starts from the previous one's weights."""
     path = Path(path)
     if not path.exists():
         return []
     out, offset = [], 0
-    for f in [path.with_name(path.stem + f"_stage{k}.csv") for k in range(1, 10)] + [path]:
+    for f in list(before) + [path]:
         if not f.exists():
             continue
         for r in csv.DictReader(open(f)):
@@ -37,21 +39,22 @@ def rows(path):
     return out
 
 
-def curve(path, key):
-    return [(int(r["step"]), float(r[key])) for r in rows(path) if r[key] not in ("", "NaN")]
+def curve(path, key, before=()):
+    return [(int(r["step"]), float(r[key])) for r in rows(path, before) if r[key] not in ("", "NaN")]
 
 
 def main():
     model, out_path = Path(sys.argv[1]), sys.argv[2]
     rep = model / "report"
-    runs = [(model / "train_log.csv", "#1f77b4", "stages 1 + 2 (padded text) + 3–10 (text)"),
-            (rep / "nosc_train_log.csv", "#ff7f0e", "w/o self-cond."),
-            (rep / "nosc_stage1_train_log.csv", "#ff7f0e", "w/o self-cond. (stage 1)")]
+    stages = [rep / "train_log" / f"{s}.csv" for s in STAGES]
+    runs = [(model / "train_log.csv", stages, "#1f77b4", "every stage of scripts/train_flow.sh"),
+            (rep / "train_log" / "pretrain-no-self-conditioning.csv", (), "#ff7f0e",
+             "pretrain w/o self-cond.")]
     out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" font-family="sans-serif">',
            f'<rect width="{W}" height="{H}" fill="white"/>']
     for x0, key, title, ylabel in [(70, "loss", "(a) training loss", "flow-matching loss"),
-                                   (430, "val_sample_mse", "(b) held-out phrasings", "sampled-chunk MSE")]:
-        cs = [(curve(p, key), c, n) for p, c, n in runs]
+                                   (430, "val_sample_mse", "(b) development phrasings", "sampled-chunk MSE")]:
+        cs = [(curve(p, key, b), c, n) for p, b, c, n in runs]
         vals = [v for c, _, _ in cs for _, v in c]
         steps = [s for c, _, _ in cs for s, _ in c]
         if not vals:
@@ -63,16 +66,9 @@ def main():
                 line(out, [(tx(s), ty(v)) for s, v in c], color)
                 out.append(f'<text x="{x0 + PANEL_W - 5}" y="{TOP + 14 + 13 * i}" text-anchor="end" font-size="10" fill="{color}">{esc(name)}</text>')
     series = [("teacher_follow.json", "#999", "teacher (scripted)"),
-              ("flow_follow.json", "#1f77b4", "DAJI stage 9 + Act stage 5 (shipped)"),
-              ("stage7_follow.json", "#aec7e8", "stage 7 + Act stage 5"),
-              ("act4_flow_follow.json", "#bcbd22", "stage 7 + Act stage 4"),
-              ("stage5_act2_follow.json", "#d62728", "stage 5, stage-2 Act"),
-              ("stage4_follow.json", "#17becf", "stage 4, guided"),
-              ("stage3_follow.json", "#8c564b", "stage 3, guided"),
-              ("stage2_follow.json", "#9467bd", "stage 2 (padded text), guided"),
-              ("stage7_w1_follow.json", "#2ca02c", "stage 7 unguided (w = 1)"),
-              ("nosc_follow.json", "#ff7f0e", "w/o self-cond."),
-              ("nosc_stage1_follow.json", "#ff7f0e", "w/o self-cond. (stage 1)")]
+              ("follow_development.json", "#1f77b4", "DAJI, development phrasings"),
+              ("follow_validation.json", "#2ca02c", "DAJI, validation phrasings"),
+              ("follow_test.json", "#d62728", "DAJI, test phrasings")]
     docs = [(json.load(open(rep / f)), c, n) for f, c, n in series if (rep / f).exists()]
     if docs:
         x0 = 790

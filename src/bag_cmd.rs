@@ -37,7 +37,7 @@ pub struct RecordArgs {
     #[arg(long, default_value_t = 0.5)]
     flush_s: f64,
     /// URDF for /robot_description ("" to leave it out).
-    #[arg(long, default_value = "../shared/robots/g1/g1_29dof.urdf")]
+    #[arg(long, default_value_t = daji_msgs::assets::g1_urdf().to_string_lossy().into_owned())]
     urdf: String,
 }
 

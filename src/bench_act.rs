@@ -31,7 +31,7 @@ pub fn run(
         )?,
     };
     let params = |precision| ActParams {
-        urdf: "../../shared/robots/g1/g1_29dof.urdf".into(),
+        urdf: daji_msgs::assets::g1_urdf(),
         trigger: Trigger::State,
         precision,
         ..ActParams::new(std::fs::canonicalize(&model).unwrap_or(model.clone()))
@@ -151,7 +151,7 @@ pub fn run(
     w.add("noise", &[arch.d_act], &noise);
     w.write(&inputs)?;
     let root = std::env::current_dir()?;
-    let out = daji_nodes::reference::command(&root, "daji_act_ref.py")
+    let out = daji_reference::command(&root, "daji_act_ref.py")
         .arg("bench")
         .arg(&m.file)
         .arg(&inputs)

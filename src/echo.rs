@@ -17,12 +17,18 @@ trait Describe: Message {
 impl Describe for RobotState {
     fn describe(&self) -> String {
         format!(
-            "seq {} tick {} t {:.3} s q[0..3] {:?} imu quat {:?}",
+            "seq {} tick {} t {:.3} s q[0..3] {:?} imu quat {:?}{}",
             self.header.seq,
             self.tick,
             self.robot_time_ns as f64 / 1e9,
             &self.joints.q[..3],
-            self.imu.quat_wxyz
+            self.imu.quat_wxyz,
+            // The simulator's ground truth: how high the pelvis is (is the robot up?).
+            if self.privileged.valid == 1 {
+                format!(" pelvis z {:.3} m", self.privileged.base_pos[2])
+            } else {
+                String::new()
+            }
         )
     }
 }

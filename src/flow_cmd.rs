@@ -134,18 +134,19 @@ pub fn read_text(text: &str) -> anyhow::Result<String> {
 
 /// `daji say TEXT --graph G`: publishes an `Instruction` (validated here: the same rules Flow
 /// applies).
-pub fn say(text: &str, graph: &str, repeat_for: f64) -> anyhow::Result<u64> {
+pub fn say(text: &str, graph: &str, repeat_for: f64) -> Result<u64, SayError> {
     let id = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)?
-        .as_nanos() as u64;
-    let msg = daji_msgs::Instruction::new(id, text, 0, 0).map_err(|e| anyhow::anyhow!("{e}"))?;
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    let msg = daji_msgs::Instruction::new(id, text, 0, 0).map_err(SayError::Refused)?;
     crate::publish_repeated(
         graph,
         daji_runtime::transport::topics::INSTRUCTION,
         &msg,
         repeat_for,
         std::time::Duration::from_millis(100),
-    )?;
+    )
+    .map_err(SayError::Failed)?;
     Ok(id)
 }
 

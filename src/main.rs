@@ -156,10 +156,10 @@ enum Cmd {
         #[arg(long, requires = "sidestep_walker", default_value_t = 2.0)]
         sidestep_gain: f64,
         /// With a flow node in the graph, DAJI-Flow drives the act node from instructions:
-        /// the behaviours' phrasings, `held-out` (never seen in training), `train`, `fresh`
-        /// (a second held-out set that no choice was made on) or `val` (the never-seen set
-        /// that choices between runs are made on).
-        #[arg(long, default_value = "held-out", value_parser = daji_nodes::phrases::Split::parse)]
+        /// the behaviours' phrasings from data/phrases/: `development` (held out; the recipe
+        /// was tuned on it), `validation` (held out; choices are made on it), `test` (held
+        /// out; reported only) or `train`.
+        #[arg(long, default_value = "development", value_parser = daji_nodes::phrases::Split::parse)]
         phrasings: daji_nodes::phrases::Split,
         /// With --behaviours random:N: a new behaviour every this many seconds (streaming
         /// instruction switches) instead of every 3–8 s; with seq: its period (5 s).
@@ -197,12 +197,13 @@ enum Cmd {
     /// DAJI-Flow model files (seeded initialisation, inspection).
     #[command(subcommand)]
     Flow(flow_cmd::FlowCmd),
-    /// Publish an instruction for DAJI-Flow (iceoryx2 `instruction` topic).
     /// Record the graph's topics into an MCAP bag (ros2msg + CDR, rosbag2 folder layout).
     Record(bag_cmd::RecordArgs),
     /// Bags: info, recover, play, replay-act.
     #[command(subcommand)]
     Bag(bag_cmd::BagCmd),
+    /// Tell the robot what to do: an instruction for DAJI-Flow (iceoryx2 `instruction` topic,
+    /// or ROS 2 `/daji/instruction` with --ros).
     Say {
         /// The instruction; `-` reads it from standard input.
         text: String,
@@ -261,18 +262,23 @@ enum SendCmd {
 }
 
 /// Publishes `msg` on a running graph's `topic`, again every `period` for `repeat_for` seconds
-/// (subscribers that join late still get it).
+/// (subscribers that join late still get it). A graph none of whose nodes has the topic or
+/// its telemetry open is not running: refused before anything is created in shared memory.
 pub fn publish_repeated<T: daji_msgs::Message>(
     graph: &str,
     topic: &str,
     msg: &T,
     repeat_for: f64,
     period: Duration,
-) -> Result<(), daji_runtime::transport::TransportError> {
+) -> anyhow::Result<()> {
+    use daji_runtime::transport::topics;
     let t = daji_runtime::transport::Transport::new(
         graph,
         &format!("daji-send-{}", std::process::id()),
     )?;
+    if !t.topic_exists(topic)? && !t.topic_exists(topics::DIAGNOSTICS)? {
+        anyhow::bail!("graph {graph:?} is not running (start it with `daji launch GRAPH.toml`; `daji status {graph}` lists its nodes)");
+    }
     let p = t.publisher::<T>(topic)?;
     let until = std::time::Instant::now() + Duration::from_secs_f64(repeat_for.max(0.0));
     loop {
@@ -355,9 +361,40 @@ fn load_graph(path: &Path) -> Result<Graph, ExitCode> {
     })
 }
 
+/// Commands read through a pipe (`daji status daji | head`) end quietly when the reader goes
+/// away, as Unix tools do, instead of panicking on EPIPE. The supervisor, nodes, the recorder
+/// and benchmarks keep Rust's default (SIGPIPE ignored), so a closed socket is an error they
+/// handle; if their standard output is a closed pipe, the print's panic unwinds (guards clean
+/// up their processes and shared memory) without a message or backtrace.
+fn end_quietly_on_closed_pipe(cmd: &Cmd) {
+    if !matches!(
+        cmd,
+        Cmd::Launch { .. } | Cmd::Node { .. } | Cmd::Bench(_) | Cmd::Record(_)
+    ) {
+        // SAFETY: sets a signal disposition before any thread starts.
+        unsafe {
+            libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+        }
+        return;
+    }
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let p = info.payload();
+        let msg = p
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| p.downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if !(msg.starts_with("failed printing to std") && msg.contains("Broken pipe")) {
+            default(info);
+        }
+    }));
+}
+
 fn main() -> ExitCode {
     daji_runtime::logging::init();
     let cli = Cli::parse();
+    end_quietly_on_closed_pipe(&cli.command);
     match cli.command {
         Cmd::Launch { graph, duration } => {
             let duration = match duration {
@@ -575,9 +612,13 @@ fn main() -> ExitCode {
                     println!("instruction {id} sent to graph {graph}");
                     ExitCode::SUCCESS
                 }
-                Err(e) => {
+                Err(flow_cmd::SayError::Refused(e)) => {
                     eprintln!("daji say: error: {e}");
                     ExitCode::from(2)
+                }
+                Err(flow_cmd::SayError::Failed(e)) => {
+                    eprintln!("daji say: error: {e:#}");
+                    ExitCode::FAILURE
                 }
             }
         }

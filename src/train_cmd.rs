@@ -166,8 +166,8 @@ pub enum TrainCmd {
         /// Probability that a sample starts at frame 0 (empty history).
         #[arg(long)]
         p_start: Option<f64>,
-        /// Pad each instruction's token features with [PAD] to N tokens, as the encoder did
-        /// before its padding was switched off (reproduces the shipped model's first stages).
+        /// Pad each instruction's token features with [PAD] to N tokens (reproduces the
+        /// shipped model's first stages, which were trained on padded features).
         #[arg(long, value_name = "N")]
         text_pad_to: Option<usize>,
         /// Held-out items scored at each checkpoint (default 64).
@@ -216,8 +216,8 @@ pub enum TrainCmd {
         model: PathBuf,
         #[arg(long, default_value = "models/latents")]
         data: PathBuf,
-        /// held-out, train, fresh or val.
-        #[arg(long, default_value = "held-out", value_parser = Split::parse)]
+        /// development, validation, test or train (data/phrases/).
+        #[arg(long, default_value = "development", value_parser = Split::parse)]
         phrasings: Split,
         /// Chunks generated per rollout (0.3 s each).
         #[arg(long, default_value_t = 20)]

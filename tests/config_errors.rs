@@ -339,6 +339,11 @@ fn recorder_with_bad_params() {
     );
     let e = launch_fails("recf", Some(&node("flush_s = 0.0")));
     assert!(e.contains("node[0].params.flush_s"), "{e}");
+    let e = launch_fails("recu", Some(&node("urdf = \"no/such/robot.urdf\"")));
+    assert!(
+        e.contains("node[0].params.urdf") && e.contains("robot.urdf: file not found"),
+        "{e}"
+    );
 }
 
 #[test]

@@ -266,6 +266,16 @@ fn daji_say_refuses_bad_text_with_the_reason() {
     let (code, err) = run(b"walk\x1b[2J forward");
     assert_eq!(code, Some(2));
     assert!(err.contains("control character"), "{err}");
-    let (code, _) = run(b"walk forward");
-    assert_eq!(code, Some(0));
+    // A valid instruction to a graph that is not running: refused, and nothing is left in
+    // shared memory.
+    let (code, err) = run(b"walk forward");
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("is not running"), "{err}");
+    let left: Vec<_> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains(&format!("daji_{graph}_")))
+        .collect();
+    assert!(left.is_empty(), "left in /dev/shm: {left:?}");
 }

@@ -182,7 +182,7 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
     );
     assert!(
         same.status.success(),
-        "stage 2 starts from stage 1's weights: {}",
+        "a run with --init-from starts from the other model's weights: {}",
         String::from_utf8_lossy(&same.stderr)
     );
     let m = std::fs::read_to_string(e.join("manifest.toml")).unwrap();
@@ -380,16 +380,16 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
     ];
     let mut args = lockstep.to_vec();
     args.extend(["--seeds", "1", "--seconds", "1", "--flow-model", &e_s]);
-    args.extend(["--phrasings", "fresh"]);
+    args.extend(["--phrasings", "test"]);
     let v = eval_json(&args, "flowtrain-guided");
     let controller = v["controller"].as_str().unwrap();
     assert!(
-        controller.contains("guidance 2.5") && controller.contains("(fresh held-out phrasings)"),
+        controller.contains("guidance 2.5") && controller.contains("(test phrasings)"),
         "{controller}"
     );
-    // Each rollout names the instructions it was given: here one fresh phrasing, at the start.
+    // Each rollout names the instructions it was given: here one test phrasing, at the start.
     let given = &v["rollouts"][0]["instructions"];
-    let fresh = daji_nodes::phrases::phrasings("walk_forward", daji_nodes::phrases::Split::Fresh);
+    let fresh = daji_nodes::phrases::phrasings("walk_forward", daji_nodes::phrases::Split::Test);
     assert!(
         given.as_array().is_some_and(|g| g.len() == 1
             && g[0][0].as_f64().is_some_and(|t| t < 0.05)
@@ -409,13 +409,11 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
     }
 }
 
-/// The committed models on held-out phrasings (never seen in training), in lockstep: the robot
-/// walks forward when told to, and raises its arms while standing when told to. The
-/// thresholds are below what REPORT.md measures (stage 6 with DAJI-Act stage 4: walk_forward
-/// 0.39 m/s, raise_arms hand correlation 0.96, 5 seeds each, none fell), because the
-/// model follows instructions only partly, and earlier models fell walking forward (stage 3:
-/// 2 of these 3 after 8–10 s), so the walk is checked on its velocity and one rollout that
-/// stays up.
+/// The committed models on development phrasings (never seen in training), in lockstep: the
+/// robot walks forward when told to, and raises its arms while standing when told to. The
+/// thresholds sit below what REPORT.md measures, so that the test checks the models follow
+/// these instructions, not the exact figures of one model: the walk is checked on its velocity
+/// and on one rollout that stays up.
 #[test]
 fn committed_flow_and_act_follow_held_out_phrasings() {
     let v = eval_json(
@@ -432,7 +430,7 @@ fn committed_flow_and_act_follow_held_out_phrasings() {
         "flowtrain-eval",
     );
     assert!(
-        v["controller"].as_str().unwrap().contains("held-out"),
+        v["controller"].as_str().unwrap().contains("development"),
         "{}",
         v["controller"]
     );

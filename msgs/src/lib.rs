@@ -17,6 +17,7 @@
 //! assert!(chunk.header.check::<IntentChunk>().is_ok());
 //! ```
 
+pub mod assets;
 pub mod command;
 pub mod instruction;
 pub mod intent;

@@ -23,7 +23,7 @@ fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let model = FlowModel::load(Path::new(&args[1]))?;
     let split = if args.get(2).map(String::as_str) == Some("held") {
-        Split::HeldOut
+        Split::Development
     } else {
         Split::Train
     };

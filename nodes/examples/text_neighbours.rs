@@ -1,12 +1,13 @@
 //! Diagnostic: how well MiniLM's sentence embedding (mean over tokens, as DAJI-Flow's pooled
-//! text) separates the behaviours: for every held-out phrasing, the behaviour of the nearest
+//! text) separates the behaviours: for every development phrasing, the behaviour of the nearest
 //! training phrasing by cosine similarity. A ceiling on what a text-conditioned generator can
 //! read from held-out phrasings with this encoder.
-//! Training phrasings: the 15 per behaviour of `--extra-phrasings` (the shipped model's), the
-//! 7 of the earlier stages with `base`, or the 23 of `--more-phrasings` with `more`.
+//! Training phrasings: the 15 per behaviour of `--extra-phrasings`, the 7 of the base tier with
+//! `base`, or the 23 of `--more-phrasings` (the shipped model's) with `more`.
 //!   cargo run --release -p daji-nodes --example text_neighbours -- [base|more]
 use daji_nodes::flow::text::TextEncoder;
-use daji_nodes::phrases::{phrasings, training_phrasings, PhraseSets, Split, PHRASES};
+use daji_nodes::phrases::{phrasings, training_phrasings, PhraseSets, Split};
+use daji_nodes::teacher::BEHAVIOURS;
 use std::path::Path;
 
 fn pooled(enc: &mut dyn TextEncoder, t: &str) -> anyhow::Result<Vec<f32>> {
@@ -27,14 +28,14 @@ fn main() -> anyhow::Result<()> {
         _ => PhraseSets::Extra,
     };
     let mut train = Vec::new();
-    for (b, _, _) in PHRASES {
+    for b in BEHAVIOURS.iter().map(|x| x.name) {
         for t in training_phrasings(b, sets) {
             train.push((b, t, pooled(&mut enc, t)?));
         }
     }
     let (mut right, mut n) = (0, 0);
-    for (b, _, _) in PHRASES {
-        for t in phrasings(b, Split::HeldOut) {
+    for b in BEHAVIOURS.iter().map(|x| x.name) {
+        for t in phrasings(b, Split::Development) {
             let e = pooled(&mut enc, t)?;
             let (nb, nt, cos) = train
                 .iter()

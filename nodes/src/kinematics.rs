@@ -103,7 +103,7 @@ mod tests {
     fn g1_torso_follows_the_waist_joints() {
         let urdf = std::fs::read_to_string(concat!(
             env!("CARGO_MANIFEST_DIR"),
-            "/../../shared/robots/g1/g1_29dof.urdf"
+            "/../robots/g1/g1_29dof.urdf"
         ))
         .unwrap();
         let c = Chain::from_urdf(&urdf, "pelvis", "torso_link").unwrap();
@@ -189,7 +189,7 @@ mod frame_tests {
     fn g1_joint_frames_cover_every_motor() {
         let urdf = std::fs::read_to_string(concat!(
             env!("CARGO_MANIFEST_DIR"),
-            "/../../shared/robots/g1/g1_29dof.urdf"
+            "/../robots/g1/g1_29dof.urdf"
         ))
         .unwrap();
         let f = JointFrames::from_urdf(&urdf).unwrap();

@@ -4,19 +4,8 @@
 //! bad `params` table never half-starts a graph) and a `run` function that gets a
 //! [`NodeContext`] and loops until shutdown. `daji node KIND --graph FILE --name NAME` runs one.
 //!
-//! | kind | reads | writes | rate |
-//! |---|---|---|---|
-//! | `demo-talker` | – | `IntentChunk` on `params.topic` | `params.rate_hz` |
-//! | `demo-listener` | `IntentChunk` on `params.topic` | (log, telemetry) | event driven |
-//! | `sim` | `JointCommand` | `RobotState` | control rate (realtime) or per command (lockstep) |
-//! | `posture` | `RobotState` | `JointCommand` | per state |
-//! | `onnx-policy` | `RobotState`, `VelocityCommand` | `JointCommand` | per state |
-//! | `act` | `RobotState`, `IntentChunk`, `EStop` | `JointCommand`, `ExecutedIntent` | 50 Hz (periodic) or per state |
-//! | `flow` | `Instruction`, `ExecutedIntent` | `IntentChunk` | one chunk ahead of the robot clock |
-//! | `intent-script` | `ExecutedIntent` | `IntentChunk` (scripted latents) | one chunk ahead of the robot clock |
-//! | `renderer` | `RobotState` | PNG frames, GIF | `params.fps` of robot time |
-//! | `recorder` | every iceoryx2 topic (configurable) | an MCAP bag folder | per message, chunk flushed every 0.5 s |
-//! | `ros2` | ROS 2 topics; `RobotState`, `JointCommand`, `NodeStatus`, intents | iceoryx2 topics; ROS 2 topics (see [`ros2`]) | per message |
+//! What each kind reads, writes and takes as parameters: `docs/nodes.md` (its node table is
+//! checked against [`KINDS`] by a test).
 
 use std::path::Path;
 
@@ -40,7 +29,6 @@ pub mod phrases;
 pub mod policy;
 pub mod posture;
 pub mod recorder;
-pub mod reference;
 pub mod renderer;
 pub mod ros2;
 pub mod sim;
@@ -105,4 +93,32 @@ pub fn check_params<T: serde::de::DeserializeOwned>(
     params: &toml::Table,
 ) -> Result<(), ConfigError> {
     daji_runtime::config::parse_params::<T>(file, index, params).map(|_| ())
+}
+
+#[cfg(test)]
+mod node_table_tests {
+    /// The node table of docs/nodes.md names exactly the kinds this build registers.
+    #[test]
+    fn the_docs_node_table_lists_every_kind() {
+        let doc = include_str!("../../docs/nodes.md");
+        let table = doc
+            .split("\n## Nodes\n")
+            .nth(1)
+            .expect("docs/nodes.md has a `## Nodes` section");
+        let mut documented: Vec<&str> = table
+            .lines()
+            .skip_while(|l| !l.starts_with("| kind |"))
+            .skip(2)
+            .take_while(|l| l.starts_with('|'))
+            .flat_map(|l| l.split('|').nth(1).unwrap_or("").split('/'))
+            .map(|k| k.trim().trim_matches('`'))
+            .collect();
+        let mut registered: Vec<&str> = super::KINDS.iter().map(|k| k.name).collect();
+        documented.sort_unstable();
+        registered.sort_unstable();
+        assert_eq!(
+            documented, registered,
+            "docs/nodes.md's node table vs KINDS"
+        );
+    }
 }

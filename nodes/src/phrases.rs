@@ -1,717 +1,108 @@
 //! Natural-language phrasings of every teacher behaviour: the text half of DAJI-Flow's
-//! text–intent pairs. Each behaviour has training phrasings and held-out ones that training
-//! never sees; `daji eval flow` instructs the robot with the held-out ones.
+//! text–intent pairs. They are data (`data/phrases/*.toml`, one file per role, built into the
+//! binary): the phrasings training samples from, and three sets training never sees — the
+//! validation set choices are made on, the development set the recipe was tuned on, and the
+//! test set that is only reported.
+
+use std::collections::BTreeMap;
+use std::sync::OnceLock;
+
+use serde::Deserialize;
 
 use crate::teacher::BEHAVIOURS;
 
-/// (behaviour, training phrasings, held-out phrasings).
-pub const PHRASES: [(&str, &[&str], &[&str]); 14] = [
-    (
-        "stand",
-        &[
-            "stand still",
-            "stand",
-            "stay where you are",
-            "hold still",
-            "don't move",
-            "a person stands still",
-            "remain standing in place",
-        ],
-        &["just stand there", "keep still and wait"],
-    ),
-    (
-        "walk_forward",
-        &[
-            "walk forward",
-            "go straight ahead",
-            "walk straight",
-            "move forward",
-            "a person walks forward",
-            "step forward and keep walking",
-            "walk ahead",
-        ],
-        &["head forward at a steady pace", "go forwards"],
-    ),
-    (
-        "walk_backward",
-        &[
-            "walk backward",
-            "walk backwards",
-            "step back",
-            "go backwards",
-            "a person walks backward",
-            "move back",
-            "back up",
-        ],
-        &["reverse slowly", "retreat a few steps backwards"],
-    ),
-    (
-        "turn_left",
-        &[
-            "turn left",
-            "turn to the left",
-            "rotate left",
-            "spin left in place",
-            "a person turns left",
-            "face left",
-            "turn counterclockwise",
-        ],
-        &["rotate to your left", "turn around to the left"],
-    ),
-    (
-        "turn_right",
-        &[
-            "turn right",
-            "turn to the right",
-            "rotate right",
-            "spin right in place",
-            "a person turns right",
-            "face right",
-            "turn clockwise",
-        ],
-        &["rotate to your right", "turn around to the right"],
-    ),
-    (
-        "sidestep_left",
-        &[
-            "sidestep left",
-            "step to the left",
-            "move sideways to the left",
-            "shuffle left",
-            "a person side steps to the left",
-            "strafe left",
-            "walk sideways left",
-        ],
-        &["slide over to the left", "take side steps to your left"],
-    ),
-    (
-        "sidestep_right",
-        &[
-            "sidestep right",
-            "step to the right",
-            "move sideways to the right",
-            "shuffle right",
-            "a person side steps to the right",
-            "strafe right",
-            "walk sideways right",
-        ],
-        &["slide over to the right", "take side steps to your right"],
-    ),
-    (
-        "walk_circle",
-        &[
-            "walk in a circle",
-            "walk around in a circle",
-            "go in circles",
-            "circle around",
-            "a person walks in a circle",
-            "walk in a loop",
-            "walk forward while turning left",
-        ],
-        &["make a circle while walking", "walk a round loop"],
-    ),
-    (
-        "wave_right",
-        &[
-            "wave your right hand",
-            "wave with the right hand",
-            "wave right hand",
-            "raise your right hand and wave",
-            "a person waves with the right hand",
-            "say hello with your right hand",
-            "wave hello with the right arm",
-        ],
-        &[
-            "greet someone with your right hand",
-            "give a wave using the right arm",
-        ],
-    ),
-    (
-        "wave_left",
-        &[
-            "wave your left hand",
-            "wave with the left hand",
-            "wave left hand",
-            "raise your left hand and wave",
-            "a person waves with the left hand",
-            "say hello with your left hand",
-            "wave hello with the left arm",
-        ],
-        &[
-            "greet someone with your left hand",
-            "give a wave using the left arm",
-        ],
-    ),
-    (
-        "raise_arms",
-        &[
-            "raise both arms",
-            "put your hands up",
-            "lift your arms over your head",
-            "raise your arms",
-            "a person raises both arms",
-            "arms up",
-            "reach up high with both hands",
-        ],
-        &["hands in the air", "stretch both arms upwards"],
-    ),
-    (
-        "clap",
-        &[
-            "clap your hands",
-            "clap",
-            "applaud",
-            "clap hands together",
-            "a person claps",
-            "give a round of applause",
-            "keep clapping",
-        ],
-        &["clap your hands in front of you", "start applauding"],
-    ),
-    (
-        "t_pose",
-        &[
-            "t pose",
-            "do a t pose",
-            "spread your arms out to the sides",
-            "hold your arms out sideways",
-            "a person stands in a t pose",
-            "arms out wide",
-            "stretch your arms out horizontally",
-        ],
-        &[
-            "make a t shape with your arms",
-            "extend both arms to the side",
-        ],
-    ),
-    (
-        "walk_and_wave",
-        &[
-            "walk forward and wave",
-            "wave while walking",
-            "walk ahead waving your right hand",
-            "walk and wave your hand",
-            "a person walks forward while waving",
-            "go forward and wave hello",
-            "keep walking and waving",
-        ],
-        &[
-            "wave your right hand as you walk forward",
-            "stroll ahead while waving",
-        ],
-    ),
-];
+/// Behaviour name → phrasings, in file order.
+type Table = BTreeMap<String, Vec<&'static str>>;
 
-/// More training phrasings per behaviour (session 14), for `daji train flow --extra-phrasings`:
-/// the held-out phrasings are the gap once the first seven are fitted. Written to avoid the
-/// held-out phrasings' distinctive words (reverse, retreat, steady pace, turn around, slide
-/// over, greet, in the air, applauding, t shape, stroll …), so the evaluation stays held out.
-pub const EXTRA_PHRASES: [(&str, &[&str]); 14] = [
-    (
-        "stand",
-        &[
-            "stop",
-            "stop moving",
-            "freeze",
-            "stay put",
-            "halt",
-            "stand in place",
-            "remain motionless",
-            "do nothing",
-        ],
-    ),
-    (
-        "walk_forward",
-        &[
-            "walk",
-            "start walking",
-            "keep walking forward",
-            "move ahead",
-            "proceed forward",
-            "a person walks straight ahead",
-            "take a walk forward",
-            "march forward",
-        ],
-    ),
-    (
-        "walk_backward",
-        &[
-            "step backward",
-            "move backwards",
-            "walk back",
-            "go back",
-            "take a step back and keep going",
-            "a person steps backward",
-            "back away",
-            "walk to the rear",
-        ],
-    ),
-    (
-        "turn_left",
-        &[
-            "turn left in place",
-            "spin to the left",
-            "pivot left",
-            "rotate anticlockwise",
-            "a person rotates to the left",
-            "turn your body left",
-            "face to the left",
-            "yaw left",
-        ],
-    ),
-    (
-        "turn_right",
-        &[
-            "turn right in place",
-            "spin to the right",
-            "pivot right",
-            "rotate to the right on the spot",
-            "a person rotates to the right",
-            "turn your body right",
-            "face to the right",
-            "yaw right",
-        ],
-    ),
-    (
-        "sidestep_left",
-        &[
-            "step sideways to the left",
-            "side step left",
-            "shift left",
-            "move to the left sideways",
-            "a person shuffles to the left",
-            "crab walk left",
-            "walk to the left side",
-            "sidestep to the left",
-        ],
-    ),
-    (
-        "sidestep_right",
-        &[
-            "step sideways to the right",
-            "side step right",
-            "shift right",
-            "move to the right sideways",
-            "a person shuffles to the right",
-            "crab walk right",
-            "walk to the right side",
-            "sidestep to the right",
-        ],
-    ),
-    (
-        "walk_circle",
-        &[
-            "walk in circles",
-            "go around in a circle",
-            "walk a circle",
-            "a person circles around",
-            "walk around in a ring",
-            "walk laps in a circle",
-            "keep turning while walking",
-            "walk in a curve",
-        ],
-    ),
-    (
-        "wave_right",
-        &[
-            "wave the right hand",
-            "right hand wave",
-            "wave hi with your right hand",
-            "wave goodbye with the right hand",
-            "lift your right hand and wave it",
-            "a person waves the right arm",
-            "wave the right arm",
-            "wave right",
-        ],
-    ),
-    (
-        "wave_left",
-        &[
-            "wave the left hand",
-            "left hand wave",
-            "wave hi with your left hand",
-            "wave goodbye with the left hand",
-            "lift your left hand and wave it",
-            "a person waves the left arm",
-            "wave the left arm",
-            "wave left",
-        ],
-    ),
-    (
-        "raise_arms",
-        &[
-            "raise both hands",
-            "lift both arms",
-            "hands up",
-            "put both arms up",
-            "raise your hands above your head",
-            "a person lifts both arms",
-            "arms above your head",
-            "reach for the sky",
-        ],
-    ),
-    (
-        "clap",
-        &[
-            "clap your hands together",
-            "clapping",
-            "give a clap",
-            "a person claps their hands",
-            "clap loudly",
-            "applaud with your hands",
-            "clap along",
-            "show applause",
-        ],
-    ),
-    (
-        "t_pose",
-        &[
-            "t-pose",
-            "stand in a t pose",
-            "arms straight out to the sides",
-            "hold a t pose",
-            "a person holds a t pose",
-            "spread both arms wide",
-            "put your arms out horizontally",
-            "strike a t pose",
-        ],
-    ),
-    (
-        "walk_and_wave",
-        &[
-            "walk while waving",
-            "walk and wave",
-            "wave as you walk",
-            "keep waving while walking forward",
-            "walk forward waving hello",
-            "a person waves while walking",
-            "go ahead and wave while moving",
-            "walk along waving",
-        ],
-    ),
-];
+/// A set file: its role and its table (the training file's tables are its tiers).
+#[derive(Deserialize)]
+struct SetFile {
+    role: String,
+    #[serde(flatten)]
+    rest: toml::Table,
+}
 
-/// A third set of training phrasings per behaviour (session 18), for `daji train flow
-/// --more-phrasings` (with [`EXTRA_PHRASES`]: 23 per behaviour). Written like the extra ones,
-/// avoiding the held-out phrasings' distinctive words; they add contrasts the first 15 lack
-/// (the same direction words with another verb: "step left" / "turn left"), adverbs
-/// ("carefully", "calmly") and other sentence shapes. Note for the evaluation: written after
-/// the held-out results of sessions 14–17 were known.
-pub const MORE_PHRASES: [(&str, &[&str]); 14] = [
-    (
-        "stand",
-        &[
-            "stay still",
-            "be still",
-            "remain still",
-            "stand perfectly still",
-            "stop walking",
-            "a person is standing",
-            "stand upright calmly",
-            "stay in place",
-        ],
-    ),
-    (
-        "walk_forward",
-        &[
-            "advance",
-            "walk straight on",
-            "move to the front",
-            "keep moving forward",
-            "a person is walking forward",
-            "continue straight ahead",
-            "take steps forward carefully",
-            "walk onward",
-        ],
-    ),
-    (
-        "walk_backward",
-        &[
-            "backpedal",
-            "move backward",
-            "step backwards",
-            "a person is walking backward",
-            "take steps backward",
-            "back off",
-            "walk backward carefully",
-            "move away backward",
-        ],
-    ),
-    (
-        "turn_left",
-        &[
-            "turn towards the left",
-            "rotate counterclockwise",
-            "spin counterclockwise",
-            "a person is turning left",
-            "pivot to the left",
-            "turn left on the spot",
-            "keep turning left",
-            "turn leftwards calmly",
-        ],
-    ),
-    (
-        "turn_right",
-        &[
-            "turn towards the right",
-            "rotate clockwise",
-            "spin clockwise",
-            "a person is turning right",
-            "pivot to the right",
-            "turn right on the spot",
-            "keep turning right",
-            "turn rightwards calmly",
-        ],
-    ),
-    (
-        "sidestep_left",
-        &[
-            "strafe to the left",
-            "shuffle to the left",
-            "move left without turning",
-            "step left",
-            "side-step left",
-            "a person is sidestepping left",
-            "walk sideways to the left",
-            "go sideways left carefully",
-        ],
-    ),
-    (
-        "sidestep_right",
-        &[
-            "strafe to the right",
-            "shuffle to the right",
-            "move right without turning",
-            "step right",
-            "side-step right",
-            "a person is sidestepping right",
-            "walk sideways to the right",
-            "go sideways right carefully",
-        ],
-    ),
-    (
-        "walk_circle",
-        &[
-            "walk in a big circle",
-            "circle",
-            "walk along a circular path",
-            "a person is walking in circles",
-            "do a lap",
-            "walk around in circles",
-            "walk and turn left at the same time",
-            "follow a circular path calmly",
-        ],
-    ),
-    (
-        "wave_right",
-        &[
-            "wave to me with your right hand",
-            "right hand hello",
-            "wave your right arm",
-            "a person is waving the right hand",
-            "wave with your right arm",
-            "lift the right arm and wave",
-            "wave hello, right hand",
-            "stand and wave the right hand",
-        ],
-    ),
-    (
-        "wave_left",
-        &[
-            "wave to me with your left hand",
-            "left hand hello",
-            "wave your left arm",
-            "a person is waving the left hand",
-            "wave with your left arm",
-            "lift the left arm and wave",
-            "wave hello, left hand",
-            "stand and wave the left hand",
-        ],
-    ),
-    (
-        "raise_arms",
-        &[
-            "lift your hands up high",
-            "both arms up",
-            "hold both arms up",
-            "put your arms up high",
-            "a person is raising both arms",
-            "raise your arms overhead",
-            "arms overhead",
-            "lift both hands overhead calmly",
-        ],
-    ),
-    (
-        "clap",
-        &[
-            "clap repeatedly",
-            "clap your hands repeatedly",
-            "a person is clapping",
-            "clap for me",
-            "put your hands together",
-            "hand clapping",
-            "clap with both hands",
-            "keep clapping your hands",
-        ],
-    ),
-    (
-        "t_pose",
-        &[
-            "arms out sideways",
-            "hold both arms out level",
-            "a person is in a t pose",
-            "open your arms wide",
-            "raise your arms to shoulder height",
-            "hold your arms out straight",
-            "spread your arms",
-            "lift your arms out sideways to shoulder level",
-        ],
-    ),
-    (
-        "walk_and_wave",
-        &[
-            "walk forward while waving your hand",
-            "wave hello and keep walking",
-            "march ahead and wave",
-            "a person is walking and waving",
-            "walk and wave at the same time",
-            "walk forward, waving",
-            "move forward while waving hello",
-            "wave while you move ahead",
-        ],
-    ),
-];
+/// The four phrasing files, parsed once.
+struct Phrasebook {
+    tiers: [Table; 3],
+    held_out: [Table; 3],
+}
 
-/// A second held-out set (session 18), written before any model was measured on it and
-/// used to choose nothing: by session 18 the first held-out set had steered five sessions of
-/// choices (which fine-tune to ship, which phrasings to add), so it no longer measures
-/// generalisation cleanly. `daji eval --phrasings fresh`.
-pub const FRESH_PHRASES: [(&str, &[&str]); 14] = [
+const TRAIN_FILE: (&str, &str) = ("train.toml", include_str!("../../data/phrases/train.toml"));
+const HELD_OUT_FILES: [(&str, &str); 3] = [
     (
-        "stand",
-        &["stand still for a moment", "wait here without moving"],
-    ),
-    ("walk_forward", &["go straight", "start moving forward"]),
-    (
-        "walk_backward",
-        &["walk in reverse", "take a few steps back"],
-    ),
-    ("turn_left", &["turn to your left", "do a left turn"]),
-    ("turn_right", &["turn to your right", "do a right turn"]),
-    (
-        "sidestep_left",
-        &["move left with side steps", "side shuffle to the left"],
+        "development.toml",
+        include_str!("../../data/phrases/development.toml"),
     ),
     (
-        "sidestep_right",
-        &["move right with side steps", "side shuffle to the right"],
+        "validation.toml",
+        include_str!("../../data/phrases/validation.toml"),
     ),
-    (
-        "walk_circle",
-        &["walk around a circle", "go round in a circle"],
-    ),
-    (
-        "wave_right",
-        &[
-            "wave at me with your right hand",
-            "wave hello using your right hand",
-        ],
-    ),
-    (
-        "wave_left",
-        &[
-            "wave at me with your left hand",
-            "wave hello using your left hand",
-        ],
-    ),
-    ("raise_arms", &["lift your arms up", "throw your hands up"]),
-    (
-        "clap",
-        &["clap your hands a few times", "give some applause"],
-    ),
-    (
-        "t_pose",
-        &["hold your arms straight out to your sides", "do the t pose"],
-    ),
-    (
-        "walk_and_wave",
-        &["walk ahead and wave hello", "wave while you walk forward"],
-    ),
+    ("test.toml", include_str!("../../data/phrases/test.toml")),
 ];
+/// The training file's tiers, in the order `--extra-phrasings` / `--more-phrasings` add them.
+const TIERS: [&str; 3] = ["base", "extra", "more"];
 
-/// A validation set (session 19), written before any model was run on it: the phrasings that
-/// choices between training runs are made on (`daji train probe --phrasings val`, `daji eval
-/// --phrasings val`), so that the held-out and fresh sets only report. Training never sees it.
-pub const VAL_PHRASES: [(&str, &[&str]); 14] = [
-    ("stand", &["don't go anywhere", "stop and stay there"]),
-    ("walk_forward", &["advance ahead", "walk toward the front"]),
-    ("walk_backward", &["head backwards", "walk back slowly"]),
-    (
-        "turn_left",
-        &["swivel to your left", "swing around to your left"],
-    ),
-    (
-        "turn_right",
-        &["swivel to your right", "swing around to your right"],
-    ),
-    (
-        "sidestep_left",
-        &["shift sideways to the left", "slide sideways leftwards"],
-    ),
-    (
-        "sidestep_right",
-        &["shift sideways to the right", "slide sideways rightwards"],
-    ),
-    (
-        "walk_circle",
-        &["walk round and round", "circle around while walking"],
-    ),
-    (
-        "wave_right",
-        &[
-            "give me a wave with your right hand",
-            "wave your right arm at me",
-        ],
-    ),
-    (
-        "wave_left",
-        &[
-            "give me a wave with your left hand",
-            "wave your left arm at me",
-        ],
-    ),
-    (
-        "raise_arms",
-        &["arms up over your head", "reach for the sky with both arms"],
-    ),
-    (
-        "clap",
-        &[
-            "bring your palms together repeatedly",
-            "clap like an audience",
-        ],
-    ),
-    (
-        "t_pose",
-        &[
-            "spread your arms out wide",
-            "make a letter t with your body",
-        ],
-    ),
-    (
-        "walk_and_wave",
-        &["keep waving as you move ahead", "walk on while waving"],
-    ),
-];
+/// Parses a `behaviour = ["phrasing", …]` table (strings live for the process).
+fn table(file: &str, value: &toml::Value) -> Result<Table, String> {
+    let t = value
+        .as_table()
+        .ok_or_else(|| format!("{file}: expected a table of behaviour = [phrasings]"))?;
+    let mut out = Table::new();
+    for (b, v) in t {
+        let list = v
+            .as_array()
+            .ok_or_else(|| format!("{file}: {b}: expected a list of phrasings"))?;
+        let mut ps = Vec::with_capacity(list.len());
+        for p in list {
+            let p = p
+                .as_str()
+                .ok_or_else(|| format!("{file}: {b}: every phrasing must be a string"))?;
+            ps.push(&*Box::leak(p.to_owned().into_boxed_str()));
+        }
+        out.insert(b.clone(), ps);
+    }
+    Ok(out)
+}
 
-/// Which phrasings: those training uses, those it never sees, the second never-seen set, or
-/// the never-seen set that runs are chosen on.
+fn parse(file: &str, text: &str) -> Result<SetFile, String> {
+    toml::from_str(text).map_err(|e| format!("{file}: {e}"))
+}
+
+fn load() -> Result<Phrasebook, String> {
+    let (name, text) = TRAIN_FILE;
+    let train = parse(name, text)?;
+    let mut tiers: [Table; 3] = Default::default();
+    for (tier, key) in tiers.iter_mut().zip(TIERS) {
+        let v = train
+            .rest
+            .get(key)
+            .ok_or_else(|| format!("{name}: no [{key}] table"))?;
+        *tier = table(name, v)?;
+    }
+    let mut held_out: [Table; 3] = Default::default();
+    for (set, (name, text)) in held_out.iter_mut().zip(HELD_OUT_FILES) {
+        let f = parse(name, text)?;
+        *set = table(name, &toml::Value::Table(f.rest))?;
+    }
+    Ok(Phrasebook { tiers, held_out })
+}
+
+fn book() -> &'static Phrasebook {
+    static BOOK: OnceLock<Phrasebook> = OnceLock::new();
+    BOOK.get_or_init(|| load().unwrap_or_else(|e| panic!("built-in phrasings: {e}")))
+}
+
+/// Which phrasings: those training uses, or one of the three sets it never sees.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Split {
     Train,
-    HeldOut,
-    Fresh,
-    Val,
+    /// Held out; the shipped recipe was tuned on it (reported beside the others).
+    Development,
+    /// Held out; choices between runs are made on it.
+    Validation,
+    /// Held out of training and of every choice; reported only.
+    Test,
 }
 
 impl Split {
@@ -719,10 +110,12 @@ impl Split {
     pub fn parse(s: &str) -> Result<Self, String> {
         match s {
             "train" => Ok(Self::Train),
-            "held-out" => Ok(Self::HeldOut),
-            "fresh" => Ok(Self::Fresh),
-            "val" => Ok(Self::Val),
-            p => Err(format!("{p:?}: expected train, held-out, fresh or val")),
+            "development" => Ok(Self::Development),
+            "validation" => Ok(Self::Validation),
+            "test" => Ok(Self::Test),
+            p => Err(format!(
+                "{p:?}: expected train, development, validation or test"
+            )),
         }
     }
 
@@ -730,34 +123,32 @@ impl Split {
     pub fn label(self) -> &'static str {
         match self {
             Self::Train => "training",
-            Self::HeldOut => "held-out",
-            Self::Fresh => "fresh held-out",
-            Self::Val => "validation",
+            Self::Development => "development",
+            Self::Validation => "validation",
+            Self::Test => "test",
         }
     }
 }
 
-/// `behaviour`'s row of a (behaviour, phrasings) table (empty for an unknown behaviour).
-fn row(table: &[(&str, &'static [&'static str])], behaviour: &str) -> &'static [&'static str] {
-    table
-        .iter()
-        .find(|(b, _)| *b == behaviour)
-        .map_or(&[], |(_, p)| p)
+/// `behaviour`'s row of a table (empty for an unknown behaviour).
+fn row(table: &'static Table, behaviour: &str) -> &'static [&'static str] {
+    table.get(behaviour).map_or(&[], Vec::as_slice)
 }
 
-/// The phrasings of `behaviour` in `split` (empty for an unknown behaviour).
+/// The phrasings of `behaviour` in `split` (training: the base tier; empty for an unknown
+/// behaviour).
 pub fn phrasings(behaviour: &str, split: Split) -> &'static [&'static str] {
-    let main = PHRASES.iter().find(|(b, _, _)| *b == behaviour);
+    let b = book();
     match split {
-        Split::Train => main.map_or(&[], |(_, t, _)| t),
-        Split::HeldOut => main.map_or(&[], |(_, _, h)| h),
-        Split::Fresh => row(&FRESH_PHRASES, behaviour),
-        Split::Val => row(&VAL_PHRASES, behaviour),
+        Split::Train => row(&b.tiers[0], behaviour),
+        Split::Development => row(&b.held_out[0], behaviour),
+        Split::Validation => row(&b.held_out[1], behaviour),
+        Split::Test => row(&b.held_out[2], behaviour),
     }
 }
 
-/// How many of the training phrasing sets training samples from: the first 7 per behaviour,
-/// plus [`EXTRA_PHRASES`]' (15), plus [`MORE_PHRASES`]' (23).
+/// How many tiers of the training file training samples from: base (7 per behaviour), plus
+/// extra (15), plus more (23).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PhraseSets {
     Base,
@@ -774,41 +165,55 @@ impl PhraseSets {
             (false, false) => Self::Base,
         }
     }
+
+    fn tiers(self) -> usize {
+        match self {
+            Self::Base => 1,
+            Self::Extra => 2,
+            Self::More => 3,
+        }
+    }
 }
 
 /// The phrasings training samples for `behaviour` from `sets`.
 pub fn training_phrasings(behaviour: &str, sets: PhraseSets) -> Vec<&'static str> {
-    let mut p = phrasings(behaviour, Split::Train).to_vec();
-    if sets != PhraseSets::Base {
-        p.extend_from_slice(row(&EXTRA_PHRASES, behaviour));
-    }
-    if sets == PhraseSets::More {
-        p.extend_from_slice(row(&MORE_PHRASES, behaviour));
-    }
-    p
+    book().tiers[..sets.tiers()]
+        .iter()
+        .flat_map(|t| row(t, behaviour).iter().copied())
+        .collect()
 }
 
-/// Every behaviour has phrasings and the table names no behaviour the teacher lacks.
+/// Every behaviour has phrasings in every set, no set names a behaviour the teacher lacks,
+/// every file has its role, and no phrasing is in two places.
 pub fn check() -> Result<(), String> {
-    for b in BEHAVIOURS.iter() {
-        if phrasings(b.name, Split::Train).is_empty()
-            || phrasings(b.name, Split::HeldOut).is_empty()
-            || phrasings(b.name, Split::Fresh).is_empty()
-            || phrasings(b.name, Split::Val).is_empty()
-        {
-            return Err(format!("behaviour {} has no phrasings", b.name));
+    let b = book();
+    for (name, text) in std::iter::once(TRAIN_FILE).chain(HELD_OUT_FILES) {
+        let want = name.trim_end_matches(".toml");
+        let role = parse(name, text)?.role;
+        if role != want {
+            return Err(format!("{name}: role {role:?}, expected {want:?}"));
         }
     }
-    for b in PHRASES
-        .iter()
-        .map(|(b, _, _)| b)
-        .chain(EXTRA_PHRASES.iter().map(|(b, _)| b))
-        .chain(MORE_PHRASES.iter().map(|(b, _)| b))
-        .chain(FRESH_PHRASES.iter().map(|(b, _)| b))
-        .chain(VAL_PHRASES.iter().map(|(b, _)| b))
-    {
-        if !BEHAVIOURS.iter().any(|x| x.name == *b) {
-            return Err(format!("phrasings for unknown behaviour {b}"));
+    let tables = b.tiers.iter().chain(b.held_out.iter());
+    let mut seen: BTreeMap<&str, usize> = BTreeMap::new();
+    for (i, t) in tables.enumerate() {
+        for beh in BEHAVIOURS.iter() {
+            if row(t, beh.name).is_empty() {
+                return Err(format!(
+                    "behaviour {} has no phrasings in set {i}",
+                    beh.name
+                ));
+            }
+        }
+        for (beh, ps) in t {
+            if !BEHAVIOURS.iter().any(|x| x.name == beh) {
+                return Err(format!("phrasings for unknown behaviour {beh}"));
+            }
+            for p in ps {
+                if let Some(j) = seen.insert(p, i) {
+                    return Err(format!("{p:?} is in sets {j} and {i}"));
+                }
+            }
         }
     }
     Ok(())
@@ -819,32 +224,36 @@ mod tests {
     use super::*;
 
     #[test]
-    fn every_behaviour_has_disjoint_train_held_out_fresh_and_val_phrasings() {
+    fn every_set_covers_every_behaviour_and_the_sets_are_disjoint() {
         check().unwrap();
-        let mut all: Vec<&str> = Vec::new();
-        for (_, t, h) in PHRASES.iter() {
-            all.extend(t.iter().chain(h.iter()));
+        for b in BEHAVIOURS.iter() {
+            assert_eq!(
+                training_phrasings(b.name, PhraseSets::Base).len(),
+                7,
+                "{}",
+                b.name
+            );
+            assert_eq!(
+                training_phrasings(b.name, PhraseSets::Extra).len(),
+                15,
+                "{}",
+                b.name
+            );
+            assert_eq!(
+                training_phrasings(b.name, PhraseSets::More).len(),
+                23,
+                "{}",
+                b.name
+            );
+            assert_eq!(
+                &training_phrasings(b.name, PhraseSets::More)[..7],
+                phrasings(b.name, Split::Train)
+            );
         }
-        for (b, e) in EXTRA_PHRASES.iter() {
-            assert_eq!(training_phrasings(b, PhraseSets::Extra).len(), 15, "{b}");
-            all.extend(e.iter());
-        }
-        for (b, e) in MORE_PHRASES.iter() {
-            assert_eq!(training_phrasings(b, PhraseSets::More).len(), 23, "{b}");
-            assert_eq!(training_phrasings(b, PhraseSets::Base).len(), 7, "{b}");
-            all.extend(e.iter());
-        }
-        for (_, f) in FRESH_PHRASES.iter().chain(VAL_PHRASES.iter()) {
-            all.extend(f.iter());
-        }
-        let n = all.len();
-        all.sort();
-        all.dedup();
-        assert_eq!(all.len(), n, "a phrasing appears twice");
-        assert_eq!(Split::parse("fresh"), Ok(Split::Fresh));
-        assert_eq!(Split::parse("val"), Ok(Split::Val));
-        assert!(Split::parse("test")
+        assert_eq!(Split::parse("test"), Ok(Split::Test));
+        assert_eq!(Split::parse("validation"), Ok(Split::Validation));
+        assert!(Split::parse("held-out")
             .unwrap_err()
-            .contains("expected train, held-out, fresh or val"));
+            .contains("expected train, development, validation or test"));
     }
 }

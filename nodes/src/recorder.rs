@@ -77,7 +77,7 @@ impl Default for RecorderParams {
             chunk_kib: 1024,
             split_mb: 0.0,
             split_s: 0.0,
-            urdf: "../../shared/robots/g1/g1_29dof.urdf".into(),
+            urdf: daji_msgs::assets::g1_urdf().to_string_lossy().into_owned(),
             tf: true,
             ros_topics: Vec::new(),
             ros_interface: "lo".into(),
@@ -193,12 +193,26 @@ pub const RECORDER: NodeKind = NodeKind {
 
 fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigError> {
     let p: RecorderParams = parse_params(file, index, params)?;
-    p.check().map_err(|(k, m)| ConfigError {
-        file: file.to_path_buf(),
-        key: format!("node[{index}].params.{k}"),
-        position: None,
-        message: m,
-    })
+    let urdf = crate::graph_dir(file).join(&p.urdf);
+    let found = if p.urdf.is_empty() || urdf.is_file() {
+        Ok(())
+    } else {
+        Err((
+            "urdf".to_string(),
+            format!(
+                "{}: file not found (the robot's URDF for /robot_description and /tf; \"\" leaves them out)",
+                urdf.display()
+            ),
+        ))
+    };
+    found
+        .and_then(|()| p.check())
+        .map_err(|(k, m)| ConfigError {
+            file: file.to_path_buf(),
+            key: format!("node[{index}].params.{k}"),
+            position: None,
+            message: m,
+        })
 }
 
 /// One subscribed topic: drains its queue into CDR messages.

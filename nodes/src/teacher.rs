@@ -2,7 +2,7 @@
 //! teacher replaced by real pretrained policies): the holosoma G1 walker on legs and waist,
 //! following a velocity command, and scripted arm gestures on the arms.
 //!
-//! Composition ("hide", measured in `../shared/teachers/holosoma-g1.md`): the walker is shown the
+//! Composition ("hide", measured in `docs/teachers.md`): the walker is shown the
 //! arms at their default pose at rest and its arm actions are ignored; the arm PD targets are
 //! the script's pose plus a static gravity offset τ_g/kp (without it the arms sag 0.1–0.4 rad).
 //! Commands switch hard; gestures blend over [`GESTURE_BLEND_S`].
@@ -28,7 +28,7 @@ pub const ARM_JOINTS: usize = 14;
 /// Gestures blend in and out over this long, s.
 pub const GESTURE_BLEND_S: f64 = 1.0;
 
-/// Scripted upper-body behaviours (targets from `../shared/teachers/holosoma-g1.md`).
+/// Scripted upper-body behaviours (targets from `docs/teachers.md`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Gesture {

@@ -81,7 +81,7 @@ fn rust_matches_the_numpy_reference_within_1e_4() {
     w.add("tau", &[1], &[tau]);
     w.write(&inputs).unwrap();
 
-    let mut g = daji_nodes::reference::golden(&root(), "daji_act_ref.py", &file, &inputs).unwrap();
+    let mut g = daji_reference::golden(&root(), "daji_act_ref.py", &file, &inputs).unwrap();
 
     let mut feat = vec![0.0; arch.d_feat()];
     net.e_prop(&obs, &mut feat);

@@ -88,7 +88,7 @@ fn golden_parity(arch: FlowArch) {
     w.add("noise", &[arch.chunk_len, arch.d_z], &noise);
     w.add("s", &[1], &[s]);
     w.write(&inputs).unwrap();
-    let mut g = daji_nodes::reference::golden(&root(), "daji_flow_ref.py", &file, &inputs).unwrap();
+    let mut g = daji_reference::golden(&root(), "daji_flow_ref.py", &file, &inputs).unwrap();
 
     let t = |v: &[f32], rows: usize| Tensor::from_slice(v, (rows, v.len() / rows), &dev).unwrap();
     let flat = |x: Tensor| x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
@@ -194,7 +194,7 @@ fn minilm_matches_the_numpy_reference_bert() {
         "reverse slowly",
         "wave hello with the right hand",
     ];
-    let out = daji_nodes::reference::command(&root(), "minilm_ref.py")
+    let out = daji_reference::command(&root(), "minilm_ref.py")
         .arg(&dir)
         .args(phrases)
         .output()

@@ -102,7 +102,7 @@ pub const G1_STIFF_KD: [f64; NUM_JOINTS] = [
 impl Default for SimConfig {
     fn default() -> Self {
         Self {
-            model: PathBuf::from("../../shared/robots/g1/scene_29dof.xml"),
+            model: daji_msgs::assets::g1_scene(),
             mode: SimMode::Realtime,
             physics_dt: 0.005,
             decimation: 4,

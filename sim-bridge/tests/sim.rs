@@ -1,4 +1,4 @@
-//! The simulated G1 against the real MuJoCo model in ../shared/robots/g1.
+//! The simulated G1 against the real MuJoCo model shipped in robots/g1.
 
 use std::path::{Path, PathBuf};
 
@@ -9,7 +9,7 @@ fn base() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// Stiff standing gains measured to hold the G1 up (see shared/robots/g1/SOURCE.md).
+/// Stiff standing gains measured to hold the G1 up (see robots/g1/SOURCE.md).
 pub fn stand_command(tick: u64) -> JointCommand {
     let mut c = JointCommand::zeroed();
     c.state_tick = tick;
@@ -255,7 +255,7 @@ fn joint_overrides_and_scaling_change_the_model() {
 
 /// A copy of the G1 MJCF in a temp folder (meshes linked), edited by `edit`.
 fn edited_model(tag: &str, edit: impl Fn(String) -> String) -> PathBuf {
-    let src = base().join("../../shared/robots/g1");
+    let src = base().join("../robots/g1");
     let dir = std::env::temp_dir().join(format!("daji-sim-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let _ = std::os::unix::fs::symlink(

@@ -25,12 +25,9 @@ pub fn unique_graph(tag: &str) -> String {
     )
 }
 
-/// The G1 scene in ../shared, absolute.
+/// The shipped G1 scene, absolute.
 pub fn g1_model() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/robots/g1/scene_29dof.xml")
-        .canonicalize()
-        .unwrap()
+    daji_msgs::assets::g1_scene().canonicalize().unwrap()
 }
 
 /// A graph file's header and `sim` node (the G1 scene, `mode` = realtime or lockstep); the
@@ -222,12 +219,9 @@ impl Drop for Launched {
     }
 }
 
-/// The G1 URDF in ../shared, absolute.
+/// The shipped G1 URDF, absolute.
 pub fn g1_urdf() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/robots/g1/g1_29dof.urdf")
-        .canonicalize()
-        .unwrap()
+    daji_msgs::assets::g1_urdf().canonicalize().unwrap()
 }
 
 /// `daji KIND init --out DIR EXTRA…` (KIND = act or flow: a seeded, untrained model) into a

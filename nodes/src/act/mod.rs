@@ -60,7 +60,7 @@ pub enum Trigger {
 }
 
 fn default_urdf() -> PathBuf {
-    "../../shared/robots/g1/g1_29dof.urdf".into()
+    daji_msgs::assets::g1_urdf()
 }
 
 /// Weight precision of the deployment network.

@@ -126,9 +126,9 @@ impl Default for ActTrainConfig {
     fn default() -> Self {
         Self {
             walker: "configs/policies/holosoma_g1_walk.toml".into(),
-            sim_model: "../shared/robots/g1/scene_29dof.xml".into(),
+            sim_model: daji_msgs::assets::g1_scene(),
             initial_q_noise: 0.05,
-            urdf: "../shared/robots/g1/g1_29dof.urdf".into(),
+            urdf: daji_msgs::assets::g1_urdf(),
             seed: 1,
             iterations: 60,
             ticks_per_iter: 30_000,

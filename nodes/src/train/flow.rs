@@ -79,9 +79,9 @@ pub struct FlowTrainConfig {
     /// where only the text tells what comes next. 0 samples starts uniformly.
     #[serde(default)]
     pub p_switch: f64,
-    /// Pad every instruction with [PAD] token features to this many tokens, as the encoder
-    /// did by mistake before the padding was found (`TextSpec::Minilm.pad_to`): reproduces
-    /// the stages of the shipped model that were trained that way. None reads the text only.
+    /// Pad every instruction with [PAD] token features to this many tokens
+    /// (`TextSpec::Minilm.pad_to`): reproduces the first stages of the shipped model, which
+    /// were trained on padded features. None reads the text only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pad_to: Option<usize>,
     /// Held-out items scored at each checkpoint (fixed by the seed). Fewer is a noisier
@@ -107,12 +107,12 @@ pub struct FlowTrainConfig {
     /// every AdaLN tell every behaviour apart. 0 (the paper) adds nothing.
     #[serde(default)]
     pub text_aux_weight: f64,
-    /// Train on 15 phrasings per behaviour ([`crate::phrases::EXTRA_PHRASES`] besides the
-    /// first 7); the held-out ones stay out.
+    /// Train on 15 phrasings per behaviour (the `extra` tier of data/phrases/train.toml
+    /// besides the 7 of `base`).
     #[serde(default)]
     pub extra_phrasings: bool,
-    /// Train on 23 phrasings per behaviour ([`crate::phrases::MORE_PHRASES`] besides the
-    /// 15 of `extra_phrasings`, which it implies).
+    /// Train on 23 phrasings per behaviour (the `more` tier besides the 15 of
+    /// `extra_phrasings`, which it implies).
     #[serde(default)]
     pub more_phrasings: bool,
     /// Probability that a sample that keeps its phrasing shows the cross-attention the null
@@ -130,8 +130,8 @@ pub struct FlowTrainConfig {
     /// to every training sample's pooled text feature (and to the read-out's): input-noise
     /// regularisation, which acts as a penalty on the text branch's Jacobian, so that the
     /// branch cannot hang a behaviour on a direction that a few training phrasings happen to
-    /// share. Isotropic (0.5) it did not help (REPORT.md); off the span of the behaviours'
-    /// means (`text_noise_off_span`) it did. 0 (the paper) adds none.
+    /// share. The shipped model uses it off the span of the behaviours' means
+    /// (`text_noise_off_span`). 0 (the paper) adds none.
     #[serde(default)]
     pub text_noise: f64,
     /// Put `text_noise` only in the directions orthogonal to the training text's span: every
@@ -380,7 +380,9 @@ impl TextCache {
         for b in behaviours {
             let p = match split {
                 Split::Train => training_phrasings(b, sets),
-                Split::HeldOut | Split::Fresh | Split::Val => phrasings(b, split).to_vec(),
+                Split::Development | Split::Validation | Split::Test => {
+                    phrasings(b, split).to_vec()
+                }
             };
             anyhow::ensure!(!p.is_empty(), "behaviour {b} has no phrasings");
             h.push(
@@ -1086,15 +1088,10 @@ fn manifest(cfg: &FlowTrainConfig, out: &Path, trained: bool, provenance: String
     let arch = cfg.arch().unwrap_or_else(FlowArch::small);
     FlowManifest {
         format: MANIFEST_FORMAT.into(),
-        name: format!(
-            "daji-flow-g1-{}{}-seed{}",
-            cfg.preset,
-            if cfg.self_conditioning {
-                ""
-            } else {
-                "-no-self-cond"
-            },
-            cfg.seed
+        // Named by the folder it is written to: a model is known by where it ships.
+        name: out.file_name().map_or_else(
+            || format!("daji-flow-g1-{}-seed{}", cfg.preset, cfg.seed),
+            |n| n.to_string_lossy().into_owned(),
         ),
         trained,
         weights: "weights.safetensors".into(),
@@ -1364,7 +1361,12 @@ pub fn train(
         train_text =
             train_text.with_word_variants(&mut enc, &data.behaviours, cfg.phrase_sets())?;
     }
-    let held_text = TextCache::new(&mut enc, &data.behaviours, Split::HeldOut, PhraseSets::Base)?;
+    let held_text = TextCache::new(
+        &mut enc,
+        &data.behaviours,
+        Split::Development,
+        PhraseSets::Base,
+    )?;
     std::fs::create_dir_all(&ckpt)?;
     let weights_ckpt = ckpt.join("weights.safetensors");
     let init = ckpt.join("init.safetensors");
