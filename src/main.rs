@@ -277,6 +277,9 @@ pub fn publish_repeated<T: daji_msgs::Message>(
         &format!("daji-send-{}", std::process::id()),
     )?;
     if !t.topic_exists(topic)? && !t.topic_exists(topics::DIAGNOSTICS)? {
+        // Joining made iceoryx2's node-counter segment for the graph: leave nothing behind.
+        drop(t);
+        let _ = daji_runtime::transport::remove_graph_files(graph);
         anyhow::bail!("graph {graph:?} is not running (start it with `daji launch GRAPH.toml`; `daji status {graph}` lists its nodes)");
     }
     let p = t.publisher::<T>(topic)?;

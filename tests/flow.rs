@@ -279,3 +279,95 @@ fn daji_say_refuses_bad_text_with_the_reason() {
         .collect();
     assert!(left.is_empty(), "left in /dev/shm: {left:?}");
 }
+
+/// 2000 valid instructions in about 2.4 s (a buggy UI, a script in a loop) while the robot
+/// clock runs in real time: Flow coalesces them (the newest wins, the rest are counted), a
+/// chunk always covers the robot's next tick, and the last instruction is the one generated.
+#[test]
+fn an_instruction_flood_coalesces_and_chunks_stay_ahead_of_the_robot() {
+    let flow = init_model("flow", "flood", &[]);
+    let graph = unique_graph("flowflood");
+    let _clean = CleanGraph(graph.clone());
+    let file = write_graph(
+        &graph,
+        &format!("[graph]\nname = \"{graph}\"\n{}", flow_node(&flow)),
+    );
+    let t = Transport::new(&graph, "test-act").unwrap();
+    let executed = t
+        .publisher::<ExecutedIntent>(topics::EXECUTED_INTENT)
+        .unwrap();
+    let instructions = t.publisher::<Instruction>(topics::INSTRUCTION).unwrap();
+    let chunks = t.subscriber::<IntentChunk>(topics::INTENT_CHUNK).unwrap();
+    let mut run = Launched::start(&file, &[]);
+    assert!(
+        run.wait_for("text encoder", Duration::from_secs(60))
+            .is_some(),
+        "{}",
+        run.output()
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let texts = [
+        "walk forward",
+        "turn left",
+        "wave your right hand",
+        "stand still",
+    ];
+    let (mut tick, mut next_id) = (0u64, 100u64);
+    let mut covered_until = 0u64; // robot time up to which received chunks hold latents
+    let mut got: Vec<IntentChunk> = Vec::new();
+    let mut uncovered = Vec::new();
+    // Act's clock in real time: 50 ticks of standing, 120 ticks of flood (17 a tick), 60 after.
+    for phase_ticks in [50u64, 120, 60] {
+        for _ in 0..phase_ticks {
+            let start = Instant::now();
+            if phase_ticks == 120 {
+                for _ in 0..17 {
+                    say(&instructions, next_id, texts[(next_id % 4) as usize]);
+                    next_id += 1;
+                }
+            }
+            while let Ok(Some(c)) = chunks.receive() {
+                covered_until = covered_until.max(c.first_frame_ns + CHUNK_LEN as u64 * DT);
+                got.push(*c);
+            }
+            if tick > 25 && covered_until <= tick * DT {
+                uncovered.push(tick);
+            }
+            let mut e = ExecutedIntent::zeroed();
+            e.tick = tick;
+            e.robot_time_ns = tick * DT;
+            e.source = 2;
+            executed.publish(&e).unwrap();
+            tick += 1;
+            std::thread::sleep(Duration::from_millis(20).saturating_sub(start.elapsed()));
+        }
+    }
+    let last = next_id - 1;
+    assert_eq!(next_id - 100, 2040);
+    assert!(
+        uncovered.is_empty(),
+        "ticks with no chunk covering them: {uncovered:?}\n{}",
+        run.output()
+    );
+    assert!(
+        got.iter().rev().take(3).all(|c| c.instruction_id == last),
+        "the last instruction ({last}) is the one generated: {:?}",
+        got.iter()
+            .rev()
+            .take(3)
+            .map(|c| c.instruction_id)
+            .collect::<Vec<_>>()
+    );
+    run.signal(libc::SIGINT);
+    assert_eq!(run.wait_exit(Duration::from_secs(20)), Some(0));
+    let out = run.output();
+    assert!(
+        out.contains("instructions superseded by newer ones"),
+        "the dropped instructions are counted:\n{out}"
+    );
+    let encoded = out.lines().filter(|l| l.contains("(encoded in")).count();
+    assert!(
+        encoded < 1000,
+        "coalesced: {encoded} encodes for 2040 instructions"
+    );
+}

@@ -51,3 +51,55 @@ pub fn init() {
     }
     iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Warn);
 }
+
+/// Lets a repeated log line through at most once per `period_ns`, counting the ones held back,
+/// so a flood of messages (a script sending instructions in a loop) cannot flood the log or
+/// spend the node's time on logging.
+#[derive(Debug, Clone)]
+pub struct RateLimited {
+    period_ns: u64,
+    last_ns: Option<u64>,
+    held_back: u64,
+}
+
+impl RateLimited {
+    pub fn new(period: std::time::Duration) -> Self {
+        Self {
+            period_ns: period.as_nanos() as u64,
+            last_ns: None,
+            held_back: 0,
+        }
+    }
+
+    /// `Some(n)` when a line may be logged now (`n` lines were held back since the last one),
+    /// `None` when this one is held back.
+    pub fn allow(&mut self, now_ns: u64) -> Option<u64> {
+        match self.last_ns {
+            Some(t) if now_ns.saturating_sub(t) < self.period_ns => {
+                self.held_back += 1;
+                None
+            }
+            _ => {
+                self.last_ns = Some(now_ns);
+                Some(std::mem::take(&mut self.held_back))
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod rate_tests {
+    use super::RateLimited;
+    use std::time::Duration;
+
+    #[test]
+    fn one_line_per_period_and_the_count_of_the_rest() {
+        let mut r = RateLimited::new(Duration::from_secs(1));
+        assert_eq!(r.allow(0), Some(0));
+        assert_eq!(r.allow(1), None);
+        assert_eq!(r.allow(999_999_999), None);
+        assert_eq!(r.allow(1_000_000_000), Some(2));
+        assert_eq!(r.allow(1_000_000_001), None);
+        assert_eq!(r.allow(5_000_000_000), Some(1));
+    }
+}

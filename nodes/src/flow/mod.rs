@@ -313,6 +313,11 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
     let mut unstarted: Vec<ChunkDue> = Vec::new();
     let mut switch_at: Option<u64> = None;
     let mut failure = None;
+    // Instructions that a newer one replaced before they were encoded (a flood coalesces).
+    let mut superseded = 0u64;
+    let mut superseded_log = daji_runtime::logging::RateLimited::new(Duration::from_secs(1));
+    // Chunks published after their first frame was due, and the robot time of the last one.
+    let (mut late, mut last_late_ns) = (0u64, None::<u64>);
     let publish = |gen: &mut FlowGenerator,
                    due: ChunkDue,
                    tel: &mut daji_runtime::telemetry::Telemetry|
@@ -327,29 +332,38 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
         &[instructions.listener(), executed.listener()],
         Duration::from_millis(50),
         |_| {
+            // Drain the queue first: the newest valid instruction wins and is encoded once, so
+            // no number of messages can keep the loop from the chunks the robot needs.
+            let mut newest: Option<(u64, String)> = None;
             while let Ok(Some(i)) = instructions.receive() {
                 match accept_instruction(&i) {
-                    Ok(text) if i.id != gen.instruction().0 || text != gen.instruction().1 => {
-                        let t0 = monotonic_ns();
-                        match gen.set_instruction(i.id, &text) {
-                            Ok(()) => {
-                                log::info!(
-                                    "instruction {} {:?} (encoded in {:.1} ms)",
-                                    i.id,
-                                    text,
-                                    (monotonic_ns() - t0) as f64 / 1e6
-                                );
-                                switch_at = Some(t0);
-                            }
-                            Err(e) => log::error!("instruction {}: cannot encode: {e}", i.id),
-                        }
+                    Ok(text) => {
+                        superseded += newest.is_some() as u64;
+                        newest = Some((i.id, text));
                     }
-                    Ok(_) => {}
                     Err(e) => log::error!(
                         "instruction {} rejected: {e}; still generating for {:?}",
                         i.id,
                         gen.instruction().1
                     ),
+                }
+            }
+            if superseded > 0 && superseded_log.allow(monotonic_ns()).is_some() {
+                log::warn!("{superseded} instructions superseded by newer ones before they were encoded (the newest wins)");
+            }
+            if let Some((id, text)) = newest
+                .filter(|(id, text)| *id != gen.instruction().0 || *text != gen.instruction().1)
+            {
+                let t0 = monotonic_ns();
+                match gen.set_instruction(id, &text) {
+                    Ok(()) => {
+                        log::info!(
+                            "instruction {id} {text:?} (encoded in {:.1} ms)",
+                            (monotonic_ns() - t0) as f64 / 1e6
+                        );
+                        switch_at = Some(t0);
+                    }
+                    Err(e) => log::error!("instruction {id}: cannot encode: {e}"),
                 }
             }
             while let Ok(Some(e)) = executed.receive() {
@@ -391,6 +405,9 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
                 }
                 if due.first_frame_ns > t {
                     unstarted.push(due);
+                } else {
+                    late += 1;
+                    last_late_ns = Some(t);
                 }
                 if let Some(at) = switch_at.take() {
                     log::info!(
@@ -399,7 +416,18 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
                     );
                 }
             }
-            ctx.telemetry.set_health(NodeHealth::Ok, "generating");
+            // Degraded while chunks arrive late (within the last second of robot time).
+            match last_late_ns.filter(|l| t.saturating_sub(*l) < 1_000_000_000) {
+                Some(_) => ctx.telemetry.set_health(
+                    NodeHealth::Warn,
+                    &format!("{late} chunks published after their first frame was due"),
+                ),
+                None if superseded > 0 => ctx.telemetry.set_health(
+                    NodeHealth::Ok,
+                    &format!("generating ({superseded} instructions superseded)"),
+                ),
+                None => ctx.telemetry.set_health(NodeHealth::Ok, "generating"),
+            }
             ctx.keep_running()
         },
     )?;

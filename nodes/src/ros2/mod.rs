@@ -621,6 +621,7 @@ fn run_inbound(
     let mut state_in = StateIn::new();
     let local = tokio::task::LocalSet::new();
     local.block_on(&rt, async {
+        let mut instr_log = daji_runtime::logging::RateLimited::new(Duration::from_secs(1));
         let instr = serve(
             instruction,
             tn.instruction.clone(),
@@ -632,7 +633,16 @@ fn run_inbound(
                     let shown: String = m.data.chars().take(40).collect();
                     format!("instruction refused ({e}): {shown:?}…")
                 })?;
-                log::info!("instruction {:?}", i.text().unwrap_or_default());
+                // At most one line a second: a sender in a loop must not flood the log.
+                if let Some(held) = instr_log.allow(monotonic_ns()) {
+                    match held {
+                        0 => log::info!("instruction {:?}", i.text().unwrap_or_default()),
+                        n => log::info!(
+                            "instruction {:?} ({n} more since the last line)",
+                            i.text().unwrap_or_default()
+                        ),
+                    }
+                }
                 iox(p_instr.publish(&i))
             },
         );
