@@ -191,22 +191,7 @@ fn info(path: &Path) -> anyhow::Result<ExitCode> {
 }
 
 fn recover(path: &Path, out: &Path) -> anyhow::Result<ExitCode> {
-    let msgs = reader::messages(path)?;
-    let mut channels: Vec<usize> = Vec::new();
-    for m in &msgs {
-        let c = bag::channel_by_ros_topic(&m.topic)
-            .ok_or_else(|| anyhow::anyhow!("topic {} is not a daji channel", m.topic))?;
-        if !channels.contains(&c) {
-            channels.push(c);
-        }
-    }
-    let mut w = bag::BagWriter::create(out, channels, bag::BagOptions::default())?;
-    for m in &msgs {
-        let c = bag::channel_by_ros_topic(&m.topic).expect("checked above");
-        w.write(c, m.log_ns, m.publish_ns, &m.data)?;
-    }
-    let n = w.messages();
-    w.finish()?;
+    let n = bag::recover(path, out)?;
     println!("recovered {n} messages into {}", out.display());
     Ok(ExitCode::SUCCESS)
 }

@@ -145,6 +145,18 @@ fn an_independent_cyclone_dds_peer_drives_and_reads_the_graph() {
         drops.iter().any(|l| l.contains("control character")),
         "{drops:#?}"
     );
+    assert!(
+        drops.iter().any(|l| l.contains("not NUL-terminated")),
+        "a string without its NUL is refused: {drops:#?}"
+    );
+    assert!(
+        drops.iter().any(|l| l.contains("NUL before its end")),
+        "a string with a NUL inside is refused: {drops:#?}"
+    );
+    assert!(
+        !out.contains("\"walk forwar\"") && !out.contains("\"walk\""),
+        "a malformed string is never repaired into an instruction:\n{out}"
+    );
     assert!(!out.contains("panicked"), "{out}");
     // Still alive and still taking good instructions.
     peer(&ns, &["say", "wave your right hand", "--repeat", "2"]);

@@ -96,10 +96,29 @@ pub struct StdHeader {
     pub frame_id: String,
 }
 
-/// `std_msgs/msg/String`.
+/// `std_msgs/msg/String`. Decoded strictly ([`strict_cdr_string`]): text from the wire is
+/// taken whole or refused, never repaired.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct StringMsg {
+    #[serde(deserialize_with = "strict_cdr_string")]
     pub data: String,
+}
+
+/// A CDR string read strictly. On the wire it is a length that counts a terminating NUL, then
+/// the bytes and the NUL, the same bytes as a `sequence<octet>`; it is read as those octets so
+/// that a string missing its NUL, with a NUL inside it, or with invalid UTF-8 is refused with the
+/// reason, where a lenient reader would cut off its last byte ("walk forwar").
+pub fn strict_cdr_string<'de, D: serde::Deserializer<'de>>(d: D) -> Result<String, D::Error> {
+    use serde::de::Error;
+    let bytes = <Vec<u8>>::deserialize(d)?;
+    match bytes.split_last() {
+        Some((0, text)) if !text.contains(&0) => String::from_utf8(text.to_vec())
+            .map_err(|e| D::Error::custom(format!("string is not valid UTF-8: {e}"))),
+        Some((0, _)) => Err(D::Error::custom("string holds a NUL before its end")),
+        _ => Err(D::Error::custom(
+            "string is not NUL-terminated (its CDR length must count the NUL)",
+        )),
+    }
 }
 ros_type!(StringMsg, "std_msgs/msg/String", "string data\n");
 

@@ -226,7 +226,10 @@ def bad(dp, seconds):
         w_raw.write(RawString(data=list(b"walk \xff\xfe forward\x00")))
         w_raw.write(RawString(data=list(b"a" * (1 << 20)) + [0]))
         w_raw.write(RawString(data=list(b"wave\x07\x00")))
-        n += 3
+        # A CDR string without its terminating NUL, and one with a NUL inside it.
+        w_raw.write(RawString(data=list(b"walk forward")))
+        w_raw.write(RawString(data=list(b"walk\x00forward\x00")))
+        n += 5
         time.sleep(0.2)
     print(json.dumps({"sent": n}))
 

@@ -14,6 +14,9 @@
 //! stamp (`Header::stamp_ns`).
 
 pub mod reader;
+mod recover;
+
+pub use recover::recover;
 
 use std::collections::BTreeMap;
 use std::fs::File;

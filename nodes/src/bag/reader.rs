@@ -10,6 +10,8 @@ use std::path::{Path, PathBuf};
 pub struct BagMessage {
     pub topic: String,
     pub ros_type: String,
+    /// The channel's schema as stored (`ros2msg` text), shared by its messages.
+    pub definition: std::sync::Arc<str>,
     pub log_ns: u64,
     pub publish_ns: u64,
     pub data: Vec<u8>,
@@ -103,6 +105,7 @@ pub fn read_file(path: &Path) -> Result<FileRead, ReadError> {
     .map_err(|e| rerr(path, e))?;
     let mut messages = Vec::new();
     let mut truncated = None;
+    let mut definitions: BTreeMap<u16, std::sync::Arc<str>> = BTreeMap::new();
     for m in stream {
         match m {
             Ok(m) => messages.push(BagMessage {
@@ -113,6 +116,15 @@ pub fn read_file(path: &Path) -> Result<FileRead, ReadError> {
                     .as_ref()
                     .map(|s| s.name.clone())
                     .unwrap_or_default(),
+                definition: definitions
+                    .entry(m.channel.id)
+                    .or_insert_with(|| {
+                        m.channel
+                            .schema
+                            .as_ref()
+                            .map_or_else(|| "".into(), |s| String::from_utf8_lossy(&s.data).into())
+                    })
+                    .clone(),
                 log_ns: m.log_time,
                 publish_ns: m.publish_time,
                 data: m.data.into_owned(),
