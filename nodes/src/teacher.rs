@@ -364,7 +364,8 @@ pub fn encode_reference(
 /// A second walker that labels the pure sidesteps (lateral command only), with its lateral
 /// command scaled by `lateral_gain`. The PPO walker saturates at +0.24 / −0.20 m/s sideways for
 /// any command up to ±1 m/s, short of the sidestep behaviours' 0.3; FastSAC commanded 0.6
-/// sidesteps 0.28 / −0.27 (`models/daji-flow-g1/report/walker_sidestep.txt`). The reference
+/// sidesteps 0.28 / −0.27 (`daji eval configs/teacher-walk.toml --scenarios vel:0:0.6:0`,
+/// with the FastSAC walker's config in the graph). The reference
 /// (and so E_ref's latents) keeps the behaviour's own command; only the label changes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SidestepTeacher {
