@@ -135,11 +135,21 @@ fn lockstep_60_s_sim_act_flow_with_two_instruction_switches() {
     );
 }
 
-#[test]
-fn bad_instructions_are_rejected_and_generation_goes_on() {
-    let flow = init_model("flow", "bad", &[]);
-    let graph = unique_graph("flowbad");
-    let _clean = CleanGraph(graph.clone());
+/// A Flow node alone in a graph, with the test playing DAJI-Act: its graph guard, the ports
+/// (executed intents and instructions out, chunks in) and the running graph, once Flow is up.
+struct LoneFlow {
+    _clean: CleanGraph,
+    _t: Transport,
+    executed: daji_runtime::transport::Publisher<ExecutedIntent>,
+    instructions: daji_runtime::transport::Publisher<Instruction>,
+    chunks: daji_runtime::transport::Subscriber<IntentChunk>,
+    run: Launched,
+}
+
+fn lone_flow(tag: &str) -> LoneFlow {
+    let flow = init_model("flow", tag, &[]);
+    let graph = unique_graph(&format!("flow{tag}"));
+    let clean = CleanGraph(graph.clone());
     let file = write_graph(
         &graph,
         &format!("[graph]\nname = \"{graph}\"\n{}", flow_node(&flow)),
@@ -158,6 +168,26 @@ fn bad_instructions_are_rejected_and_generation_goes_on() {
         run.output()
     );
     std::thread::sleep(Duration::from_millis(300));
+    LoneFlow {
+        _clean: clean,
+        _t: t,
+        executed,
+        instructions,
+        chunks,
+        run,
+    }
+}
+
+#[test]
+fn bad_instructions_are_rejected_and_generation_goes_on() {
+    let LoneFlow {
+        _clean,
+        _t,
+        executed,
+        instructions,
+        chunks,
+        mut run,
+    } = lone_flow("bad");
     // Play Act's clock: standing ticks (source 2) at 50 Hz of robot time, fast.
     let mut tick = 0u64;
     let mut got: Vec<IntentChunk> = Vec::new();
@@ -285,27 +315,14 @@ fn daji_say_refuses_bad_text_with_the_reason() {
 /// chunk always covers the robot's next tick, and the last instruction is the one generated.
 #[test]
 fn an_instruction_flood_coalesces_and_chunks_stay_ahead_of_the_robot() {
-    let flow = init_model("flow", "flood", &[]);
-    let graph = unique_graph("flowflood");
-    let _clean = CleanGraph(graph.clone());
-    let file = write_graph(
-        &graph,
-        &format!("[graph]\nname = \"{graph}\"\n{}", flow_node(&flow)),
-    );
-    let t = Transport::new(&graph, "test-act").unwrap();
-    let executed = t
-        .publisher::<ExecutedIntent>(topics::EXECUTED_INTENT)
-        .unwrap();
-    let instructions = t.publisher::<Instruction>(topics::INSTRUCTION).unwrap();
-    let chunks = t.subscriber::<IntentChunk>(topics::INTENT_CHUNK).unwrap();
-    let mut run = Launched::start(&file, &[]);
-    assert!(
-        run.wait_for("text encoder", Duration::from_secs(60))
-            .is_some(),
-        "{}",
-        run.output()
-    );
-    std::thread::sleep(Duration::from_millis(300));
+    let LoneFlow {
+        _clean,
+        _t,
+        executed,
+        instructions,
+        chunks,
+        mut run,
+    } = lone_flow("flood");
     let texts = [
         "walk forward",
         "turn left",

@@ -318,6 +318,8 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
     let mut superseded_log = daji_runtime::logging::RateLimited::new(Duration::from_secs(1));
     // Chunks published after their first frame was due, and the robot time of the last one.
     let (mut late, mut last_late_ns) = (0u64, None::<u64>);
+    // What the health line says now: (late recently, late, superseded); rewritten on change only.
+    let mut shown: Option<(bool, u64, u64)> = None;
     let publish = |gen: &mut FlowGenerator,
                    due: ChunkDue,
                    tel: &mut daji_runtime::telemetry::Telemetry|
@@ -417,16 +419,21 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
                 }
             }
             // Degraded while chunks arrive late (within the last second of robot time).
-            match last_late_ns.filter(|l| t.saturating_sub(*l) < 1_000_000_000) {
-                Some(_) => ctx.telemetry.set_health(
-                    NodeHealth::Warn,
-                    &format!("{late} chunks published after their first frame was due"),
-                ),
-                None if superseded > 0 => ctx.telemetry.set_health(
-                    NodeHealth::Ok,
-                    &format!("generating ({superseded} instructions superseded)"),
-                ),
-                None => ctx.telemetry.set_health(NodeHealth::Ok, "generating"),
+            let recent = last_late_ns.is_some_and(|l| t.saturating_sub(l) < 1_000_000_000);
+            let now = (recent, late, superseded);
+            if shown != Some(now) {
+                shown = Some(now);
+                match now {
+                    (true, ..) => ctx.telemetry.set_health(
+                        NodeHealth::Warn,
+                        &format!("{late} chunks published after their first frame was due"),
+                    ),
+                    (false, _, 1..) => ctx.telemetry.set_health(
+                        NodeHealth::Ok,
+                        &format!("generating ({superseded} instructions superseded)"),
+                    ),
+                    _ => ctx.telemetry.set_health(NodeHealth::Ok, "generating"),
+                }
             }
             ctx.keep_running()
         },
