@@ -31,6 +31,17 @@ pub enum ActCmd {
     },
     /// Load a model and print its manifest summary (checks every tensor's shape).
     Info { model: PathBuf },
+    /// The model's learned stop: E_ref's latent of the teacher's stand reference, what Act
+    /// decodes when its intents stop (`daji train act` writes it; this computes it for a model
+    /// and with --write stores it in the manifest).
+    StopLatent {
+        model: PathBuf,
+        /// The walker policy config (the stand reference's gait clock and default pose).
+        #[arg(long, default_value = "configs/policies/holosoma_g1_walk.toml")]
+        walker: PathBuf,
+        #[arg(long)]
+        write: bool,
+    },
 }
 
 pub fn run(cmd: ActCmd) -> anyhow::Result<()> {
@@ -65,6 +76,39 @@ pub fn run(cmd: ActCmd) -> anyhow::Result<()> {
             );
             if !m.manifest.provenance.is_empty() {
                 println!("provenance: {}", m.manifest.provenance);
+            }
+            println!(
+                "stop latent: {}",
+                if m.manifest.stop_latent.is_some() {
+                    "yes (a learned stop when intents end)"
+                } else {
+                    "none (intents end: the default pose)"
+                }
+            );
+            Ok(())
+        }
+        ActCmd::StopLatent {
+            model,
+            walker,
+            write,
+        } => {
+            let mut m = ActModel::load(&model)?;
+            let spec = daji_nodes::policy::PolicySpec::load(&walker)?;
+            let (z, spread) = daji_nodes::teacher::stop_latent(&mut m, &spec)?;
+            let norm = z.iter().map(|v| v * v).sum::<f32>().sqrt();
+            println!(
+                "stop latent of {}: |z| = {norm:.3}, largest spread over the stand reference {spread:.2e}",
+                m.describe()
+            );
+            if write {
+                let manifest = daji_nodes::act::ActManifest {
+                    stop_latent: Some(z),
+                    ..m.manifest.clone()
+                };
+                let dir = m.file.parent().unwrap_or(Path::new("."));
+                let f = daji_nodes::model_file::write_manifest(dir, &manifest)?;
+                ActModel::load(&f)?;
+                println!("wrote {}", f.display());
             }
             Ok(())
         }
@@ -118,6 +162,7 @@ pub fn init(
             joint_vel: 0.05,
             action: 1.0,
         },
+        stop_latent: None,
     };
     ActModel::save(&manifest, &net, out)
 }

@@ -100,6 +100,22 @@ pub enum BenchCmd {
         #[arg(long, default_value_t = 1.5)]
         gap: f64,
     },
+    /// The realtime DAJI graph under faults while the robot walks: SIGKILL of the active
+    /// DAJI-Act (hot standby), of DAJI-Flow, an instruction flood on ROS 2, and both Acts at
+    /// once as the baseline. As root it runs in a private network namespace.
+    Faults {
+        #[arg(long, default_value = "configs/g1_daji.toml")]
+        graph: std::path::PathBuf,
+        /// Kills of the active Act (Flow: at most 3).
+        #[arg(long, default_value_t = 10)]
+        trials: usize,
+        /// Instructions in the flood.
+        #[arg(long, default_value_t = 2000)]
+        flood: usize,
+        /// Also write the figures as JSON.
+        #[arg(long)]
+        json: Option<std::path::PathBuf>,
+    },
     /// Bag writer throughput (zstd, lz4, none) against plain file writes, and the recorder's
     /// CPU share while it records a running graph.
     Record {
@@ -198,6 +214,12 @@ pub fn run(cmd: BenchCmd) -> ExitCode {
             switches,
             gap,
         } => crate::bench_e2e::run(&graph, switches, gap),
+        BenchCmd::Faults {
+            graph,
+            trials,
+            flood,
+            json,
+        } => crate::bench_faults::run(&graph, trials, flood, json),
         BenchCmd::Record {
             ticks,
             graph,

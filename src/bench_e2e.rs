@@ -5,12 +5,13 @@
 //! Baseline in the same run: the same switches sent on iceoryx2 (`daji say` without --ros),
 //! which leaves out DDS. As root it runs in a private network namespace with only loopback.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
+
+use crate::bench_graph::{LaunchedGraph, RosInstructions};
 use std::time::{Duration, Instant};
 
 use daji_msgs::{ExecutedIntent, Instruction};
 use daji_nodes::intent::IntentSource;
-use daji_nodes::ros2::dds::{self, Network};
 use daji_runtime::executor::monotonic_ns;
 use daji_runtime::telemetry::percentile;
 use daji_runtime::transport::{topics, Transport};
@@ -27,56 +28,6 @@ const PHRASES: [&str; 6] = [
     "raise both arms",
 ];
 
-/// The graph as a temporary file beside it (relative paths keep working) with a unique name
-/// and no recorder (the benchmark should not leave bags).
-fn bench_graph(graph: &Path) -> anyhow::Result<(PathBuf, String)> {
-    let text =
-        std::fs::read_to_string(graph).map_err(|e| anyhow::anyhow!("{}: {e}", graph.display()))?;
-    let mut doc: toml::Table = toml::from_str(&text)?;
-    let name = format!("benche2e{}", std::process::id());
-    if let Some(g) = doc.get_mut("graph").and_then(|g| g.as_table_mut()) {
-        g.insert("name".into(), name.clone().into());
-    }
-    if let Some(nodes) = doc.get_mut("node").and_then(|n| n.as_array_mut()) {
-        nodes.retain(|n| n.get("kind").and_then(|k| k.as_str()) != Some("recorder"));
-        anyhow::ensure!(
-            ["sim", "act", "flow", "ros2"].iter().all(|k| nodes
-                .iter()
-                .any(|n| n.get("kind").and_then(|x| x.as_str()) == Some(k))),
-            "{}: the benchmark needs sim, act, flow and ros2 nodes",
-            graph.display()
-        );
-    }
-    let file = graph
-        .parent()
-        .unwrap_or(Path::new("."))
-        .join(format!(".{name}.toml"));
-    std::fs::write(&file, toml::to_string(&doc)?)?;
-    Ok((file, name))
-}
-
-struct Stop(std::process::Child, PathBuf, String);
-
-impl Drop for Stop {
-    fn drop(&mut self) {
-        // SIGINT: the supervisor stops its nodes in order.
-        unsafe {
-            libc::kill(self.0.id() as i32, libc::SIGINT);
-        }
-        let t0 = Instant::now();
-        while t0.elapsed() < Duration::from_secs(10) {
-            if let Ok(Some(_)) = self.0.try_wait() {
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-        let _ = std::fs::remove_file(&self.1);
-        let _ = daji_runtime::transport::remove_graph_files(&self.2);
-    }
-}
-
 pub fn run(graph: &Path, switches: usize, gap_s: f64) -> anyhow::Result<()> {
     anyhow::ensure!(
         switches > 0 && gap_s >= 0.5,
@@ -85,25 +36,14 @@ pub fn run(graph: &Path, switches: usize, gap_s: f64) -> anyhow::Result<()> {
     if crate::bench::in_private_netns()? {
         return Ok(());
     }
-    let (file, name) = bench_graph(graph)?;
-    let log = std::env::temp_dir().join(format!("{name}.log"));
-    let mut cmd = std::process::Command::new(std::env::current_exe()?);
-    // SAFETY: prctl in the child before exec; if this benchmark dies, the supervisor gets
-    // SIGINT and stops the graph (no orphaned nodes).
-    unsafe {
-        use std::os::unix::process::CommandExt;
-        cmd.pre_exec(|| {
-            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGINT);
-            Ok(())
-        });
-    }
-    let child = cmd
-        .arg("launch")
-        .arg(&file)
-        .stdout(std::fs::File::create(&log)?)
-        .stderr(std::fs::File::create(log.with_extension("err"))?)
-        .spawn()?;
-    let _stop = Stop(child, file.clone(), name.clone());
+    // No recorder: the benchmark should not leave bags.
+    let g = LaunchedGraph::launch(
+        graph,
+        "benche2e",
+        &["recorder"],
+        &["sim", "act", "flow", "ros2"],
+    )?;
+    let (name, log) = (g.name.clone(), g.log.clone());
     println!(
         "e2e: {} launched as graph {name} (realtime; log {}), {}",
         graph.display(),
@@ -123,7 +63,7 @@ pub fn run(graph: &Path, switches: usize, gap_s: f64) -> anyhow::Result<()> {
         anyhow::ensure!(
             t0.elapsed() < Duration::from_secs(120),
             "no chunk executed within 120 s of the launch (see {})",
-            log.with_extension("err").display()
+            log.display()
         );
         if let Ok(Some(e)) = executed.receive() {
             if IntentSource::from_u32(e.source) == Some(IntentSource::Chunk) {
@@ -134,34 +74,7 @@ pub fn run(graph: &Path, switches: usize, gap_s: f64) -> anyhow::Result<()> {
         }
     }
     println!("graph running after {:.1} s", t0.elapsed().as_secs_f64());
-    // ROS 2 publisher.
-    let ctx = dds::context(0, &Network::Loopback)?;
-    let mut node = dds::node(&ctx, &format!("bench_e2e_{}", std::process::id()))?;
-    let publisher = dds::publisher::<daji_msgs::ros::StringMsg>(
-        &mut node,
-        "/daji/instruction",
-        &dds::qos(true, 10),
-    )?;
-    let (spinner, rt) = dds::spinner_runtime(&mut node)?;
-    // The spinner on a thread of its own (the loop below is synchronous).
-    std::thread::spawn(move || {
-        if let Ok(srt) = tokio::runtime::Builder::new_current_thread()
-            .enable_time()
-            .build()
-        {
-            let _ = srt.block_on(spinner.spin());
-        }
-    });
-    rt.block_on(async {
-        tokio::time::timeout(
-            Duration::from_secs(30),
-            publisher.wait_for_subscription(&node),
-        )
-        .await
-    })
-    .map_err(|_| anyhow::anyhow!("the ros2 bridge did not subscribe to /daji/instruction"))?;
-    // Discovery is two-sided: let the bridge learn this writer too.
-    std::thread::sleep(Duration::from_secs(1));
+    let ros = RosInstructions::connect("bench_e2e", 10)?;
 
     let mut current = 0u64;
     let drain = |current: &mut u64| {
@@ -180,9 +93,7 @@ pub fn run(graph: &Path, switches: usize, gap_s: f64) -> anyhow::Result<()> {
         let before = current;
         let start = monotonic_ns();
         if path == 0 {
-            publisher
-                .publish(daji_msgs::ros::StringMsg { data: text.into() })
-                .map_err(|e| anyhow::anyhow!("publish: {e}"))?;
+            ros.say(text)?;
         } else {
             let id = daji_msgs::now_ns();
             iox.publish(&Instruction::new(id, text, 0, 0).map_err(|e| anyhow::anyhow!("{e}"))?)?;
@@ -248,6 +159,8 @@ pub fn run(graph: &Path, switches: usize, gap_s: f64) -> anyhow::Result<()> {
     );
     // Stop the graph, then leave without tearing down the DDS participant from under its
     // spinner thread (RustDDS logs an error per endpoint otherwise).
-    drop(_stop);
+    // The observer's ports close first, so that the graph leaves no file in /dev/shm.
+    drop((executed, iox, t));
+    drop(g);
     std::process::exit(0)
 }

@@ -317,3 +317,79 @@ fn extracted_latents_are_labelled_finite_and_tell_behaviours_apart() {
     assert!(gap > 0.5, "stand vs walk_forward mean latents {gap}");
     let _ = std::fs::remove_dir_all(out);
 }
+
+/// The shipped model walking on E_ref's walk latents; then the chunks stop (a dead generator):
+/// after the grace period Act decodes the model's learned stop latent and the robot comes to a
+/// stand, up and nearly still, instead of jumping to the default pose.
+#[test]
+fn the_shipped_model_stops_to_a_stand_when_its_intents_stop_while_walking() {
+    use daji_msgs::{IntentChunk, Message, CHUNK_LEN};
+    use daji_nodes::act::{ActController, ActParams};
+    use daji_nodes::intent::IntentSource;
+    use daji_nodes::teacher;
+    let model = repo().join("models/daji-act-g1");
+    let mut act = ActController::load(ActParams::new(model.clone()), &repo()).unwrap();
+    assert!(
+        act.model.manifest.stop_latent.is_some(),
+        "the shipped model has a stop latent"
+    );
+    let spec = daji_nodes::policy::PolicySpec::load(
+        &repo().join("configs/policies/holosoma_g1_walk.toml"),
+    )
+    .unwrap();
+    let walk = teacher::reference_from_spec(
+        &spec,
+        teacher::Script::constant(teacher::behaviour("walk_forward").unwrap()),
+        400,
+    );
+    let latents = teacher::encode_reference(&mut act.model, &walk).unwrap();
+    let cfg = daji_sim::SimConfig {
+        model: g1_model(),
+        mode: daji_sim::SimMode::Lockstep,
+        ..Default::default()
+    };
+    let mut sim = daji_sim::G1Sim::new(&cfg, &repo()).unwrap();
+    let dt = act.dt_ns();
+    let walk_ticks = 200; // 4 s of walking, then nothing
+    for k in 0..walk_ticks / CHUNK_LEN {
+        let mut c = IntentChunk::zeroed();
+        c.chunk_index = k as u64;
+        c.first_frame_ns = (k * CHUNK_LEN) as u64 * dt;
+        for f in 0..CHUNK_LEN {
+            c.latents[f] = latents[k * CHUNK_LEN + f];
+        }
+        act.push_chunk(&c).unwrap();
+    }
+    let mut walked_x = 0.0;
+    let mut sources = std::collections::BTreeMap::new();
+    for tick in 0..walk_ticks + 300 {
+        let s = sim.state();
+        if tick == walk_ticks {
+            walked_x = s.privileged.base_pos[0];
+        }
+        let t = act.tick(&s);
+        *sources.entry(t.source as u32).or_insert(0) += 1;
+        assert!(t.command.is_valid(), "tick {tick}");
+        sim.tick(Some(&t.command), (sim.sim_time() * 1e9).round() as u64);
+        assert!(
+            sim.pelvis_height() > 0.5,
+            "tick {tick}: the robot fell ({:.3} m)",
+            sim.pelvis_height()
+        );
+    }
+    let s = sim.state();
+    let speed = s.privileged.base_lin_vel[0].hypot(s.privileged.base_lin_vel[1]);
+    assert!(walked_x > 0.5, "it walked first ({walked_x:.2} m)");
+    assert!(
+        speed < 0.15,
+        "standing 6 s after the intents stopped, not walking ({speed:.2} m/s)"
+    );
+    assert!(
+        sources
+            .get(&(IntentSource::Stop as u32))
+            .copied()
+            .unwrap_or(0)
+            > 250,
+        "the learned stop ran: {sources:?}"
+    );
+}

@@ -108,7 +108,8 @@ pub struct ExecutedIntent {
     pub frame: u32,
     /// 0 = frame `frame` of chunk `chunk_index`; 1 = the last latent, held because nothing
     /// was due (grace period); 2 = no latent (standing, damping or e-stop); 3 = (lockstep)
-    /// waiting for a chunk that covers this tick.
+    /// waiting for a chunk that covers this tick; 4 = nothing due past the grace period: the
+    /// model's learned stop latent.
     pub source: u32,
     pub latent: [f32; LATENT_DIM],
 }

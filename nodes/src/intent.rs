@@ -20,13 +20,22 @@ pub enum IntentSource {
     None = 2,
     /// (lockstep) Act waits for a chunk covering this tick before answering it.
     Waiting = 3,
+    /// Nothing due past the grace period: the model's learned stop latent (a stand from any
+    /// motion).
+    Stop = 4,
 }
 
 impl IntentSource {
     pub fn from_u32(v: u32) -> Option<Self> {
-        [Self::Chunk, Self::Held, Self::None, Self::Waiting]
-            .into_iter()
-            .find(|s| *s as u32 == v)
+        [
+            Self::Chunk,
+            Self::Held,
+            Self::None,
+            Self::Waiting,
+            Self::Stop,
+        ]
+        .into_iter()
+        .find(|s| *s as u32 == v)
     }
 }
 

@@ -361,6 +361,38 @@ pub fn encode_reference(
         .collect())
 }
 
+/// Ticks of the stand reference averaged into the stop latent (after one second of it).
+const STOP_TICKS: std::ops::Range<usize> = 50..300;
+
+/// DAJI-Act's learned stop: E_ref's mean latent over the teacher's `stand` reference (zero
+/// velocity, default arms) for the walker of `spec`, and its largest per-dimension spread over
+/// those ticks (how constant it is). Decoding it from any motion is the trained transition to a
+/// stand, what Act falls back to when its intents stop.
+pub fn stop_latent(
+    m: &mut crate::act::ActModel,
+    spec: &crate::policy::PolicySpec,
+) -> anyhow::Result<(Vec<f32>, f32)> {
+    let stand = behaviour("stand").expect("the stand behaviour exists");
+    let r = reference_from_spec(spec, Script::constant(stand), STOP_TICKS.end);
+    let z = encode_reference(m, &r)?;
+    let d = m.manifest.arch.d_z;
+    let n = STOP_TICKS.len() as f32;
+    let mean: Vec<f32> = (0..d)
+        .map(|j| z[STOP_TICKS].iter().map(|v| v[j]).sum::<f32>() / n)
+        .collect();
+    let spread = (0..d)
+        .map(|j| {
+            let var = z[STOP_TICKS]
+                .iter()
+                .map(|v| (v[j] - mean[j]).powi(2))
+                .sum::<f32>()
+                / n;
+            var.sqrt()
+        })
+        .fold(0.0, f32::max);
+    Ok((mean, spread))
+}
+
 /// A second walker that labels the pure sidesteps (lateral command only), with its lateral
 /// command scaled by `lateral_gain`. The PPO walker saturates at +0.24 / −0.20 m/s sideways for
 /// any command up to ±1 m/s, short of the sidestep behaviours' 0.3; FastSAC commanded 0.6

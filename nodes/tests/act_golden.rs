@@ -33,6 +33,7 @@ fn manifest(arch: ActArch) -> ActManifest {
             control_hz: 50.0,
         },
         obs: ActObsScales::default(),
+        stop_latent: None,
     }
 }
 

@@ -20,6 +20,9 @@ use crate::transport::{Transport, TransportError};
 
 /// Environment variable holding the readiness pipe's file descriptor.
 pub const READY_FD_ENV: &str = "DAJI_READY_FD";
+/// How many times the supervisor started this node before (0: the graph's first start), so a
+/// respawned node can resume what its predecessor was doing.
+pub const RESTARTS_ENV: &str = "DAJI_RESTARTS";
 
 #[derive(Debug, thiserror::Error)]
 pub enum NodeError {
@@ -39,6 +42,8 @@ pub struct NodeContext {
     pub transport: Transport,
     pub telemetry: Telemetry,
     pub rt: RtApplied,
+    /// Starts of this node before this one ([`RESTARTS_ENV`]; 0 when started by hand).
+    pub restarts: u32,
 }
 
 impl NodeContext {
@@ -70,6 +75,10 @@ impl NodeContext {
             transport,
             telemetry,
             rt,
+            restarts: std::env::var(RESTARTS_ENV)
+                .ok()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(0),
         })
     }
 

@@ -110,10 +110,12 @@ fn pipe() -> std::io::Result<(OwnedFd, OwnedFd)> {
     Ok(unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) })
 }
 
+/// Starts `node`; `restarts` is how many times it was started before (its `$DAJI_RESTARTS`).
 fn spawn(
     graph: &Graph,
     exe: &PathBuf,
     node: &NodeConfig,
+    restarts: u32,
 ) -> std::io::Result<(Child, std::fs::File)> {
     let (read_end, write_end) = pipe()?;
     let w = write_end.as_raw_fd();
@@ -127,6 +129,7 @@ fn spawn(
         .env(READY_FD_ENV, "3")
         .env("DAJI_GRAPH", graph.name())
         .env("DAJI_NODE", &node.name)
+        .env(crate::node::RESTARTS_ENV, restarts.to_string())
         .envs(&node.env)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
@@ -218,7 +221,7 @@ impl Supervisor {
             let node = self.graph.config.nodes[idx].clone();
             self.say(&format!("starting {} ({})", node.name, node.kind));
             let started = Instant::now();
-            let outcome = match spawn(&self.graph, &self.opts.exe, &node) {
+            let outcome = match spawn(&self.graph, &self.opts.exe, &node, 0) {
                 Err(e) => Err(format!("could not be spawned: {e}")),
                 Ok((child, pipe)) => {
                     self.nodes.push(Managed {
@@ -332,7 +335,12 @@ impl Supervisor {
             if now >= at {
                 self.nodes[m].respawn_at = None;
                 let node = self.cfg(m).clone();
-                match spawn(&self.graph, &self.opts.exe, &node) {
+                match spawn(
+                    &self.graph,
+                    &self.opts.exe,
+                    &node,
+                    self.nodes[m].restarts + 1,
+                ) {
                     Ok((child, pipe)) => {
                         let mm = &mut self.nodes[m];
                         mm.child = Some(child);

@@ -42,6 +42,10 @@ use iceoryx2::service::builder::publish_subscribe::{
 
 type Svc = ipc::Service;
 
+/// Which publisher sent a sample: unique across the machine and ordered, so two peers on one
+/// topic agree which of them ranks first (the hot-standby pair does).
+pub type PublisherId = iceoryx2::identifiers::UniquePublisherId;
+
 /// Topic names shared by all nodes.
 pub mod topics {
     pub const ROBOT_STATE: &str = "robot_state";
@@ -417,10 +421,21 @@ impl<T: Message> Publisher<T> {
     pub fn topic(&self) -> &str {
         &self.topic
     }
+
+    pub fn id(&self) -> PublisherId {
+        self.port.id()
+    }
 }
 
 /// A received message, read in place from shared memory.
 pub struct Received<T: Message>(Sample<Svc, T, ()>);
+
+impl<T: Message> Received<T> {
+    /// The publisher that sent it.
+    pub fn publisher(&self) -> PublisherId {
+        self.0.origin()
+    }
+}
 
 impl<T: Message> Deref for Received<T> {
     type Target = T;
@@ -492,6 +507,19 @@ pub fn event_loop(
     timeout: Duration,
     mut on_wake: impl FnMut(u64) -> std::ops::ControlFlow<()>,
 ) -> Result<(), TransportError> {
+    event_loop_until(listeners, timeout, |mask| match on_wake(mask) {
+        std::ops::ControlFlow::Break(()) => std::ops::ControlFlow::Break(()),
+        std::ops::ControlFlow::Continue(()) => std::ops::ControlFlow::Continue(timeout),
+    })
+}
+
+/// [`event_loop`] whose callback sets the next timeout (`Continue(timeout)`): a node with a
+/// deadline of its own (the hot-standby Act) sleeps exactly until it, never polls.
+pub fn event_loop_until(
+    listeners: &[&Listener<Svc>],
+    first_timeout: Duration,
+    mut on_wake: impl FnMut(u64) -> std::ops::ControlFlow<(), Duration>,
+) -> Result<(), TransportError> {
     assert!(
         listeners.len() <= 64,
         "event_loop takes at most 64 listeners"
@@ -505,6 +533,7 @@ pub fn event_loop(
         .map(|l| waitset.attach_notification(*l))
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| iox_err("attaching to a WaitSet", "*", e))?;
+    let mut timeout = first_timeout;
     loop {
         let mut mask = 0u64;
         // An interrupted wait (a signal) is not an error: the callback then checks shutdown.
@@ -520,8 +549,9 @@ pub fn event_loop(
             },
             timeout,
         );
-        if on_wake(mask).is_break() {
-            return Ok(());
+        match on_wake(mask) {
+            std::ops::ControlFlow::Break(()) => return Ok(()),
+            std::ops::ControlFlow::Continue(next) => timeout = next,
         }
     }
 }

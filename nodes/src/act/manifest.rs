@@ -44,6 +44,12 @@ pub struct ActManifest {
     pub arch: ActArch,
     pub robot: RobotSpec,
     pub obs: ActObsScales,
+    /// The learned stop (d_z values): E_ref's latent of the teacher's stand reference
+    /// ([`crate::teacher::stop_latent`]). When no chunk covers a tick for longer than the grace
+    /// period, Act decodes it: the trained transition to a stand from any motion. Without it
+    /// Act stands by moving to the default pose.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stop_latent: Option<Vec<f32>>,
 }
 
 pub use crate::model_file::ModelError;
@@ -58,6 +64,15 @@ impl ActManifest {
         }
         self.arch.check()?;
         let a = &self.arch;
+        if let Some(z) = &self.stop_latent {
+            if z.len() != a.d_z || z.iter().any(|v| !v.is_finite()) {
+                return Err(format!(
+                    "stop_latent must hold {} finite values (arch.d_z), found {} values",
+                    a.d_z,
+                    z.len()
+                ));
+            }
+        }
         if a.d_prop != ACT_OBS_DIM {
             return Err(format!(
                 "arch.d_prop is {}; the observation builder produces {ACT_OBS_DIM}",

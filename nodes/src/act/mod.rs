@@ -5,8 +5,8 @@
 //! q* = default + scale·clip(action) → [`SafetyLayer`] → `JointCommand`; the latent used is
 //! reported as an `ExecutedIntent` (DAJI-Flow's history and clock).
 //!
-//! Safety: nothing due → the last latent for `intent_grace_ms`, then a standing target
-//! (default pose, rate limited); state stale (`state_timeout_ms`) or non-finite → damping;
+//! Safety: nothing due → the last latent for `intent_grace_ms`, then the model's learned stop
+//! latent (a stand from any motion; a model without one: the default pose, rate limited); state stale (`state_timeout_ms`) or non-finite → damping;
 //! `EStop` → e-stop commands at once and from then on; a chunk with NaN/Inf is refused with an
 //! error and never reaches a motor; every target is clamped to the URDF limits and rate
 //! limited.
@@ -19,6 +19,7 @@
 //! the loop).
 
 pub mod candle_net;
+pub mod hot_standby;
 pub mod manifest;
 pub mod net;
 pub mod safety;
@@ -34,7 +35,7 @@ use daji_msgs::{
 use daji_runtime::config::{parse_params, ConfigError};
 use daji_runtime::executor::{self, run_periodic, PeriodicOptions};
 use daji_runtime::node::NodeContext;
-use daji_runtime::transport::{event_loop, topics};
+use daji_runtime::transport::{event_loop, topics, Subscriber};
 use serde::Deserialize;
 
 use crate::controller::Controller;
@@ -112,6 +113,13 @@ pub struct ActParams {
     /// The observation's compliance flags.
     #[serde(default)]
     pub compliance: [f32; 3],
+    /// One of a hot-standby pair on the same topics (see [`hot_standby`]): publishes only while
+    /// no other Act does, takes over when the active one misses a state. Needs `trigger = "state"`.
+    #[serde(default)]
+    pub hot_standby: bool,
+    /// How much later than the active Act's usual answer the standby takes over, ms.
+    #[serde(default = "three")]
+    pub takeover_margin_ms: f32,
 }
 
 fn f16() -> Precision {
@@ -132,6 +140,9 @@ fn hundred() -> u64 {
 fn two() -> f32 {
     2.0
 }
+fn three() -> f32 {
+    3.0
+}
 
 impl ActParams {
     /// The node's defaults for `model` (what a graph file with only `model` gets).
@@ -150,6 +161,8 @@ impl ActParams {
             damping_kd: two(),
             noise_seed: 0,
             compliance: [0.0; 3],
+            hot_standby: false,
+            takeover_margin_ms: three(),
         }
     }
 
@@ -183,6 +196,24 @@ impl ActParams {
         }
         if self.compliance.iter().any(|v| !v.is_finite()) {
             return Err(("compliance".into(), "expected finite values".into()));
+        }
+        if self.hot_standby && (self.trigger != Trigger::State || self.wait_for_intent_ms > 0) {
+            return Err((
+                "hot_standby".into(),
+                "a hot-standby pair answers each state as it arrives: it needs trigger = \"state\" \
+                 and wait_for_intent_ms = 0"
+                    .into(),
+            ));
+        }
+        if !(self.takeover_margin_ms.is_finite() && (0.5..=15.0).contains(&self.takeover_margin_ms))
+        {
+            return Err((
+                "takeover_margin_ms".into(),
+                format!(
+                    "expected 0.5 ≤ ms ≤ 15 (inside one 20 ms period), found {}",
+                    self.takeover_margin_ms
+                ),
+            ));
         }
         Ok(())
     }
@@ -241,6 +272,8 @@ pub struct ActController {
     pub safety: SafetyLayer,
     pub intents: IntentBuffer,
     held: Option<Held>,
+    /// The model's learned stop latent, decoded when nothing is due past the grace period.
+    stop: Option<[f32; LATENT_DIM]>,
     estopped: bool,
     damping: bool,
     /// Chunks refused (NaN/Inf) and network outputs that were not finite.
@@ -272,6 +305,11 @@ impl ActController {
             ),
             intents: IntentBuffer::new((dt * 1e9).round() as u64),
             held: None,
+            stop: m.stop_latent.as_ref().map(|v| {
+                let mut z = [0.0; LATENT_DIM];
+                z[..v.len()].copy_from_slice(v);
+                z
+            }),
             estopped: false,
             damping: false,
             rejected_chunks: 0,
@@ -387,12 +425,22 @@ impl ActController {
                 Some(h) if t.saturating_sub(h.at_ns) <= self.params.intent_grace_ms * 1_000_000 => {
                     Some((IntentSource::Held, h))
                 }
-                _ => None,
+                // Past the grace period: the learned stop, a trained transition to a stand.
+                _ => self.stop.map(|z| {
+                    let h = Held {
+                        z,
+                        chunk_index: 0,
+                        instruction_id: 0,
+                        frame: 0,
+                        at_ns: t,
+                    };
+                    (IntentSource::Stop, h)
+                }),
             },
         };
         let Some((source, h)) = latent else {
-            // Nothing to execute: stand (default pose through the rate limiter); the
-            // observation records a zero action.
+            // Nothing to execute and no learned stop: stand (default pose through the rate
+            // limiter); the observation records a zero action.
             let q = self.safety.apply(&self.default_q, &state.joints.q);
             self.obs.push_action(&[0.0; NUM_JOINTS]);
             return self.no_latent(safety::position(state.tick, &q, &self.kp, &self.kd));
@@ -520,6 +568,21 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
     let executed = ctx
         .transport
         .publisher::<ExecutedIntent>(topics::EXECUTED_INTENT)?;
+    if params.hot_standby {
+        let peers = ctx
+            .transport
+            .subscriber::<JointCommand>(topics::JOINT_COMMAND)?;
+        ctx.ready();
+        let ports = hot_standby::Ports {
+            states,
+            chunks,
+            estop,
+            commands,
+            executed,
+            peers,
+        };
+        return hot_standby::run(&mut ctx, &mut ctl, &ports);
+    }
     ctx.ready();
 
     let state_timeout = params.state_timeout_ms * 1_000_000;
@@ -529,32 +592,7 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
     let mut failure: Option<anyhow::Error> = None;
     let health = std::cell::Cell::new(NodeHealth::Ok);
 
-    // Inputs other than states: e-stop first, then chunks. True when the e-stop was engaged now.
-    let drain_inputs = |ctl: &mut ActController| -> bool {
-        let mut engaged_now = false;
-        while let Ok(Some(e)) = estop.receive() {
-            if e.engaged != 0 && !ctl.estopped() {
-                log::error!(
-                    "E-STOP engaged (source {}): e-stop commands until restart",
-                    e.source
-                );
-                ctl.engage_estop();
-                engaged_now = true;
-            }
-        }
-        loop {
-            match chunks.receive() {
-                Ok(Some(c)) => {
-                    if let Err(e) = ctl.push_chunk(&c) {
-                        log::error!("{e}");
-                    }
-                }
-                Ok(None) => break,
-                Err(e) => log::warn!("intent chunk: {e}"),
-            }
-        }
-        engaged_now
-    };
+    let drain_inputs = |ctl: &mut ActController| drain_inputs(ctl, &estop, &chunks);
 
     let answer = |ctl: &mut ActController,
                   state: &RobotState,
@@ -567,13 +605,7 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
         let e = tick.executed(state);
         executed.publish(&e)?;
         tel.record_compute(executor::monotonic_ns() - t0);
-        let h = match tick.source {
-            _ if ctl.estopped() => (NodeHealth::Error, "E-STOP"),
-            IntentSource::Chunk => (NodeHealth::Ok, "executing intents"),
-            IntentSource::Held => (NodeHealth::Warn, "intent late: holding the last latent"),
-            IntentSource::None => (NodeHealth::Warn, "no intent: standing"),
-            IntentSource::Waiting => (NodeHealth::Ok, "waiting for intent"),
-        };
+        let h = tick_health(ctl, tick.source);
         if h.0 != health.get() {
             health.set(h.0);
             tel.set_health(h.0, h.1);
@@ -746,16 +778,64 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
             });
         }
     }
+    log_stop(&ctl);
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
+}
+
+/// Takes the inputs other than states: e-stop first, then chunks. True when the e-stop was
+/// engaged now.
+fn drain_inputs(
+    ctl: &mut ActController,
+    estop: &Subscriber<EStop>,
+    chunks: &Subscriber<IntentChunk>,
+) -> bool {
+    let mut engaged_now = false;
+    while let Ok(Some(e)) = estop.receive() {
+        if e.engaged != 0 && !ctl.estopped() {
+            log::error!(
+                "E-STOP engaged (source {}): e-stop commands until restart",
+                e.source
+            );
+            ctl.engage_estop();
+            engaged_now = true;
+        }
+    }
+    loop {
+        match chunks.receive() {
+            Ok(Some(c)) => {
+                if let Err(e) = ctl.push_chunk(&c) {
+                    log::error!("{e}");
+                }
+            }
+            Ok(None) => break,
+            Err(e) => log::warn!("intent chunk: {e}"),
+        }
+    }
+    engaged_now
+}
+
+/// The node's health after a tick whose latent came from `source`.
+fn tick_health(ctl: &ActController, source: IntentSource) -> (NodeHealth, &'static str) {
+    match source {
+        _ if ctl.estopped() => (NodeHealth::Error, "E-STOP"),
+        IntentSource::Chunk => (NodeHealth::Ok, "executing intents"),
+        IntentSource::Held => (NodeHealth::Warn, "intent late: holding the last latent"),
+        IntentSource::None => (NodeHealth::Warn, "no intent: standing"),
+        IntentSource::Stop => (NodeHealth::Warn, "no intent: stopping (the learned stop)"),
+        IntentSource::Waiting => (NodeHealth::Ok, "waiting for intent"),
+    }
+}
+
+fn log_stop(ctl: &ActController) {
     log::info!(
         "stopped: {} chunks refused, {} non-finite network outputs, {} safety interventions",
         ctl.rejected_chunks,
         ctl.bad_outputs,
         ctl.safety.interventions
     );
-    match failure {
-        Some(e) => Err(e),
-        None => Ok(()),
-    }
 }
 
 /// Parameters of a graph's `act` node, for in-process tools (eval, bench).

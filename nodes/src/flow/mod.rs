@@ -5,6 +5,7 @@ pub mod bert;
 pub mod driven;
 pub mod model;
 pub mod net;
+pub mod resume;
 pub mod text;
 
 use std::collections::BTreeMap;
@@ -307,14 +308,30 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
     let out = ctx
         .transport
         .publisher::<IntentChunk>(topics::INTENT_CHUNK)?;
+    let keeper = resume::InstructionKeeper::new(ctx.graph.name(), &ctx.config.name);
+    // Instructions with this id or older are replays (publishers' history) of what was
+    // resumed or replaced before this process started.
+    let mut resumed_id = 0u64;
+    if let Some((id, text)) = keeper.resume(ctx.restarts) {
+        match gen.set_instruction(id, &text) {
+            Ok(()) => {
+                log::warn!("restarted: resuming instruction {id} {text:?}");
+                resumed_id = id;
+            }
+            Err(e) => log::error!("restarted: cannot resume instruction {id}: {e}"),
+        }
+    }
     ctx.ready();
     let mut schedule = ChunkSchedule::new(gen.dt_ns(), p.lead_chunks);
     // Published chunks that have not started yet (regenerated on an instruction switch).
     let mut unstarted: Vec<ChunkDue> = Vec::new();
     let mut switch_at: Option<u64> = None;
     let mut failure = None;
-    // Instructions that a newer one replaced before they were encoded (a flood coalesces).
+    // Instructions that a newer one replaced before they were encoded (a flood coalesces),
+    // counting those the full queue overwrote (gaps in each publisher's sequence numbers).
     let mut superseded = 0u64;
+    let mut last_seq: std::collections::HashMap<daji_runtime::transport::PublisherId, u64> =
+        std::collections::HashMap::new();
     let mut superseded_log = daji_runtime::logging::RateLimited::new(Duration::from_secs(1));
     // Chunks published after their first frame was due, and the robot time of the last one.
     let (mut late, mut last_late_ns) = (0u64, None::<u64>);
@@ -338,6 +355,13 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
             // no number of messages can keep the loop from the chunks the robot needs.
             let mut newest: Option<(u64, String)> = None;
             while let Ok(Some(i)) = instructions.receive() {
+                let seq = i.header.seq;
+                if let Some(prev) = last_seq.insert(i.publisher(), seq) {
+                    superseded += seq.saturating_sub(prev + 1);
+                }
+                if resumed_id > 0 && i.id <= resumed_id {
+                    continue;
+                }
                 match accept_instruction(&i) {
                     Ok(text) => {
                         superseded += newest.is_some() as u64;
@@ -364,6 +388,9 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
                             (monotonic_ns() - t0) as f64 / 1e6
                         );
                         switch_at = Some(t0);
+                        if let Err(e) = keeper.keep(id, &text) {
+                            log::warn!("cannot keep the instruction for a restart: {e}");
+                        }
                     }
                     Err(e) => log::error!("instruction {id}: cannot encode: {e}"),
                 }
@@ -440,6 +467,9 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
     )?;
     match failure {
         Some(e) => Err(e),
-        None => Ok(()),
+        None => {
+            keeper.forget();
+            Ok(())
+        }
     }
 }

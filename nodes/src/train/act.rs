@@ -630,6 +630,7 @@ fn manifest(
         arch: arch(cfg.d_z),
         robot: robot_spec(teacher),
         obs: obs_scales(),
+        stop_latent: None,
     }
 }
 
@@ -922,6 +923,15 @@ pub fn train(
     }
     let m = manifest(&teacher, &cfg, true, provenance);
     let file = write_model(out, &m, &learner, &state.obs_mean, &state.obs_std)?;
+    // The learned stop comes from the trained E_ref: the model written, then its stop latent.
+    let mut model = ActModel::load(&file)?;
+    let (stop, spread) = crate::teacher::stop_latent(&mut model, &teacher.walker.spec)?;
+    log::info!("stop latent: E_ref of the stand reference (spread over time {spread:.2e})");
+    let m = ActManifest {
+        stop_latent: Some(stop),
+        ..m
+    };
+    let file = crate::model_file::write_manifest(out, &m)?;
     ActModel::load(&file)?;
     Ok(file)
 }

@@ -1,0 +1,332 @@
+//! Hot standby: two Act processes on the same states and chunks, one of them publishing.
+//!
+//! Each process of a pair (`hot_standby = true`) computes a command for every state as it
+//! arrives. The active one publishes it; the standby keeps it and watches the command topic.
+//! When the active one's command for a state has not come by its usual latency (the slowest of
+//! the last [`LATENCY_WINDOW`] answers) plus `takeover_margin_ms`, the standby publishes its
+//! own command for that state and is active from then on (if the peer has stayed silent since
+//! the state arrived): the motors get that state's target a few milliseconds late instead of not
+//! at all, well before the next state.
+//!
+//! The standby's commands match the active one's because everything they depend on is shared:
+//! the states, the chunks, the DDIM noise (a function of the state's tick) and the history —
+//! each command the standby sees replaces its own newest action, and its rate limiter continues
+//! from it. A process that starts finds commands flowing and stands by, so the supervisor's
+//! respawn of a dead one is the new standby. Two active processes (a start-up race) settle by
+//! publisher id: the greater one steps back.
+
+use std::collections::VecDeque;
+use std::ops::ControlFlow;
+use std::time::Duration;
+
+use daji_msgs::{
+    CommandMode, EStop, ExecutedIntent, IntentChunk, JointCommand, NodeHealth, RobotState,
+    NUM_JOINTS,
+};
+use daji_runtime::executor::monotonic_ns;
+use daji_runtime::node::NodeContext;
+use daji_runtime::transport::{event_loop_until, Publisher, Subscriber};
+
+use super::{drain_inputs, log_stop, tick_health, ActController, ActTick};
+
+/// Answers of the active Act whose latency sets the takeover deadline.
+pub const LATENCY_WINDOW: usize = 100;
+/// How a standby's status line begins.
+pub const STANDBY: &str = "hot standby";
+/// States between two updates of a standby's status line.
+const STATUS_EVERY: u64 = 50;
+
+/// The ports of one member of the pair.
+pub struct Ports {
+    pub states: Subscriber<RobotState>,
+    pub chunks: Subscriber<IntentChunk>,
+    pub estop: Subscriber<EStop>,
+    pub commands: Publisher<JointCommand>,
+    pub executed: Publisher<ExecutedIntent>,
+    /// The command topic, to see the peer's commands.
+    pub peers: Subscriber<JointCommand>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    Standby,
+    Active,
+}
+
+/// A command computed while standing by, waiting for the peer's for the same state.
+struct Shadow {
+    state: RobotState,
+    tick: ActTick,
+    arrived_ns: u64,
+}
+
+/// When to take over: the peer's answer latency, learned from what it publishes.
+#[derive(Debug)]
+pub struct TakeoverClock {
+    latencies: VecDeque<u64>,
+    margin_ns: u64,
+    period_ns: u64,
+}
+
+impl TakeoverClock {
+    pub fn new(margin_ns: u64, period_ns: u64) -> Self {
+        Self {
+            latencies: VecDeque::with_capacity(LATENCY_WINDOW),
+            margin_ns,
+            period_ns,
+        }
+    }
+
+    /// The peer answered a state `ns` after it reached us.
+    pub fn observe(&mut self, ns: u64) {
+        if self.latencies.len() == LATENCY_WINDOW {
+            self.latencies.pop_front();
+        }
+        self.latencies.push_back(ns);
+    }
+
+    /// How long after a state arrives the standby waits for the peer's command: the slowest
+    /// recent answer plus the margin, within [margin, ¾ period]; 1.5 periods before any answer
+    /// was seen, long enough to see a live peer's next command (a process that starts alone
+    /// takes over its first state 30 ms late).
+    pub fn deadline_ns(&self) -> u64 {
+        let cap = self.period_ns * 3 / 4;
+        match self.latencies.iter().max() {
+            Some(&slowest) => (slowest + self.margin_ns).clamp(self.margin_ns, cap),
+            None => self.period_ns * 3 / 2,
+        }
+    }
+}
+
+/// The largest |Δq| between two commands' targets, rad.
+fn divergence(a: &JointCommand, b: &JointCommand) -> f32 {
+    (0..NUM_JOINTS)
+        .map(|i| (a.motors[i].q - b.motors[i].q).abs())
+        .fold(0.0, f32::max)
+}
+
+/// Continues from the peer's command as if it were our own (history and rate limiter).
+fn follow(ctl: &mut ActController, c: &JointCommand) {
+    if c.mode() == Some(CommandMode::Normal) {
+        let action = ctl.targets_to_action(&c.motors.map(|m| m.q));
+        ctl.executed_instead(&action, c);
+    }
+}
+
+/// Runs one member of a hot-standby pair until shutdown.
+pub fn run(ctx: &mut NodeContext, ctl: &mut ActController, p: &Ports) -> anyhow::Result<()> {
+    let me = p.commands.id();
+    let params = ctl.params.clone();
+    let mut clock =
+        TakeoverClock::new((params.takeover_margin_ms as f64 * 1e6) as u64, ctl.dt_ns());
+    let state_timeout = params.state_timeout_ms * 1_000_000;
+    let mut role = Role::Standby;
+    let mut shadow: Option<Shadow> = None;
+    // The peer's command for a state we have not computed yet (the peer is ahead of us).
+    let mut early: Option<JointCommand> = None;
+    let mut last_state: Option<(RobotState, u64)> = None;
+    let mut answered: Option<(u64, u64)> = None;
+    let mut last_fallback = 0u64;
+    let mut health = NodeHealth::Starting;
+    let mut takeovers = 0u64;
+    // When a peer's command last came: a standby takes over only from a peer silent since the
+    // state arrived (the first state a process gets may be the topic's history, which the peer
+    // answered before this process could see it; its next command shows it is alive).
+    let mut last_peer_ns = 0u64;
+    let mut states_seen = 0u64;
+    // Over states after the first second (a fresh standby's history fills first); the recent
+    // one (the last STATUS_EVERY states) goes into the status line.
+    let mut max_divergence = 0f32;
+    let mut recent_divergence = 0f32;
+    let mut failure: Option<anyhow::Error> = None;
+    ctx.telemetry.set_health(NodeHealth::Ok, STANDBY);
+    log::info!(
+        "hot standby: publishing only while no other Act does, taking over {} ms after the \
+         active one's usual answer",
+        params.takeover_margin_ms
+    );
+
+    let publish = |s: &RobotState, t: &ActTick| -> anyhow::Result<()> {
+        p.commands.publish(&t.command)?;
+        p.executed.publish(&t.executed(s))?;
+        Ok(())
+    };
+
+    event_loop_until(
+        &[
+            p.states.listener(),
+            p.chunks.listener(),
+            p.estop.listener(),
+            p.peers.listener(),
+        ],
+        Duration::from_millis(20),
+        |_| {
+            let now = monotonic_ns();
+            let mut step = || -> anyhow::Result<()> {
+                if drain_inputs(ctl, &p.estop, &p.chunks) && role == Role::Active {
+                    let tick = last_state.map_or(0, |s| s.0.tick);
+                    p.commands.publish(&ctl.fallback(tick).command)?;
+                }
+                // The peer's commands: its latency, our history, who is active.
+                while let Some(c) = p.peers.receive()? {
+                    let from = c.publisher();
+                    if from == me {
+                        continue;
+                    }
+                    let c = *c;
+                    last_peer_ns = now;
+                    if role == Role::Active && me > from {
+                        role = Role::Standby;
+                        log::warn!("another Act is publishing commands: standing by");
+                        ctx.telemetry.set_health(NodeHealth::Ok, STANDBY);
+                        health = NodeHealth::Ok;
+                    }
+                    match &shadow {
+                        Some(sh) if sh.state.tick == c.state_tick => {
+                            clock.observe(now - sh.arrived_ns);
+                            if states_seen > 50 {
+                                let d = divergence(&sh.tick.command, &c);
+                                max_divergence = max_divergence.max(d);
+                                recent_divergence = recent_divergence.max(d);
+                            }
+                            follow(ctl, &c);
+                            shadow = None;
+                        }
+                        _ if answered.is_none_or(|(t, _)| c.state_tick > t) => early = Some(c),
+                        _ => {}
+                    }
+                }
+                // The peer missed its deadline: publish what we computed and stay active.
+                if let Some(sh) = shadow.take_if(|sh| now >= sh.arrived_ns + clock.deadline_ns()) {
+                    if role == Role::Standby && last_peer_ns < sh.arrived_ns {
+                        role = Role::Active;
+                        takeovers += 1;
+                        log::warn!(
+                            "no command from the active Act for state {} within {:.1} ms: \
+                             taking over",
+                            sh.state.tick,
+                            (now - sh.arrived_ns) as f64 / 1e6
+                        );
+                        health = NodeHealth::Starting;
+                        publish(&sh.state, &sh.tick)?;
+                    }
+                }
+                // New states.
+                while let Some(s) = p.states.receive()? {
+                    let s = *s;
+                    last_state = Some((s, now));
+                    if answered == Some((s.tick, s.robot_time_ns)) {
+                        continue;
+                    }
+                    answered = Some((s.tick, s.robot_time_ns));
+                    states_seen += 1;
+                    let t0 = monotonic_ns();
+                    let t = ctl.tick(&s);
+                    ctx.telemetry.record_compute(monotonic_ns() - t0);
+                    match role {
+                        Role::Active => {
+                            publish(&s, &t)?;
+                            let h = tick_health(ctl, t.source);
+                            if h.0 != health {
+                                health = h.0;
+                                ctx.telemetry.set_health(h.0, h.1);
+                                log::info!("tick {}: {}", s.tick, h.1);
+                            }
+                        }
+                        Role::Standby => match early.take() {
+                            Some(c) if c.state_tick == s.tick => {
+                                clock.observe(0);
+                                if states_seen > 50 {
+                                    let d = divergence(&t.command, &c);
+                                    max_divergence = max_divergence.max(d);
+                                    recent_divergence = recent_divergence.max(d);
+                                }
+                                follow(ctl, &c);
+                            }
+                            _ => {
+                                shadow = Some(Shadow {
+                                    state: s,
+                                    tick: t,
+                                    arrived_ns: now,
+                                })
+                            }
+                        },
+                    }
+                    if role == Role::Standby
+                        && states_seen > 50
+                        && states_seen.is_multiple_of(STATUS_EVERY)
+                    {
+                        ctx.telemetry.set_health(
+                            NodeHealth::Ok,
+                            &format!(
+                                "{STANDBY} (targets within {recent_divergence:.4} rad of the \
+                                 active Act's)"
+                            ),
+                        );
+                        recent_divergence = 0.0;
+                    }
+                }
+                // The active member damps when the states stop (as a single Act does).
+                if let (Role::Active, Some((s, at))) = (role, last_state) {
+                    let quiet = now.saturating_sub(at);
+                    if quiet > state_timeout && now - last_fallback >= ctl.dt_ns() {
+                        if last_fallback < at {
+                            log::warn!("no robot state for {} ms: damping", quiet / 1_000_000);
+                            ctx.telemetry
+                                .set_health(NodeHealth::Warn, "state stale: damping");
+                            health = NodeHealth::Warn;
+                        }
+                        last_fallback = now;
+                        p.commands.publish(&ctl.fallback(s.tick).command)?;
+                    }
+                }
+                Ok(())
+            };
+            if let Err(e) = step() {
+                failure = Some(e);
+                return ControlFlow::Break(());
+            }
+            if ctx.keep_running().is_break() {
+                return ControlFlow::Break(());
+            }
+            // Sleep until the next event, or exactly until the pending takeover deadline.
+            let wait_ns = match &shadow {
+                Some(sh) => (sh.arrived_ns + clock.deadline_ns()).saturating_sub(monotonic_ns()),
+                None if role == Role::Active => state_timeout.min(20_000_000),
+                None => 20_000_000,
+            };
+            ControlFlow::Continue(Duration::from_nanos(wait_ns.max(1)))
+        },
+    )?;
+    log::info!(
+        "hot standby: {} takeovers, largest difference from the active Act's targets after the \
+         first second {:.4} rad",
+        takeovers,
+        max_divergence
+    );
+    log_stop(ctl);
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_takeover_deadline_follows_the_slowest_recent_answer() {
+        let mut c = TakeoverClock::new(3_000_000, 20_000_000);
+        assert_eq!(c.deadline_ns(), 30_000_000, "no answer seen: 1.5 periods");
+        c.observe(1_000_000);
+        c.observe(2_500_000);
+        assert_eq!(c.deadline_ns(), 5_500_000);
+        c.observe(40_000_000);
+        assert_eq!(c.deadline_ns(), 15_000_000, "never past ¾ of a period");
+        for _ in 0..LATENCY_WINDOW {
+            c.observe(500_000);
+        }
+        assert_eq!(c.deadline_ns(), 3_500_000, "old answers age out");
+    }
+}
