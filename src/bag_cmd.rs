@@ -90,7 +90,7 @@ pub fn record(a: RecordArgs) -> ExitCode {
         p.check()
             .map_err(|(k, m)| anyhow::anyhow!("--{}: {m}", k.replace('_', "-")))?;
         let t = Transport::new(&a.graph, &format!("daji-record-{}", std::process::id()))?;
-        let (mut rec, sources) = Recorder::new(&t, &p, a.out.clone(), Path::new("."))?;
+        let (mut rec, sources) = Recorder::new(&t, &p, a.out.clone(), Path::new("."), false)?;
         eprintln!("recording graph {} into {}", a.graph, a.out.display());
         let end = a.duration.map(|d| monotonic_ns() + (d * 1e9) as u64);
         event_loop(&sources.listeners(), Duration::from_millis(100), |_| {

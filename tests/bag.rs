@@ -388,3 +388,72 @@ fn a_full_disk_stops_the_recording_and_the_graph_runs_on() {
     assert!(!out.contains("panicked"), "{out}");
     let _ = std::fs::remove_dir_all(&mnt);
 }
+
+/// One run, one bag: a recorder killed mid-run is respawned by the supervisor and continues
+/// the same bag in its next file, the cut file rewritten complete; both independent readers
+/// decode every file, and `daji bag info` finds nothing truncated.
+#[test]
+fn a_respawned_recorder_continues_the_same_bag() {
+    let graph = unique_graph("bagresp");
+    let _clean = CleanGraph(graph.clone());
+    let dir = bag_dir("resp");
+    let file = write_graph(
+        &graph,
+        &format!(
+            "{}[[node]]\nname = \"posture\"\nkind = \"posture\"\ndepends_on = [\"sim\"]\n\
+             [[node]]\nname = \"rec\"\nkind = \"recorder\"\ndepends_on = [\"sim\"]\nrespawn = \"on-failure\"\n\
+             respawn_delay_s = 0.2\nparams = {{ out = \"{}\", urdf = \"\" }}\n",
+            sim_graph_head(&graph, "realtime"),
+            dir.display()
+        ),
+    );
+    let mut run = Launched::start(&file, &[]);
+    assert!(
+        run.wait_for("rec is ready", Duration::from_secs(30))
+            .is_some(),
+        "{}",
+        run.output()
+    );
+    std::thread::sleep(Duration::from_secs(3));
+    let (pid, _) = children(run.child.id())
+        .into_iter()
+        .find(|(_, cmd)| cmd.contains("--name rec"))
+        .expect("the recorder process");
+    unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+    assert!(
+        run.wait_for("rec is ready again", Duration::from_secs(20))
+            .is_some(),
+        "{}",
+        run.output()
+    );
+    std::thread::sleep(Duration::from_secs(3));
+    run.signal(libc::SIGINT);
+    assert_eq!(run.wait_exit(Duration::from_secs(20)), Some(0));
+    let out = run.output();
+    assert!(out.contains("continuing bag"), "{out}");
+
+    let info = daji().args(["bag", "info"]).arg(&dir).output().unwrap();
+    assert!(
+        info.status.success(),
+        "{}",
+        String::from_utf8_lossy(&info.stderr)
+    );
+    let files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.path().extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    assert_eq!(
+        files.len(),
+        2,
+        "the killed recorder's file and the respawned one's"
+    );
+    let back = readers(&["read", dir.to_str().unwrap()]);
+    let states = |r: &str| back[r]["/daji/iox/robot_state"].as_u64().unwrap_or(0);
+    assert_eq!(states("mcap"), states("rosbags"), "{back}");
+    assert!(
+        states("rosbags") >= 250,
+        "≥ 5 of the 6 s of 50 Hz states in one bag: {back}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

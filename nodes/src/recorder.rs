@@ -140,15 +140,16 @@ impl RecorderParams {
         Ok(())
     }
 
-    /// The bag folder for `graph`, placeholders filled, relative to `base`.
-    pub fn out_dir(&self, base: &Path, graph: &str) -> PathBuf {
+    /// The bag folder for `graph`, placeholders filled (`{time}`: `started_s`, Unix seconds,
+    /// or now), relative to `base`.
+    pub fn out_dir(&self, base: &Path, graph: &str, started_s: Option<u64>) -> PathBuf {
         let now = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_secs());
         base.join(
             self.out
                 .replace("{graph}", graph)
-                .replace("{time}", &utc_stamp(now)),
+                .replace("{time}", &utc_stamp(started_s.unwrap_or(now))),
         )
     }
 
@@ -362,11 +363,14 @@ fn wall_ns() -> u64 {
 }
 
 impl Recorder {
+    /// Records into `dir`; with `resume`, continues the bag a killed recorder of the same run
+    /// left there ([`BagWriter::resume_with`]).
     pub fn new(
         t: &Transport,
         p: &RecorderParams,
         dir: PathBuf,
         base: &Path,
+        resume: bool,
     ) -> anyhow::Result<(Self, Sources)> {
         let mut channels = Vec::new();
         let mut sources = Vec::new();
@@ -423,8 +427,21 @@ impl Recorder {
         } else {
             Some(ros_thread(ros, &p.ros_interface, p.ros_domain_id)?)
         };
-        let mut bag = BagWriter::create_with(&dir, channels, extra, p.options())?;
-        if let Some(u) = urdf {
+        let mut bag = if resume {
+            let (bag, (files, messages, recovered)) =
+                BagWriter::resume_with(&dir, channels, extra, p.options())?;
+            if files > 0 {
+                log::warn!(
+                    "restarted: continuing bag {} ({files} files, {messages} messages kept, \
+                     {recovered} cut file(s) recovered)",
+                    dir.display()
+                );
+            }
+            bag
+        } else {
+            BagWriter::create_with(&dir, channels, extra, p.options())?
+        };
+        if let Some(u) = urdf.filter(|_| bag.files() == 1) {
             let now = wall_ns();
             bag.write(desc, now, now, &bag::to_cdr(&StringMsg { data: u }))?;
         }
@@ -750,8 +767,9 @@ fn tf_message(s: &RobotState, frames: Option<&crate::kinematics::JointFrames>) -
 fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
     let p: RecorderParams = ctx.params()?;
     let base = crate::graph_dir(&ctx.graph.file);
-    let dir = p.out_dir(base, ctx.graph.name());
-    let (mut rec, sources) = Recorder::new(&ctx.transport, &p, dir, base)?;
+    // The graph's start time names the bag, so that a respawned recorder finds it.
+    let dir = p.out_dir(base, ctx.graph.name(), ctx.graph_started_s);
+    let (mut rec, sources) = Recorder::new(&ctx.transport, &p, dir, base, ctx.restarts > 0)?;
     log::info!(
         "recording {} topics into {}",
         p.topics.len(),

@@ -82,6 +82,9 @@ fn describe(mode: AppliedMode) -> (NodeHealth, &'static str) {
     }
 }
 
+/// Below this the pelvis is on the ground: the robot fell (standing ≈ 0.75 m).
+const DOWN_Z: f64 = 0.35;
+
 fn publish_state(sim: &G1Sim, publisher: &Publisher<RobotState>) -> anyhow::Result<()> {
     let state = sim.state();
     publisher.publish_with(|s| {
@@ -114,15 +117,23 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
     publish_state(&sim, &state_pub)?;
     ctx.ready();
     let mut last_mode = None;
+    // A fallen robot is an error whatever the commands do (the simulator knows the pelvis).
     let mut report =
         |mode: AppliedMode, tel: &mut daji_runtime::telemetry::Telemetry, sim: &G1Sim| {
-            if last_mode != Some(mode) {
+            let down = sim.pelvis_height() < DOWN_Z;
+            if last_mode != Some((mode, down)) {
                 let (h, m) = describe(mode);
-                tel.set_health(h, m);
-                if last_mode.is_some() || mode != AppliedMode::NoCommand {
-                    log::info!("tick {}: {m}", sim.tick_count());
+                if down {
+                    let m = format!("robot down (pelvis {:.2} m), {m}", sim.pelvis_height());
+                    tel.set_health(NodeHealth::Error, &m);
+                    log::error!("tick {}: {m}", sim.tick_count());
+                } else {
+                    tel.set_health(h, m);
+                    if last_mode.is_some() || mode != AppliedMode::NoCommand {
+                        log::info!("tick {}: {m}", sim.tick_count());
+                    }
                 }
-                last_mode = Some(mode);
+                last_mode = Some((mode, down));
             }
         };
     let mut failure = None;

@@ -20,6 +20,8 @@ use crate::transport::{Transport, TransportError};
 
 /// Environment variable holding the readiness pipe's file descriptor.
 pub const READY_FD_ENV: &str = "DAJI_READY_FD";
+/// When the supervisor started the graph (Unix seconds), the same for every start of a node.
+pub const GRAPH_STARTED_ENV: &str = "DAJI_GRAPH_STARTED";
 /// How many times the supervisor started this node before (0: the graph's first start), so a
 /// respawned node can resume what its predecessor was doing.
 pub const RESTARTS_ENV: &str = "DAJI_RESTARTS";
@@ -44,6 +46,8 @@ pub struct NodeContext {
     pub rt: RtApplied,
     /// Starts of this node before this one ([`RESTARTS_ENV`]; 0 when started by hand).
     pub restarts: u32,
+    /// When the graph was launched ([`GRAPH_STARTED_ENV`]; `None` when started by hand).
+    pub graph_started_s: Option<u64>,
 }
 
 impl NodeContext {
@@ -79,6 +83,9 @@ impl NodeContext {
                 .ok()
                 .and_then(|v| v.parse().ok())
                 .unwrap_or(0),
+            graph_started_s: std::env::var(GRAPH_STARTED_ENV)
+                .ok()
+                .and_then(|v| v.parse().ok()),
         })
     }
 

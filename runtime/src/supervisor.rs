@@ -110,6 +110,16 @@ fn pipe() -> std::io::Result<(OwnedFd, OwnedFd)> {
     Ok(unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) })
 }
 
+/// Unix seconds of the graph's launch: taken once per supervisor process.
+fn graph_started_s() -> u64 {
+    static STARTED: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
+    *STARTED.get_or_init(|| {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs())
+    })
+}
+
 /// Starts `node`; `restarts` is how many times it was started before (its `$DAJI_RESTARTS`).
 fn spawn(
     graph: &Graph,
@@ -130,6 +140,10 @@ fn spawn(
         .env("DAJI_GRAPH", graph.name())
         .env("DAJI_NODE", &node.name)
         .env(crate::node::RESTARTS_ENV, restarts.to_string())
+        .env(
+            crate::node::GRAPH_STARTED_ENV,
+            graph_started_s().to_string(),
+        )
         .envs(&node.env)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
