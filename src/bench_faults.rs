@@ -39,7 +39,15 @@ struct Record {
     nodes: BTreeMap<String, (u64, u32, String, Option<NodeHealth>, String)>,
     /// (time, name, pid, message) of every status, in order.
     status_log: Vec<(u64, String, u32, String)>,
+    /// pid → (time seen, uptime then).
+    uptime: BTreeMap<u32, (u64, u64)>,
+    /// Times of the ticks Act answered without a chunk's latent (held, stop, none).
+    without_chunk: Vec<u64>,
 }
+
+/// A node killed before it has run this long counts as a quick failure in a row for the
+/// supervisor (its respawn delay doubles); the trials kill each Act only after it.
+const STABLE_NS: u64 = 10_500_000_000;
 
 /// The `act` processes alive now (reported in the last 1.5 s, not killed): (name, pid, message).
 fn live_acts(r: &Record, killed: &[u32]) -> Vec<(String, u32, String)> {
@@ -56,12 +64,13 @@ fn live_acts(r: &Record, killed: &[u32]) -> Vec<(String, u32, String)> {
         .collect()
 }
 
-/// The active Act (name, pid) while a standby runs beside it.
-fn pair(r: &Record, killed: &[u32]) -> Option<(String, u32)> {
+/// The active Act (name, pid), once it has run `min_uptime_ns`, while a standby runs beside it.
+fn pair(r: &Record, killed: &[u32], min_uptime_ns: u64) -> Option<(String, u32)> {
     let acts = live_acts(r, killed);
     let active = acts.iter().find(|a| !a.2.starts_with(STANDBY))?;
-    acts.iter()
-        .any(|a| a.2.starts_with(STANDBY))
+    let (seen, up) = r.uptime.get(&active.1).copied()?;
+    let ran = up + monotonic_ns().saturating_sub(seen);
+    (ran >= min_uptime_ns && acts.iter().any(|a| a.2.starts_with(STANDBY)))
         .then(|| (active.0.clone(), active.1))
 }
 
@@ -104,6 +113,8 @@ impl Observer {
         while let Ok(Some(e)) = self.executed.receive() {
             if IntentSource::from_u32(e.source) == Some(IntentSource::Chunk) {
                 r.executed = Some((now, e.instruction_id));
+            } else {
+                r.without_chunk.push(now);
             }
         }
         while let Ok(Some(i)) = self.instructions.receive() {
@@ -112,6 +123,7 @@ impl Observer {
         while let Ok(Some(s)) = self.status.receive() {
             let (name, msg) = (s.name(), s.message());
             r.status_log.push((now, name.clone(), s.pid, msg.clone()));
+            r.uptime.insert(s.pid, (now, s.uptime_ns));
             r.nodes
                 .insert(name, (now, s.pid, s.kind(), s.health(), msg));
         }
@@ -251,7 +263,7 @@ fn kill_active_act(
     for i in 0..trials {
         // Both members up, one standing by.
         let (name, pid) = o
-            .until(Duration::from_secs(15), |r| pair(r, killed))
+            .until(Duration::from_secs(30), |r| pair(r, killed, STABLE_NS))
             .ok_or_else(|| anyhow::anyhow!("trial {i}: no active Act with a standby beside it"))?;
         o.watch(Duration::from_nanos((phase(i) * 20e6) as u64));
         let at = monotonic_ns();
@@ -393,10 +405,17 @@ fn flood(o: &mut Observer, ros: &RosInstructions, n: usize) -> anyhow::Result<Ou
         .unwrap_or(u64::MAX);
     let z = o.min_z(at, end);
     let last_executed = last.is_some() && executed == last;
+    // Every tick of the flood window answered with a chunk's latent: no chunk came too late.
+    let uncovered = o
+        .rec
+        .without_chunk
+        .iter()
+        .filter(|&&t| t >= at && t <= end)
+        .count();
     println!(
         "  {n} instructions sent in {sent_s:.2} s ({retries} publish retries); the bridge took {arrived} \
          from DDS (its reader keeps the newest {}); Flow superseded {} in all; longest interval \
-         between chunks {:.0} ms; last instruction {}",
+         between chunks {:.0} ms; {uncovered} ticks without a chunk's latent; last instruction {}",
         daji_nodes::ros2::Ros2Params::default().depth,
         superseded.map_or("?".into(), |n| n.to_string()),
         chunk_gap as f64 / 1e6,
@@ -411,10 +430,11 @@ fn flood(o: &mut Observer, ros: &RosInstructions, n: usize) -> anyhow::Result<Ou
         unanswered_states: o.unanswered(at, end - 100_000_000),
         back_to_healthy_s: 0.0,
         messages_lost: n.saturating_sub(arrived),
-        ok: last_executed && chunk_gap <= 330_000_000,
+        ok: last_executed && uncovered == 0,
         note: format!(
-            "longest chunk interval {:.0} ms (a chunk is 300 ms), the last instruction executed; \
-             lost: dropped by DDS keep-last before the bridge",
+            "every tick had a chunk's latent ({uncovered} without; longest chunk interval {:.0} ms, \
+             a chunk lasts 300 ms), the last instruction executed; lost: dropped by DDS keep-last \
+             before the bridge",
             chunk_gap as f64 / 1e6
         ),
     })
@@ -432,8 +452,14 @@ fn kill_both_acts(o: &mut Observer, killed: &mut Vec<u32>) -> anyhow::Result<Out
         kill(a.1);
         killed.push(a.1);
     }
+    // Whole again: commands flow (stamped after the kill) and the pair has formed.
+    let wall_at = daji_msgs::now_ns();
     let back = o.until(Duration::from_secs(15), |r| {
-        pair(r, killed).map(|_| monotonic_ns())
+        let flowing = r
+            .commands
+            .last()
+            .is_some_and(|c| c.0 > wall_at + 100_000_000);
+        (flowing && pair(r, killed, 0).is_some()).then(monotonic_ns)
     });
     o.watch(Duration::from_secs(3));
     let end = monotonic_ns();

@@ -12,8 +12,9 @@
 //! the states, the chunks, the DDIM noise (a function of the state's tick) and the history —
 //! each command the standby sees replaces its own newest action, and its rate limiter continues
 //! from it. A process that starts finds commands flowing and stands by, so the supervisor's
-//! respawn of a dead one is the new standby. Two active processes (a start-up race) settle by
-//! publisher id: the greater one steps back.
+//! respawn of a dead one is the new standby; one that sees no command for 300 ms from its first
+//! state (a cold start, or both members died) takes over. Two active processes (a start-up
+//! race) settle by publisher id: the greater one steps back.
 
 use std::collections::VecDeque;
 use std::ops::ControlFlow;
@@ -31,6 +32,9 @@ use super::{drain_inputs, log_stop, tick_health, ActController, ActTick};
 
 /// Answers of the active Act whose latency sets the takeover deadline.
 pub const LATENCY_WINDOW: usize = 100;
+/// How long a process that has seen no peer listens before it takes over (a cold start with
+/// no peer starts publishing this late).
+const LISTEN_NS: u64 = 300_000_000;
 /// How a standby's status line begins.
 pub const STANDBY: &str = "hot standby";
 /// States between two updates of a standby's status line.
@@ -134,6 +138,10 @@ pub fn run(ctx: &mut NodeContext, ctl: &mut ActController, p: &Ports) -> anyhow:
     // answered before this process could see it; its next command shows it is alive).
     let mut last_peer_ns = 0u64;
     let mut states_seen = 0u64;
+    // Until a peer's command is seen, a process listens LISTEN_NS from its first state before it
+    // takes over: a new subscriber sees the peer's commands only once iceoryx2 has connected
+    // it, and the first state it gets may be history the peer answered out of its sight.
+    let mut first_state_ns: Option<u64> = None;
     // Over states after the first second (a fresh standby's history fills first); the recent
     // one (the last STATUS_EVERY states) goes into the status line.
     let mut max_divergence = 0f32;
@@ -197,7 +205,11 @@ pub fn run(ctx: &mut NodeContext, ctl: &mut ActController, p: &Ports) -> anyhow:
                     }
                 }
                 // The peer missed its deadline: publish what we computed and stay active.
-                if let Some(sh) = shadow.take_if(|sh| now >= sh.arrived_ns + clock.deadline_ns()) {
+                let listening =
+                    last_peer_ns == 0 && first_state_ns.is_none_or(|t| now < t + LISTEN_NS);
+                if let Some(sh) =
+                    shadow.take_if(|sh| !listening && now >= sh.arrived_ns + clock.deadline_ns())
+                {
                     if role == Role::Standby && last_peer_ns < sh.arrived_ns {
                         role = Role::Active;
                         takeovers += 1;
@@ -220,6 +232,7 @@ pub fn run(ctx: &mut NodeContext, ctl: &mut ActController, p: &Ports) -> anyhow:
                     }
                     answered = Some((s.tick, s.robot_time_ns));
                     states_seen += 1;
+                    first_state_ns.get_or_insert(now);
                     let t0 = monotonic_ns();
                     let t = ctl.tick(&s);
                     ctx.telemetry.record_compute(monotonic_ns() - t0);
@@ -233,8 +246,8 @@ pub fn run(ctx: &mut NodeContext, ctl: &mut ActController, p: &Ports) -> anyhow:
                                 log::info!("tick {}: {}", s.tick, h.1);
                             }
                         }
-                        Role::Standby => match early.take() {
-                            Some(c) if c.state_tick == s.tick => {
+                        Role::Standby => match (early.take(), shadow.take()) {
+                            (Some(c), _) if c.state_tick == s.tick => {
                                 clock.observe(0);
                                 if states_seen > 50 {
                                     let d = divergence(&t.command, &c);
@@ -242,6 +255,18 @@ pub fn run(ctx: &mut NodeContext, ctl: &mut ActController, p: &Ports) -> anyhow:
                                     recent_divergence = recent_divergence.max(d);
                                 }
                                 follow(ctl, &c);
+                            }
+                            // The previous state is still unanswered and the peer silent since:
+                            // it missed a whole period (its deadline passed unseen).
+                            (_, Some(old)) if last_peer_ns < old.arrived_ns && !listening => {
+                                role = Role::Active;
+                                takeovers += 1;
+                                log::warn!(
+                                    "no command from the active Act for state {}: taking over",
+                                    old.state.tick
+                                );
+                                health = NodeHealth::Starting;
+                                publish(&s, &t)?;
                             }
                             _ => {
                                 shadow = Some(Shadow {
@@ -290,8 +315,14 @@ pub fn run(ctx: &mut NodeContext, ctl: &mut ActController, p: &Ports) -> anyhow:
                 return ControlFlow::Break(());
             }
             // Sleep until the next event, or exactly until the pending takeover deadline.
+            let listen_end = match (last_peer_ns, first_state_ns) {
+                (0, Some(t)) => t + LISTEN_NS,
+                _ => 0,
+            };
             let wait_ns = match &shadow {
-                Some(sh) => (sh.arrived_ns + clock.deadline_ns()).saturating_sub(monotonic_ns()),
+                Some(sh) => (sh.arrived_ns + clock.deadline_ns())
+                    .max(listen_end)
+                    .saturating_sub(monotonic_ns()),
                 None if role == Role::Active => state_timeout.min(20_000_000),
                 None => 20_000_000,
             };
