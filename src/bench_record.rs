@@ -221,19 +221,13 @@ fn cpu_share(graph: &Path, seconds: f64) -> anyhow::Result<()> {
         graph.display()
     );
     let exe = std::env::current_exe()?;
-    let mut launch = std::process::Command::new(&exe)
-        .arg("launch")
-        .arg(graph)
-        .arg("--duration")
-        .arg(format!("{}", seconds + 15.0))
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()?;
+    // A copy of the graph under a name of its own, stopped and cleaned when it goes out of scope.
+    let launched = crate::bench_graph::LaunchedGraph::launch(graph, "benchrecord", &[], &[])?;
     std::thread::sleep(Duration::from_secs(8));
     let dir = std::env::temp_dir().join(format!("daji-bench-record-cpu-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let rec = std::process::Command::new(&exe)
-        .args(["record", "--graph", g.name(), "--out"])
+        .args(["record", "--graph", &launched.name, "--out"])
         .arg(&dir)
         .args(["--duration", &format!("{}", seconds + 1.0)])
         .stdout(std::process::Stdio::piped())
@@ -246,8 +240,7 @@ fn cpu_share(graph: &Path, seconds: f64) -> anyhow::Result<()> {
     let c1 = cpu_ticks(rec.id())?;
     let el = t0.elapsed().as_secs_f64();
     let out = rec.wait_with_output()?;
-    let _ = launch.kill();
-    let _ = launch.wait();
+    drop(launched);
     let summary = String::from_utf8_lossy(&out.stdout);
     println!(
         "recorder CPU while recording {} (zstd): {:.2} % of one core over {el:.0} s ({})",

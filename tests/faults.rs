@@ -15,7 +15,7 @@ fn the_robot_stays_up_when_act_or_flow_dies_or_instructions_flood() {
     let out = daji()
         .current_dir(repo())
         .args([
-            "bench", "faults", "--trials", "2", "--flood", "500", "--json",
+            "bench", "faults", "--trials", "2", "--flood", "2000", "--json",
         ])
         .arg(&json)
         .output()
