@@ -350,25 +350,32 @@ fn the_shipped_model_stops_to_a_stand_when_its_intents_stop_while_walking() {
     };
     let mut sim = daji_sim::G1Sim::new(&cfg, &repo()).unwrap();
     let dt = act.dt_ns();
-    let walk_ticks = 200; // 4 s of walking, then nothing
-    for k in 0..walk_ticks / CHUNK_LEN {
+    let walk_ticks = 13 * CHUNK_LEN; // 3.9 s of walking, then nothing
+    let chunk = |k: usize| {
         let mut c = IntentChunk::zeroed();
         c.chunk_index = k as u64;
         c.first_frame_ns = (k * CHUNK_LEN) as u64 * dt;
-        for f in 0..CHUNK_LEN {
-            c.latents[f] = latents[k * CHUNK_LEN + f];
-        }
-        act.push_chunk(&c).unwrap();
-    }
+        c.latents
+            .copy_from_slice(&latents[k * CHUNK_LEN..(k + 1) * CHUNK_LEN]);
+        c
+    };
+    act.push_chunk(&chunk(0)).unwrap();
     let mut walked_x = 0.0;
     let mut sources = std::collections::BTreeMap::new();
     for tick in 0..walk_ticks + 300 {
+        // One chunk ahead of the robot, as DAJI-Flow keeps them, until the generator dies.
+        let next = tick / CHUNK_LEN + 1;
+        if tick % CHUNK_LEN == 0 && (next + 1) * CHUNK_LEN <= walk_ticks {
+            act.push_chunk(&chunk(next)).unwrap();
+        }
         let s = sim.state();
         if tick == walk_ticks {
             walked_x = s.privileged.base_pos[0];
         }
         let t = act.tick(&s);
-        *sources.entry(t.source as u32).or_insert(0) += 1;
+        *sources
+            .entry((tick >= walk_ticks, t.source as u32))
+            .or_insert(0) += 1;
         assert!(t.command.is_valid(), "tick {tick}");
         sim.tick(Some(&t.command), (sim.sim_time() * 1e9).round() as u64);
         assert!(
@@ -384,9 +391,14 @@ fn the_shipped_model_stops_to_a_stand_when_its_intents_stop_while_walking() {
         speed < 0.15,
         "standing 6 s after the intents stopped, not walking ({speed:.2} m/s)"
     );
+    assert_eq!(
+        sources.get(&(false, IntentSource::Chunk as u32)),
+        Some(&walk_ticks),
+        "it walked on chunks: {sources:?}"
+    );
     assert!(
         sources
-            .get(&(IntentSource::Stop as u32))
+            .get(&(true, IntentSource::Stop as u32))
             .copied()
             .unwrap_or(0)
             > 250,

@@ -258,11 +258,18 @@ impl BagWriter {
             ));
         }
         std::fs::create_dir_all(dir).map_err(|e| err("creating the folder", &e))?;
+        let mut w = Self::empty(dir, channels, extra, opts);
+        w.open_next(0)?;
+        Ok(w)
+    }
+
+    /// A writer for `dir` with no file open and nothing written (files are `<folder name>_N`).
+    fn empty(dir: &Path, channels: Vec<usize>, extra: Vec<ChannelSpec>, opts: BagOptions) -> Self {
         let name = dir
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_else(|| "bag".into());
-        let mut w = Self {
+        Self {
             dir: dir.to_path_buf(),
             name,
             opts,
@@ -274,9 +281,7 @@ impl BagWriter {
             counts: BTreeMap::new(),
             file_opened_ns: 0,
             file_bytes: Default::default(),
-        };
-        w.open_next(0)?;
-        Ok(w)
+        }
     }
 
     /// Continues the bag a killed recorder of the same run left in `dir` (one run, one bag):
@@ -303,23 +308,7 @@ impl BagWriter {
             }
         };
         channels.extend(CHANNELS.len()..CHANNELS.len() + extra.len());
-        let name = dir
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "bag".into());
-        let mut w = Self {
-            dir: dir.to_path_buf(),
-            name,
-            opts,
-            channels,
-            extra,
-            file: None,
-            ids: BTreeMap::new(),
-            files: Vec::new(),
-            counts: BTreeMap::new(),
-            file_opened_ns: 0,
-            file_bytes: Default::default(),
-        };
+        let mut w = Self::empty(dir, channels, extra, opts);
         let mut recovered = 0;
         for path in &old {
             let mut read = reader::read_file(path).map_err(|e| err("reading", &e))?;
