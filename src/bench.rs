@@ -248,6 +248,19 @@ pub(crate) struct Stats {
     max: u64,
 }
 
+/// The CPU's model name (from /proc/cpuinfo), for bench headers: figures differ by CPU.
+pub(crate) fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, v)| v.trim().to_string())
+        })
+        .unwrap_or_else(|| std::env::consts::ARCH.to_string())
+}
+
 pub(crate) fn stats(mut v: Vec<u64>) -> Stats {
     v.sort_unstable();
     Stats {

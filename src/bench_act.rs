@@ -169,13 +169,19 @@ pub fn run(
     let _ = std::fs::remove_dir_all(&tmp);
 
     println!(
-        "model: {} — paper-size (E_prop {:?}, {}×{} AdaLN denoiser, {} DDIM steps), kernels: {}",
+        "CPU: {} ({} cores); kernels: {} (this CPU runs: {})",
+        crate::bench::cpu_model(),
+        std::thread::available_parallelism().map_or(1, |n| n.get()),
+        daji_nodes::nn::kernel_name(),
+        daji_nodes::nn::supported_kernels().join(", ")
+    );
+    println!(
+        "model: {} — paper-size (E_prop {:?}, {}×{} AdaLN denoiser, {} DDIM steps)",
         m.describe(),
         arch.prop_hidden,
         arch.blocks,
         arch.width,
         arch.sampling_steps,
-        daji_nodes::nn::kernel_name()
     );
     println!(
         "{ticks} ticks on the lockstep G1 ({}) per precision, 1 thread",
@@ -230,8 +236,8 @@ pub fn run(
     for (w, p50) in p50s.iter().copied() {
         let speedup = ref_p50 as f64 / p50.max(1) as f64;
         println!(
-            "{w}: {speedup:.1}× the reference; goal p50 ≤ 250 µs and ≥ 4×: {}",
-            if p50 <= 250_000 && speedup >= 4.0 {
+            "{w}: {speedup:.1}× the reference; goal p50 ≤ 150 µs and ≥ 5×: {}",
+            if p50 <= 150_000 && speedup >= 5.0 {
                 "met"
             } else {
                 "NOT met"

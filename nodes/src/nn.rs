@@ -4,8 +4,8 @@
 //! in per-operator overhead at batch 1 (see `daji bench act`). These kernels keep weights
 //! input-major (`wt[i][o]`), so y = b + Σᵢ xᵢ·wt[i] is a sequence of contiguous
 //! multiply-adds over the outputs that the compiler vectorises, with no horizontal sums; a
-//! two-input variant reads the weights once for two vectors. AVX-512 / AVX2+FMA code paths are
-//! chosen at run time, with a portable fallback.
+//! two-input variant reads the weights once for two vectors. AVX-512 and AVX2+FMA+F16C code
+//! paths (each with f32 or f16 weights) are chosen at run time, with a portable fallback.
 //!
 //! Files use PyTorch's conventions (`weight` is `[out, in]`, `bias` is `[out]`) in
 //! safetensors, so checkpoints move between this code, numpy and PyTorch unchanged.
@@ -68,7 +68,7 @@ impl Linear {
     }
 
     /// Runs this layer with half-precision weights (f32 activations and accumulation) where
-    /// the CPU has a kernel for it (AVX-512); returns whether it does.
+    /// the CPU has a kernel for it (AVX-512, or AVX2 with F16C); returns whether it does.
     pub fn use_f16(&mut self, on: bool) -> bool {
         if on && kernels().matvec_f16.is_some() {
             self.half = Some(self.packed.iter().map(|&v| f32_to_f16(v)).collect());
@@ -143,44 +143,77 @@ struct Kernels {
     matvec_f16: Option<MatvecF16>,
 }
 
-/// The widest instruction set this CPU has, picked once.
+/// Every kernel set this CPU can run, widest first; the portable one is always last.
+fn supported() -> Vec<Kernels> {
+    let mut out = Vec::new();
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::is_x86_feature_detected as has;
+        if has!("avx512f") {
+            out.push(Kernels {
+                name: "avx512",
+                matvec1: |l, x, y| unsafe { x86::mv_avx512::<1>(l, [x], [y]) },
+                matvec2: |l, x, y| unsafe { x86::mv_avx512::<2>(l, x, y) },
+                matvec_f16: Some((
+                    |l, h, x, y| unsafe { x86::mv_avx512_f16::<1>(l, h, [x], [y]) },
+                    |l, h, x, y| unsafe { x86::mv_avx512_f16::<2>(l, h, x, y) },
+                )),
+            });
+        }
+        if has!("avx2") && has!("fma") && has!("f16c") {
+            out.push(Kernels {
+                name: "avx2+fma+f16c",
+                matvec1: |l, x, y| unsafe { x86::mv_avx2::<1, 8>(l, [x], [y]) },
+                matvec2: |l, x, y| unsafe { x86::mv_avx2::<2, 4>(l, x, y) },
+                matvec_f16: Some((
+                    |l, h, x, y| unsafe { x86::mv_avx2_f16::<1, 4>(l, h, [x], [y]) },
+                    |l, h, x, y| unsafe { x86::mv_avx2_f16::<2, 4>(l, h, x, y) },
+                )),
+            });
+        } else if has!("avx2") && has!("fma") {
+            out.push(Kernels {
+                name: "avx2+fma",
+                matvec1: |l, x, y| unsafe { x86::mv_avx2_auto(l, [x], [y]) },
+                matvec2: |l, x, y| unsafe { x86::mv_avx2_auto(l, x, y) },
+                matvec_f16: None,
+            });
+        }
+    }
+    out.push(Kernels {
+        name: "portable",
+        matvec1: |l, x, y| matvec::<1, false>(l, [x], [y]),
+        matvec2: |l, x, y| matvec::<2, false>(l, x, y),
+        matvec_f16: None,
+    });
+    out
+}
+
+/// Names of the kernel sets this CPU can run, widest first.
+pub fn supported_kernels() -> Vec<&'static str> {
+    supported().iter().map(|k| k.name).collect()
+}
+
+/// The kernel set in use, picked once: the widest this CPU has, or the one named by
+/// `$DAJI_KERNELS` (one of [`supported_kernels`], to compare them on one machine).
 fn kernels() -> &'static Kernels {
     static K: OnceLock<Kernels> = OnceLock::new();
     K.get_or_init(|| {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                return Kernels {
-                    name: "avx512",
-                    matvec1: |l, x, y| unsafe { x86::mv_avx512::<1>(l, [x], [y]) },
-                    matvec2: |l, x, y| unsafe { x86::mv_avx512::<2>(l, x, y) },
-                    matvec_f16: Some((
-                        |l, h, x, y| unsafe { x86::mv_avx512_f16::<1>(l, h, [x], [y]) },
-                        |l, h, x, y| unsafe { x86::mv_avx512_f16::<2>(l, h, x, y) },
-                    )),
-                };
-            }
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                return Kernels {
-                    name: "avx2+fma",
-                    matvec1: |l, x, y| unsafe { x86::mv_avx2(l, [x], [y]) },
-                    matvec2: |l, x, y| unsafe { x86::mv_avx2(l, x, y) },
-                    matvec_f16: None,
-                };
+        let mut all = supported();
+        if let Ok(want) = std::env::var("DAJI_KERNELS") {
+            match all.iter().position(|k| k.name == want) {
+                Some(i) => return all.swap_remove(i),
+                None => log::warn!(
+                    "DAJI_KERNELS={want} is not a kernel set this CPU runs ({}); using {}",
+                    supported_kernels().join(", "),
+                    all[0].name
+                ),
             }
         }
-        Kernels {
-            name: "portable",
-            matvec1: |l, x, y| matvec::<1, false>(l, [x], [y]),
-            matvec2: |l, x, y| matvec::<2, false>(l, x, y),
-            matvec_f16: None,
-        }
+        all.swap_remove(0)
     })
 }
 
-/// Which kernel set runs here ("avx512", "avx2+fma" or "portable").
+/// Which kernel set runs here ("avx512", "avx2+fma+f16c", "avx2+fma" or "portable").
 pub fn kernel_name() -> &'static str {
     kernels().name
 }
@@ -292,9 +325,89 @@ mod x86 {
         }
     }
 
+    /// AVX2 without F16C (rare): the compiler's vectorisation of the portable loop.
     #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn mv_avx2<const B: usize>(l: &Linear, xs: [&[f32]; B], ys: [&mut [f32]; B]) {
+    pub unsafe fn mv_avx2_auto<const B: usize>(l: &Linear, xs: [&[f32]; B], ys: [&mut [f32]; B]) {
         matvec::<B, true>(l, xs, ys)
+    }
+
+    /// f32 weights on AVX2 + FMA.
+    #[target_feature(enable = "avx2,fma,f16c")]
+    pub unsafe fn mv_avx2<const B: usize, const N: usize>(
+        l: &Linear,
+        xs: [&[f32]; B],
+        ys: [&mut [f32]; B],
+    ) {
+        kernel_avx2::<B, N, false>(l, l.packed.as_ptr() as *const u8, xs, ys)
+    }
+
+    /// Half-precision weights on AVX2 + FMA, widened by F16C's `vcvtph2ps` (x86-64-v3).
+    #[target_feature(enable = "avx2,fma,f16c")]
+    pub unsafe fn mv_avx2_f16<const B: usize, const N: usize>(
+        l: &Linear,
+        half: &[u16],
+        xs: [&[f32]; B],
+        ys: [&mut [f32]; B],
+    ) {
+        kernel_avx2::<B, N, true>(l, half.as_ptr() as *const u8, xs, ys)
+    }
+
+    /// A 64-output tile in `8 / N` passes of `N` ymm accumulators per vector; B·N ≤ 8
+    /// accumulators fit the 16 ymm registers with the weights and broadcasts. Measured on
+    /// an AVX2 EPYC: f32 is load-bound and runs best in one pass (B = 1, N = 8); f16 is
+    /// bound by one `vcvtph2ps` per 8 weights and runs best at N = 4 (shorter loop body,
+    /// half rows of one cache line), 16–26 GMAC/s.
+    #[target_feature(enable = "avx2,fma,f16c")]
+    unsafe fn kernel_avx2<const B: usize, const N: usize, const HALF: bool>(
+        l: &Linear,
+        weights: *const u8,
+        xs: [&[f32]; B],
+        ys: [&mut [f32]; B],
+    ) {
+        let d_in = l.d_in;
+        let width = 8 * N;
+        for t in 0..Linear::tiles(l.d_out) {
+            let mut tmp = [[0.0f32; TILE]; B];
+            for pass in 0..TILE / width {
+                let col = pass * width;
+                let bp = l.b.as_ptr().add(t * TILE + col);
+                let mut acc = [[_mm256_setzero_ps(); N]; B];
+                for a in acc.iter_mut() {
+                    for (k, r) in a.iter_mut().enumerate() {
+                        *r = _mm256_loadu_ps(bp.add(8 * k));
+                    }
+                }
+                let mut off = t * d_in * TILE + col;
+                for i in 0..d_in {
+                    let mut r = [_mm256_setzero_ps(); N];
+                    for (k, rk) in r.iter_mut().enumerate() {
+                        *rk = if HALF {
+                            let w = (weights as *const u16).add(off + 8 * k);
+                            _mm256_cvtph_ps(_mm_loadu_si128(w as *const __m128i))
+                        } else {
+                            _mm256_loadu_ps((weights as *const f32).add(off + 8 * k))
+                        };
+                    }
+                    for b in 0..B {
+                        let xv = _mm256_set1_ps(*xs[b].get_unchecked(i));
+                        for k in 0..N {
+                            acc[b][k] = _mm256_fmadd_ps(xv, r[k], acc[b][k]);
+                        }
+                    }
+                    off += TILE;
+                }
+                for b in 0..B {
+                    for (k, r) in acc[b].iter().enumerate() {
+                        _mm256_storeu_ps(tmp[b].as_mut_ptr().add(col + 8 * k), *r);
+                    }
+                }
+            }
+            let o0 = t * TILE;
+            let n = TILE.min(l.d_out - o0);
+            for b in 0..B {
+                ys[b][o0..o0 + n].copy_from_slice(&tmp[b][..n]);
+            }
+        }
     }
 }
 
@@ -403,10 +516,21 @@ pub fn softmax_rows(x: &mut [f32], n: usize) {
 /// LayerNorm without affine parameters (AdaLN supplies scale and shift), in place.
 pub fn layer_norm(x: &mut [f32], eps: f32) {
     let n = x.len() as f32;
-    let mean = x.iter().sum::<f32>() / n;
-    let var = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
+    let mean = lane_sum(x.iter().copied()) / n;
+    let var = lane_sum(x.iter().map(|v| (v - mean) * (v - mean))) / n;
     let inv = 1.0 / (var + eps).sqrt();
     x.iter_mut().for_each(|v| *v = (*v - mean) * inv);
+}
+
+/// A sum in 8 interleaved partial sums, which the compiler keeps in one vector register
+/// (a plain f32 `sum` must add in order, one element at a time).
+#[inline(always)]
+fn lane_sum(v: impl Iterator<Item = f32>) -> f32 {
+    let mut lanes = [0.0f32; 8];
+    for (i, x) in v.enumerate() {
+        lanes[i % 8] += x;
+    }
+    lanes.iter().sum()
 }
 
 pub fn elu(x: &mut [f32]) {
@@ -414,8 +538,10 @@ pub fn elu(x: &mut [f32]) {
         .for_each(|v| *v = if *v > 0.0 { *v } else { v.exp_m1() });
 }
 
+/// SiLU in place, on [`exp_fast`] so the loop vectorises (libm's exp is a call per element:
+/// a tenth of DAJI-Act's tick).
 pub fn silu(x: &mut [f32]) {
-    x.iter_mut().for_each(|v| *v /= 1.0 + (-*v).exp());
+    x.iter_mut().for_each(|v| *v = silu_fast(*v));
 }
 
 /// A weights file that does not match what the model expects.
@@ -663,40 +789,85 @@ mod tests {
             .collect()
     }
 
-    #[test]
-    fn kernels_match_a_naive_matvec_for_tiles_and_remainders() {
-        let mut rng = daji_sim::Rng::new(3);
-        for (d_out, d_in) in [(29, 256), (256, 29), (768, 256), (130, 7), (64, 1)] {
-            let w: Vec<f32> = (0..d_out * d_in).map(|_| rng.symmetric() as f32).collect();
-            let b: Vec<f32> = (0..d_out).map(|_| rng.symmetric() as f32).collect();
-            let xa: Vec<f32> = (0..d_in).map(|_| rng.symmetric() as f32).collect();
-            let xb: Vec<f32> = (0..d_in).map(|_| rng.symmetric() as f32).collect();
-            let l = Linear::from_torch(&w, &b, d_out, d_in);
-            assert_eq!(l.weight_torch(), w);
-            let (mut ya, mut yb) = (vec![0.0; d_out], vec![0.0; d_out]);
-            l.forward(&xa, &mut ya);
-            let want = naive(&w, &b, &xa, d_out, d_in);
-            for o in 0..d_out {
-                assert!((ya[o] - want[o]).abs() < 1e-4, "{d_out}x{d_in} [{o}]");
+    /// Each kernel set on layer `l` (weights `w` as f32, or rounded to f16 when `half`).
+    fn check_kernel(k: &Kernels, w: &[f32], b: &[f32], d_out: usize, d_in: usize, seed: u64) {
+        let mut rng = daji_sim::Rng::new(seed);
+        let xa: Vec<f32> = (0..d_in).map(|_| rng.symmetric() as f32).collect();
+        let xb: Vec<f32> = (0..d_in).map(|_| rng.symmetric() as f32).collect();
+        let l = Linear::from_torch(w, b, d_out, d_in);
+        let half: Vec<u16> = l.packed.iter().map(|&v| f32_to_f16(v)).collect();
+        let wr: Vec<f32> = w.iter().map(|&v| f16_to_f32(f32_to_f16(v))).collect();
+        let mut precisions = vec![(false, w.to_vec())];
+        if k.matvec_f16.is_some() {
+            precisions.push((true, wr));
+        }
+        for (is_half, weights) in precisions {
+            let (want_a, want_b) = (
+                naive(&weights, b, &xa, d_out, d_in),
+                naive(&weights, b, &xb, d_out, d_in),
+            );
+            let (mut y1, mut ya, mut yb) = (vec![0.0; d_out], vec![0.0; d_out], vec![0.0; d_out]);
+            match (is_half, k.matvec_f16) {
+                (true, Some(f)) => {
+                    f.0(&l, &half, &xa, &mut y1);
+                    f.1(&l, &half, [&xa, &xb], [&mut ya, &mut yb]);
+                }
+                _ => {
+                    (k.matvec1)(&l, &xa, &mut y1);
+                    (k.matvec2)(&l, [&xa, &xb], [&mut ya, &mut yb]);
+                }
             }
-            let mut ya2 = vec![0.0; d_out];
-            l.forward2(&xa, &xb, &mut ya2, &mut yb);
-            let want_b = naive(&w, &b, &xb, d_out, d_in);
             for o in 0..d_out {
-                assert!((ya2[o] - want[o]).abs() < 1e-4);
-                assert!((yb[o] - want_b[o]).abs() < 1e-4);
-            }
-            // The portable and AVX2 paths agree too.
-            let mut yp = vec![0.0; d_out];
-            matvec::<1, false>(&l, [&xa], [&mut yp]);
-            for o in 0..d_out {
-                assert!((yp[o] - want[o]).abs() < 1e-4);
+                let tol = 1e-4 * (1.0 + want_a[o].abs().max(want_b[o].abs()));
+                let what = format!("{} f16={is_half} {d_out}x{d_in} [{o}]", k.name);
+                assert!(
+                    (y1[o] - want_a[o]).abs() < tol,
+                    "{what}: {} vs {}",
+                    y1[o],
+                    want_a[o]
+                );
+                assert!((ya[o] - want_a[o]).abs() < tol, "{what} (pair a)");
+                assert!((yb[o] - want_b[o]).abs() < tol, "{what} (pair b)");
             }
         }
     }
 
     #[test]
-    fn half_precision_conversion_and_kernel() {
+    fn every_kernel_this_cpu_runs_matches_a_naive_matvec_in_f32_and_f16() {
+        let all = supported();
+        assert_eq!(all.last().map(|k| k.name), Some("portable"));
+        assert_eq!(
+            supported_kernels()[0],
+            kernel_name(),
+            "the widest set is the default"
+        );
+        let mut rng = daji_sim::Rng::new(3);
+        for (d_out, d_in) in [
+            (29, 256),
+            (256, 29),
+            (768, 256),
+            (130, 7),
+            (64, 1),
+            (130, 77),
+        ] {
+            let w: Vec<f32> = (0..d_out * d_in).map(|_| rng.symmetric() as f32).collect();
+            let b: Vec<f32> = (0..d_out).map(|_| rng.symmetric() as f32).collect();
+            assert_eq!(Linear::from_torch(&w, &b, d_out, d_in).weight_torch(), w);
+            for k in &all {
+                check_kernel(k, &w, &b, d_out, d_in, d_in as u64);
+            }
+        }
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("f16c") {
+            assert!(
+                all.iter().filter(|k| k.matvec_f16.is_some()).count() >= 1,
+                "a CPU with F16C has a half-precision kernel"
+            );
+        }
+    }
+
+    #[test]
+    fn half_precision_conversion_and_the_default_layer_path() {
         for (v, h) in [
             (1.0f32, 0x3c00u16),
             (-2.0, 0xc000),
@@ -719,17 +890,22 @@ mod tests {
         let b: Vec<f32> = (0..d_out).map(|_| rng.symmetric() as f32).collect();
         let x: Vec<f32> = (0..d_in).map(|_| rng.symmetric() as f32).collect();
         let mut l = Linear::from_torch(&w, &b, d_out, d_in);
-        if l.use_f16(true) {
-            let wr: Vec<f32> = w.iter().map(|&v| f16_to_f32(f32_to_f16(v))).collect();
-            let want = naive(&wr, &b, &x, d_out, d_in);
-            let (mut y, mut y2) = (vec![0.0; d_out], vec![0.0; d_out]);
-            l.forward(&x, &mut y);
-            let mut y1 = vec![0.0; d_out];
-            l.forward2(&x, &x, &mut y1, &mut y2);
-            for o in 0..d_out {
-                assert!((y[o] - want[o]).abs() < 1e-4 && (y2[o] - want[o]).abs() < 1e-4);
-            }
+        let half = l.use_f16(true);
+        assert_eq!(half, kernels().matvec_f16.is_some());
+        assert_eq!(l.is_f16(), half);
+        let wr: Vec<f32> = if half {
+            w.iter().map(|&v| f16_to_f32(f32_to_f16(v))).collect()
+        } else {
+            w.clone()
+        };
+        let want = naive(&wr, &b, &x, d_out, d_in);
+        let (mut y, mut y1, mut y2) = (vec![0.0; d_out], vec![0.0; d_out], vec![0.0; d_out]);
+        l.forward(&x, &mut y);
+        l.forward2(&x, &x, &mut y1, &mut y2);
+        for o in 0..d_out {
+            assert!((y[o] - want[o]).abs() < 1e-4 && (y2[o] - want[o]).abs() < 1e-4);
         }
+        assert!(!l.use_f16(false) && !l.is_f16());
     }
 
     #[test]

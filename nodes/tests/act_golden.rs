@@ -49,8 +49,73 @@ fn max_err(a: &[f32], b: &[f32]) -> f32 {
         .fold(0.0, f32::max)
 }
 
+/// The parity check below, once per kernel set this CPU runs (each picked by
+/// `$DAJI_KERNELS` in a child process, since a process picks its kernels once).
 #[test]
-fn rust_matches_the_numpy_reference_within_1e_4() {
+fn every_kernel_this_cpu_runs_matches_the_numpy_reference_in_f32_and_f16() {
+    let kernels = daji_nodes::nn::supported_kernels();
+    assert!(
+        kernels.len() >= 2,
+        "a vector kernel set and the portable one: {kernels:?}"
+    );
+    for k in kernels {
+        let out = std::process::Command::new(std::env::current_exe().unwrap())
+            .args([
+                "--ignored",
+                "--exact",
+                "--nocapture",
+                "parity_with_the_kernels_of_daji_kernels",
+            ])
+            .env("DAJI_KERNELS", k)
+            .output()
+            .unwrap();
+        let log = format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        eprintln!("--- kernels {k} ---\n{log}");
+        assert!(out.status.success(), "kernels {k}: {log}");
+        assert!(
+            log.contains("1 passed"),
+            "kernels {k} ran its parity test: {log}"
+        );
+    }
+}
+
+/// Rounds every weight matrix of a model file to half precision (biases and vectors stay
+/// f32, as in the f16 deployment path), so numpy on the rounded file is the exact reference
+/// of the f16 kernels.
+fn round_weights_to_f16(model_dir: &Path, to: &Path) -> PathBuf {
+    use daji_nodes::nn::{f16_to_f32, f32_to_f16, read_shapes, Tensors};
+    std::fs::create_dir_all(to).unwrap();
+    let weights = model_dir.join("weights.safetensors");
+    let shapes = read_shapes(&weights).unwrap();
+    let mut t = Tensors::load(&weights).unwrap();
+    let mut w = TensorWriter::default();
+    let mut names: Vec<_> = shapes.keys().cloned().collect();
+    names.sort();
+    for name in names {
+        let shape = &shapes[&name].1;
+        let mut v = t.take(&name, shape).unwrap();
+        if shape.len() == 2 {
+            v.iter_mut().for_each(|x| *x = f16_to_f32(f32_to_f16(*x)));
+        }
+        w.add(&name, shape, &v);
+    }
+    w.write(&to.join("weights.safetensors")).unwrap();
+    std::fs::copy(model_dir.join("manifest.toml"), to.join("manifest.toml")).unwrap();
+    to.join("manifest.toml")
+}
+
+#[test]
+#[ignore = "run once per kernel set by every_kernel_this_cpu_runs_matches_the_numpy_reference_in_f32_and_f16"]
+fn parity_with_the_kernels_of_daji_kernels() {
+    let want_kernels = std::env::var("DAJI_KERNELS").unwrap_or_default();
+    if !want_kernels.is_empty() {
+        assert_eq!(daji_nodes::nn::kernel_name(), want_kernels);
+    }
+    eprintln!("kernels: {}", daji_nodes::nn::kernel_name());
     let dir = std::env::temp_dir().join(format!("daji-act-golden-{}", std::process::id()));
     let arch = ActArch::default();
     // Random final layers: with the paper's zero init the decode would be trivially zero.
@@ -145,13 +210,29 @@ fn rust_matches_the_numpy_reference_within_1e_4() {
     let (cmu, clv) = cn.e_ref(&t(&o_ref)).unwrap();
     assert!(max_err(&row(cmu), &mu) <= 1e-4 && max_err(&row(clv), &logvar) <= 1e-4);
 
-    // The half-precision deployment path stays close to f32 (not bit-exact by design).
+    // The half-precision deployment path stays close to f32 (not bit-exact by design)…
     if net.use_f16(true) {
         let mut a16 = vec![0.0; arch.d_act];
         net.e_prop(&obs, &mut feat);
         net.decode(&feat, &z, &noise, &mut a16);
         let e = max_err(&a16, &want);
         assert!(e <= 1e-2, "f16 weights: max error {e} in raw action units");
+        // …and is exact against numpy on the same weights rounded to f16.
+        let rounded = round_weights_to_f16(&dir, &dir.join("f16"));
+        let mut g16 =
+            daji_reference::golden(&root(), "daji_act_ref.py", &rounded, &inputs).unwrap();
+        let mut m16 = ActModel::load(&rounded).unwrap();
+        assert!(m16.net.use_f16(true));
+        let mut feat16 = vec![0.0; arch.d_feat()];
+        m16.net.e_prop(&obs, &mut feat16);
+        let e = max_err(&feat16, &g16.take("e_prop", &[arch.d_feat()]).unwrap());
+        assert!(e <= 1e-4, "f16 kernels, E_prop: max error {e}");
+        m16.net.decode(&feat16, &z, &noise, &mut a16);
+        let e = max_err(&a16, &g16.take("decode", &[arch.d_act]).unwrap());
+        assert!(e <= 1e-4, "f16 kernels, 2-step DDIM decode: max error {e}");
+        eprintln!("f16 kernels, 2-step DDIM decode: max |Rust − numpy on f16 weights| = {e:.2e}");
+    } else {
+        eprintln!("no half-precision kernel in this set");
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
