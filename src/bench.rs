@@ -100,6 +100,16 @@ pub enum BenchCmd {
         #[arg(long, default_value_t = 1.5)]
         gap: f64,
     },
+    /// DAJI-Act's compute time and state → command latency in the live main graph, with the
+    /// graph's scheduling plan and without it, in one run. As root it runs in a private
+    /// network namespace.
+    Control {
+        #[arg(long, default_value = "configs/g1_daji.toml")]
+        graph: std::path::PathBuf,
+        /// Measured seconds per run.
+        #[arg(long, default_value_t = 30)]
+        seconds: u64,
+    },
     /// The realtime DAJI graph under faults while the robot walks: SIGKILL of the active
     /// DAJI-Act (hot standby), of DAJI-Flow, an instruction flood on ROS 2, and both Acts at
     /// once as the baseline. As root it runs in a private network namespace.
@@ -214,6 +224,7 @@ pub fn run(cmd: BenchCmd) -> ExitCode {
             switches,
             gap,
         } => crate::bench_e2e::run(&graph, switches, gap),
+        BenchCmd::Control { graph, seconds } => crate::bench_control::run(&graph, seconds),
         BenchCmd::Faults {
             graph,
             trials,

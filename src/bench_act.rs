@@ -4,7 +4,7 @@
 //! in the same run.
 
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use daji_msgs::{IntentChunk, Message, CHUNK_LEN, LATENT_DIM};
 use daji_nodes::act::{ActController, ActParams, Precision, Trigger};
@@ -46,36 +46,7 @@ pub fn run(
             println!("(no half-precision kernel on this CPU: the f16 row runs f32)");
         }
         let mut sim = G1Sim::new(&cfg, Path::new("."))?;
-        let mut rng = Rng::new(5);
-        let dt = ctl.dt_ns();
-        let mut state = sim.state();
-        let mut next_chunk = state.robot_time_ns;
-        let mut index = 0;
-        let mut times = Vec::with_capacity(ticks);
-        for _ in 0..ticks {
-            while next_chunk <= state.robot_time_ns + dt {
-                let mut c = IntentChunk::zeroed();
-                c.chunk_index = index;
-                c.first_frame_ns = next_chunk;
-                c.latents
-                    .iter_mut()
-                    .flatten()
-                    .for_each(|v| *v = rng.gaussian() as f32);
-                ctl.push_chunk(&c).map_err(anyhow::Error::msg)?;
-                index += 1;
-                next_chunk += CHUNK_LEN as u64 * dt;
-            }
-            let t0 = Instant::now();
-            let tick = ctl.tick(&state);
-            times.push(t0.elapsed().as_nanos() as u64);
-            anyhow::ensure!(
-                tick.command.is_valid(),
-                "invalid command at tick {}",
-                state.tick
-            );
-            sim.tick(Some(&tick.command), (sim.sim_time() * 1e9).round() as u64);
-            state = sim.state();
-        }
+        let times = rollout(&mut ctl, &mut sim, ticks, None, None)?;
         // Components on fixed inputs (the same for both precisions).
         let arch = ctl.model.manifest.arch.clone();
         let mut rng = Rng::new(6);
@@ -113,6 +84,22 @@ pub fn run(
         .zip(&results[1].4)
         .map(|(a, b)| (a - b).abs())
         .fold(0.0f32, f32::max);
+
+    // The deployed precision paced at the control rate, as a live graph runs it.
+    let paced = |warm: Option<Duration>| -> anyhow::Result<Vec<u64>> {
+        let mut ctl = ActController::load(params(Precision::F16), Path::new("configs"))?;
+        let mut sim = G1Sim::new(&cfg, Path::new("."))?;
+        let period = Duration::from_nanos(ctl.dt_ns());
+        rollout(
+            &mut ctl,
+            &mut sim,
+            (ticks / 10).max(100),
+            Some(period),
+            warm,
+        )
+    };
+    let lead = Duration::from_micros(ActParams::new(PathBuf::new()).prewarm_us);
+    let (paced_cold, paced_warm) = (paced(None)?, paced(Some(lead))?);
 
     // Framework engine: candle (CPU, one thread) on the same weights and inputs.
     let candle_times = {
@@ -212,6 +199,17 @@ pub fn run(
         row("  E_prop alone", e_prop);
         row("  DDIM decode alone (2 denoiser calls)", decode);
     }
+    row(
+        "full tick, deployed precision, paced at 50 Hz (idle between)",
+        paced_cold,
+    );
+    row(
+        &format!(
+            "  the same, weights prewarmed {} µs before",
+            lead.as_micros()
+        ),
+        paced_warm,
+    );
     println!(
         "{:<62} {:>9.1} {:>9.1} {:>9}",
         format!(
@@ -252,4 +250,58 @@ pub fn run(
     );
     println!("paper: 4.71 ms per DAJI-Act step on CPU");
     Ok(())
+}
+
+/// `ticks` control ticks on the lockstep G1 with random chunks, each tick timed; with `pace`,
+/// each tick starts at the next multiple of `pace` (the CPU idles in between, as in a live
+/// graph, where caches and predictors go cold between states); with `warm` as well, the
+/// weights are read into cache that long before each tick (Act's `prewarm_us`).
+fn rollout(
+    ctl: &mut ActController,
+    sim: &mut G1Sim,
+    ticks: usize,
+    pace: Option<Duration>,
+    warm: Option<Duration>,
+) -> anyhow::Result<Vec<u64>> {
+    let mut rng = Rng::new(5);
+    let dt = ctl.dt_ns();
+    let mut state = sim.state();
+    let mut next_chunk = state.robot_time_ns;
+    let mut index = 0;
+    let mut times = Vec::with_capacity(ticks);
+    let start = Instant::now();
+    for k in 0..ticks {
+        while next_chunk <= state.robot_time_ns + dt {
+            let mut c = IntentChunk::zeroed();
+            c.chunk_index = index;
+            c.first_frame_ns = next_chunk;
+            c.latents
+                .iter_mut()
+                .flatten()
+                .for_each(|v| *v = rng.gaussian() as f32);
+            ctl.push_chunk(&c).map_err(anyhow::Error::msg)?;
+            index += 1;
+            next_chunk += CHUNK_LEN as u64 * dt;
+        }
+        if let Some(p) = pace {
+            let release = start + p * (k as u32 + 1);
+            if let Some(lead) = warm {
+                let warm_at = release - lead;
+                std::thread::sleep(warm_at.saturating_duration_since(Instant::now()));
+                std::hint::black_box(ctl.model.net.touch());
+            }
+            std::thread::sleep(release.saturating_duration_since(Instant::now()));
+        }
+        let t0 = Instant::now();
+        let tick = ctl.tick(&state);
+        times.push(t0.elapsed().as_nanos() as u64);
+        anyhow::ensure!(
+            tick.command.is_valid(),
+            "invalid command at tick {}",
+            state.tick
+        );
+        sim.tick(Some(&tick.command), (sim.sim_time() * 1e9).round() as u64);
+        state = sim.state();
+    }
+    Ok(times)
 }

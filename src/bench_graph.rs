@@ -17,6 +17,17 @@ impl LaunchedGraph {
     /// Launches `graph` as graph `<tag><pid>` without the nodes of kinds `drop`; the graph must
     /// hold every kind of `needs`. The copy lives beside the original so relative paths work.
     pub fn launch(graph: &Path, tag: &str, drop: &[&str], needs: &[&str]) -> anyhow::Result<Self> {
+        Self::launch_edited(graph, tag, drop, needs, |_| {})
+    }
+
+    /// [`Self::launch`] with `edit` applied to each remaining node's table.
+    pub fn launch_edited(
+        graph: &Path,
+        tag: &str,
+        drop: &[&str],
+        needs: &[&str],
+        edit: impl Fn(&mut toml::Table),
+    ) -> anyhow::Result<Self> {
         let text = std::fs::read_to_string(graph)
             .map_err(|e| anyhow::anyhow!("{}: {e}", graph.display()))?;
         let mut doc: toml::Table = toml::from_str(&text)?;
@@ -27,6 +38,10 @@ impl LaunchedGraph {
         let kind = |n: &toml::Value| n.get("kind").and_then(|k| k.as_str()).map(str::to_owned);
         if let Some(nodes) = doc.get_mut("node").and_then(|n| n.as_array_mut()) {
             nodes.retain(|n| !kind(n).is_some_and(|k| drop.contains(&k.as_str())));
+            nodes
+                .iter_mut()
+                .filter_map(|n| n.as_table_mut())
+                .for_each(&edit);
             for k in needs {
                 anyhow::ensure!(
                     nodes.iter().any(|n| kind(n).as_deref() == Some(k)),

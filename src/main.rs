@@ -13,6 +13,7 @@ mod act_cmd;
 mod bag_cmd;
 mod bench;
 mod bench_act;
+mod bench_control;
 mod bench_e2e;
 mod bench_faults;
 mod bench_flow;

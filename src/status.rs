@@ -17,7 +17,7 @@ fn triple(t: &daji_msgs::status::TimingStats) -> String {
 }
 
 fn print_table(graph: &str, nodes: &BTreeMap<String, (NodeStatus, Instant)>) {
-    println!("graph {graph}: {} node(s) reporting (times in µs; RATE in Hz; RT bits: 1 FIFO, 2 mlock, 4 affinity)", nodes.len());
+    println!("graph {graph}: {} node(s) reporting (times in µs; RATE in Hz; RT bits: 1 FIFO, 2 mlock, 4 affinity, 8 best-effort)", nodes.len());
     println!(
         "{:<16} {:<14} {:>7} {:<8} {:>7} {:>8} {:>24} {:>24} {:>6} {:>3}",
         "NODE",

@@ -83,6 +83,20 @@ impl Linear {
         self.half.is_some()
     }
 
+    /// Reads one value per cache line of the weights and biases the kernels use, so the next
+    /// forward pass finds them in cache (a node idle for a control period finds its caches
+    /// cold otherwise, on a VM most of all). Returns a value that depends on every read.
+    pub fn touch(&self) -> f32 {
+        let lines = |n: usize, per_line: usize| (0..n).step_by(per_line);
+        let mut acc = 0.0f32;
+        match &self.half {
+            Some(h) => lines(h.len(), 32).for_each(|i| acc += h[i] as f32),
+            None => lines(self.packed.len(), 16).for_each(|i| acc += self.packed[i]),
+        }
+        lines(self.b.len(), 16).for_each(|i| acc += self.b[i]);
+        std::hint::black_box(acc)
+    }
+
     /// The weight in PyTorch layout `[d_out][d_in]`.
     pub fn weight_torch(&self) -> Vec<f32> {
         let mut w = vec![0.0; self.d_in * self.d_out];

@@ -18,6 +18,7 @@
 //! respawn_max_retries = 5
 //! startup_timeout_s = 30.0
 //! rt = { fifo_priority = 80, lock_memory = true, cpus = [1], spin_max_us = 1000 }
+//! # or, for a best-effort node: rt = { policy = "idle", nice = 10 }
 //! params = { rate_hz = 50.0 }   # checked against the node kind's own parameters
 //! ```
 //!
@@ -91,6 +92,20 @@ pub struct RtConfig {
     pub cpus: Option<Vec<usize>>,
     /// Longest spin before a periodic release, µs (see the executor); 0 = sleep only.
     pub spin_max_us: u32,
+    /// A best-effort node's scheduling class, so that it yields the CPU to the control path
+    /// at once (neither needs a privilege): `idle` (SCHED_IDLE: runs only when nothing else
+    /// wants the CPU) or `batch` (SCHED_BATCH: never preempts on wake-up).
+    pub policy: Option<BestEffortPolicy>,
+    /// Nice value −20..=19 (raising it needs no privilege; lowering it does).
+    pub nice: Option<i32>,
+}
+
+/// See [`RtConfig::policy`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BestEffortPolicy {
+    Idle,
+    Batch,
 }
 
 impl Default for RtConfig {
@@ -100,6 +115,8 @@ impl Default for RtConfig {
             lock_memory: false,
             cpus: None,
             spin_max_us: 1000,
+            policy: None,
+            nice: None,
         }
     }
 }
@@ -330,6 +347,18 @@ impl Graph {
                     ));
                 }
             }
+            if n.rt.fifo_priority.is_some() && n.rt.policy.is_some() {
+                return Err(err(
+                    key("rt.policy"),
+                    "a node is either real-time (fifo_priority) or best-effort (policy), not both"
+                        .into(),
+                ));
+            }
+            if let Some(v) = n.rt.nice {
+                if !(-20..=19).contains(&v) {
+                    return Err(err(key("rt.nice"), format!("expected -20..=19, found {v}")));
+                }
+            }
             if n.rt.spin_max_us > 100_000 {
                 return Err(err(
                     key("rt.spin_max_us"),
@@ -470,6 +499,25 @@ kind = "k"
         assert_eq!(g.start_order, vec![1, 0]);
         assert_eq!(g.config.nodes[0].respawn, RespawnPolicy::OnFailure);
         assert!(g.config.nodes[0].required);
+    }
+
+    #[test]
+    fn best_effort_settings_are_checked_by_key() {
+        let with =
+            |rt: &str| load(&OK.replace("name = \"a\"", &format!("name = \"a\"\nrt = {rt}")));
+        let g = with(r#"{ policy = "idle", nice = 10 }"#).unwrap();
+        assert_eq!(g.config.nodes[1].rt.policy, Some(BestEffortPolicy::Idle));
+        let e = with(r#"{ policy = "idle", fifo_priority = 80 }"#)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("node[1].rt.policy") && e.contains("not both"),
+            "{e}"
+        );
+        let e = with("{ nice = 40 }").unwrap_err().to_string();
+        assert!(e.contains("rt.nice") && e.contains("-20..=19"), "{e}");
+        let e = with(r#"{ policy = "lazy" }"#).unwrap_err().to_string();
+        assert!(e.contains("lazy") && e.contains("idle"), "{e}");
     }
 
     #[test]

@@ -12,7 +12,7 @@
 
 use std::ops::ControlFlow;
 
-use crate::config::RtConfig;
+use crate::config::{BestEffortPolicy, RtConfig};
 use crate::signal;
 use crate::telemetry::Telemetry;
 
@@ -66,6 +66,8 @@ pub fn set_min_timer_slack() {
 #[derive(Debug, Default, Clone, PartialEq, Eq)]
 pub struct RtApplied {
     pub fifo_priority: Option<u32>,
+    /// SCHED_IDLE / SCHED_BATCH or a raised nice value took effect.
+    pub best_effort: bool,
     pub memory_locked: bool,
     pub affinity: Option<Vec<usize>>,
     /// One line per setting that was asked for and could not be applied.
@@ -78,6 +80,7 @@ impl RtApplied {
         (self.fifo_priority.is_some() as u32)
             | (self.memory_locked as u32) << 1
             | (self.affinity.is_some() as u32) << 2
+            | (self.best_effort as u32) << 3
     }
 }
 
@@ -122,6 +125,29 @@ pub fn apply_rt(cfg: &RtConfig) -> RtApplied {
                 "SCHED_FIFO priority {prio} not applied: {}",
                 os_err()
             ));
+        }
+    }
+    if let Some(policy) = cfg.policy {
+        let (id, name) = match policy {
+            BestEffortPolicy::Idle => (libc::SCHED_IDLE, "SCHED_IDLE"),
+            BestEffortPolicy::Batch => (libc::SCHED_BATCH, "SCHED_BATCH"),
+        };
+        let param = libc::sched_param { sched_priority: 0 };
+        // SAFETY: valid sched_param pointer.
+        if unsafe { libc::sched_setscheduler(0, id, &param) } == 0 {
+            out.best_effort = true;
+        } else {
+            out.warnings
+                .push(format!("{name} not applied: {}", os_err()));
+        }
+    }
+    if let Some(nice) = cfg.nice {
+        // SAFETY: setpriority takes plain integers (who = 0: this thread, on Linux).
+        if unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, nice) } == 0 {
+            out.best_effort |= nice > 0;
+        } else {
+            out.warnings
+                .push(format!("nice {nice} not applied: {}", os_err()));
         }
     }
     for w in &out.warnings {
@@ -350,5 +376,27 @@ mod tests {
         assert!(applied.affinity.is_none());
         assert_eq!(applied.warnings.len(), 1);
         assert!(applied.warnings[0].contains("CPU affinity"));
+    }
+
+    #[test]
+    fn a_best_effort_thread_runs_sched_idle_at_a_raised_nice() {
+        // On a thread of its own: the settings stay with it.
+        std::thread::spawn(|| {
+            let applied = apply_rt(&RtConfig {
+                policy: Some(BestEffortPolicy::Idle),
+                nice: Some(5),
+                ..RtConfig::default()
+            });
+            assert!(applied.warnings.is_empty(), "{:?}", applied.warnings);
+            assert!(applied.best_effort && applied.flags() & 8 != 0);
+            // SAFETY: plain queries of the calling thread.
+            unsafe {
+                assert_eq!(libc::sched_getscheduler(0), libc::SCHED_IDLE);
+                *libc::__errno_location() = 0;
+                assert_eq!(libc::getpriority(libc::PRIO_PROCESS, 0), 5);
+            }
+        })
+        .join()
+        .unwrap();
     }
 }

@@ -1,12 +1,15 @@
 //! Hot standby: two Act processes on the same states and chunks, one of them publishing.
 //!
-//! Each process of a pair (`hot_standby = true`) computes a command for every state as it
-//! arrives. The active one publishes it; the standby keeps it and watches the command topic.
-//! When the active one's command for a state has not come by its usual latency (the slowest of
-//! the last [`LATENCY_WINDOW`] answers) plus `takeover_margin_ms`, the standby publishes its
-//! own command for that state and is active from then on (if the peer has stayed silent since
-//! the state arrived): the motors get that state's target a few milliseconds late instead of not
-//! at all, well before the next state.
+//! Each process of a pair (`hot_standby = true`) takes in every state as it arrives. The
+//! active one computes and publishes its command; the standby prepares the tick up to the
+//! network (history, latent, noise, observation) and watches the command topic. When the
+//! active one's command for a state has not come by its usual latency (the slowest of the last
+//! [`LATENCY_WINDOW`] answers) plus `takeover_margin_ms`, the standby runs the network,
+//! publishes its own command for that state and is active from then on (if the peer has stayed
+//! silent since the state arrived): the motors get that state's target a few milliseconds late
+//! instead of not at all, well before the next state. The standby runs the network only then
+//! and once every [`STATUS_EVERY`] states to check that its targets match the active one's, so
+//! the pair costs the control cores about one network per state, not two.
 //!
 //! The standby's commands match the active one's because everything they depend on is shared:
 //! the states, the chunks, the DDIM noise (a function of the state's tick) and the history —
@@ -28,7 +31,8 @@ use daji_runtime::executor::monotonic_ns;
 use daji_runtime::node::NodeContext;
 use daji_runtime::transport::{event_loop_until, Publisher, Subscriber};
 
-use super::{drain_inputs, log_stop, tick_health, ActController, ActTick};
+use super::prewarm::Prewarm;
+use super::{drain_inputs, log_stop, tick_health, ActController, ActTick, PreparedTick};
 
 /// Answers of the active Act whose latency sets the takeover deadline.
 pub const LATENCY_WINDOW: usize = 100;
@@ -37,7 +41,8 @@ pub const LATENCY_WINDOW: usize = 100;
 const LISTEN_NS: u64 = 300_000_000;
 /// How a standby's status line begins.
 pub const STANDBY: &str = "hot standby";
-/// States between two updates of a standby's status line.
+/// States between two updates of a standby's status line, and between two of its checks of
+/// its own targets against the active one's.
 const STATUS_EVERY: u64 = 50;
 
 /// The ports of one member of the pair.
@@ -57,10 +62,10 @@ pub enum Role {
     Active,
 }
 
-/// A command computed while standing by, waiting for the peer's for the same state.
+/// A state prepared while standing by, waiting for the peer's command for it.
 struct Shadow {
     state: RobotState,
-    tick: ActTick,
+    tick: PreparedTick,
     arrived_ns: u64,
 }
 
@@ -110,11 +115,20 @@ fn divergence(a: &JointCommand, b: &JointCommand) -> f32 {
 }
 
 /// Continues from the peer's command as if it were our own (history and rate limiter).
-fn follow(ctl: &mut ActController, c: &JointCommand) {
+/// The peer's command `c` answered the state of `mine`: our history continues from it (from
+/// our own action when it was no position command, e.g. damping).
+fn follow(ctl: &mut ActController, mine: PreparedTick, c: &JointCommand) {
     if c.mode() == Some(CommandMode::Normal) {
         let action = ctl.targets_to_action(&c.motors.map(|m| m.q));
         ctl.executed_instead(&action, c);
+    } else {
+        ctl.finish(mine);
     }
+}
+
+/// The divergence of our own command from the peer's, where we computed one.
+fn checked(mine: &PreparedTick, c: &JointCommand) -> Option<f32> {
+    mine.done().map(|t| divergence(&t.command, c))
 }
 
 /// Runs one member of a hot-standby pair until shutdown.
@@ -124,6 +138,7 @@ pub fn run(ctx: &mut NodeContext, ctl: &mut ActController, p: &Ports) -> anyhow:
     let mut clock =
         TakeoverClock::new((params.takeover_margin_ms as f64 * 1e6) as u64, ctl.dt_ns());
     let state_timeout = params.state_timeout_ms * 1_000_000;
+    let mut prewarm = Prewarm::new(params.prewarm_us * 1000, ctl.dt_ns());
     let mut role = Role::Standby;
     let mut shadow: Option<Shadow> = None;
     // The peer's command for a state we have not computed yet (the peer is ahead of us).
@@ -189,19 +204,17 @@ pub fn run(ctx: &mut NodeContext, ctl: &mut ActController, p: &Ports) -> anyhow:
                         ctx.telemetry.set_health(NodeHealth::Ok, STANDBY);
                         health = NodeHealth::Ok;
                     }
-                    match &shadow {
-                        Some(sh) if sh.state.tick == c.state_tick => {
+                    match shadow.take_if(|sh| sh.state.tick == c.state_tick) {
+                        Some(sh) => {
                             clock.observe(now - sh.arrived_ns);
-                            if states_seen > 50 {
-                                let d = divergence(&sh.tick.command, &c);
+                            if let Some(d) = checked(&sh.tick, &c).filter(|_| states_seen > 50) {
                                 max_divergence = max_divergence.max(d);
                                 recent_divergence = recent_divergence.max(d);
                             }
-                            follow(ctl, &c);
-                            shadow = None;
+                            follow(ctl, sh.tick, &c);
                         }
-                        _ if answered.is_none_or(|(t, _)| c.state_tick > t) => early = Some(c),
-                        _ => {}
+                        None if answered.is_none_or(|(t, _)| c.state_tick > t) => early = Some(c),
+                        None => {}
                     }
                 }
                 // The peer missed its deadline: publish what we computed and stay active.
@@ -220,7 +233,8 @@ pub fn run(ctx: &mut NodeContext, ctl: &mut ActController, p: &Ports) -> anyhow:
                             (now - sh.arrived_ns) as f64 / 1e6
                         );
                         health = NodeHealth::Starting;
-                        publish(&sh.state, &sh.tick)?;
+                        let t = ctl.finish(sh.tick);
+                        publish(&sh.state, &t)?;
                     }
                 }
                 // New states.
@@ -231,13 +245,28 @@ pub fn run(ctx: &mut NodeContext, ctl: &mut ActController, p: &Ports) -> anyhow:
                         continue;
                     }
                     answered = Some((s.tick, s.robot_time_ns));
+                    prewarm.state_arrived(now);
                     states_seen += 1;
                     first_state_ns.get_or_insert(now);
                     let t0 = monotonic_ns();
-                    let t = ctl.tick(&s);
+                    // A state left unanswered by both (the peer was silent and its deadline
+                    // has not come): its history entry gets our own action, as if answered.
+                    let unanswered = shadow.take();
+                    let old = unanswered.map(|sh| {
+                        let missed = last_peer_ns < sh.arrived_ns;
+                        ctl.finish(sh.tick);
+                        (missed, sh.state.tick)
+                    });
+                    let mut prepared = ctl.prepare(&s);
+                    if role == Role::Active || states_seen.is_multiple_of(STATUS_EVERY) {
+                        prepared = PreparedTick::Done(ctl.finish(prepared));
+                    }
                     ctx.telemetry.record_compute(monotonic_ns() - t0);
                     match role {
                         Role::Active => {
+                            let Some(&t) = prepared.done() else {
+                                unreachable!("an active member's tick has run")
+                            };
                             publish(&s, &t)?;
                             let h = tick_health(ctl, t.source);
                             if h.0 != health {
@@ -246,32 +275,33 @@ pub fn run(ctx: &mut NodeContext, ctl: &mut ActController, p: &Ports) -> anyhow:
                                 log::info!("tick {}: {}", s.tick, h.1);
                             }
                         }
-                        Role::Standby => match (early.take(), shadow.take()) {
+                        Role::Standby => match (early.take(), old) {
                             (Some(c), _) if c.state_tick == s.tick => {
                                 clock.observe(0);
-                                if states_seen > 50 {
-                                    let d = divergence(&t.command, &c);
+                                if let Some(d) = checked(&prepared, &c).filter(|_| states_seen > 50)
+                                {
                                     max_divergence = max_divergence.max(d);
                                     recent_divergence = recent_divergence.max(d);
                                 }
-                                follow(ctl, &c);
+                                follow(ctl, prepared, &c);
                             }
                             // The previous state is still unanswered and the peer silent since:
                             // it missed a whole period (its deadline passed unseen).
-                            (_, Some(old)) if last_peer_ns < old.arrived_ns && !listening => {
+                            (_, Some((true, old_tick))) if !listening => {
                                 role = Role::Active;
                                 takeovers += 1;
                                 log::warn!(
-                                    "no command from the active Act for state {}: taking over",
-                                    old.state.tick
+                                    "no command from the active Act for state {old_tick}: taking \
+                                     over"
                                 );
                                 health = NodeHealth::Starting;
+                                let t = ctl.finish(prepared);
                                 publish(&s, &t)?;
                             }
                             _ => {
                                 shadow = Some(Shadow {
                                     state: s,
-                                    tick: t,
+                                    tick: prepared,
                                     arrived_ns: now,
                                 })
                             }
@@ -290,6 +320,10 @@ pub fn run(ctx: &mut NodeContext, ctl: &mut ActController, p: &Ports) -> anyhow:
                         );
                         recent_divergence = 0.0;
                     }
+                }
+                // The active member warms its weights just before the next state.
+                if prewarm.due(monotonic_ns()) && role == Role::Active {
+                    std::hint::black_box(ctl.model.net.touch());
                 }
                 // The active member damps when the states stop (as a single Act does).
                 if let (Role::Active, Some((s, at))) = (role, last_state) {
@@ -323,7 +357,12 @@ pub fn run(ctx: &mut NodeContext, ctl: &mut ActController, p: &Ports) -> anyhow:
                 Some(sh) => (sh.arrived_ns + clock.deadline_ns())
                     .max(listen_end)
                     .saturating_sub(monotonic_ns()),
-                None if role == Role::Active => state_timeout.min(20_000_000),
+                None if role == Role::Active => {
+                    let now = monotonic_ns();
+                    state_timeout
+                        .min(20_000_000)
+                        .min(prewarm.wait_ns(now).unwrap_or(u64::MAX))
+                }
                 None => 20_000_000,
             };
             ControlFlow::Continue(Duration::from_nanos(wait_ns.max(1)))

@@ -22,6 +22,7 @@ pub mod candle_net;
 pub mod hot_standby;
 pub mod manifest;
 pub mod net;
+pub mod prewarm;
 pub mod safety;
 
 use std::ops::ControlFlow;
@@ -120,6 +121,14 @@ pub struct ActParams {
     /// How much later than the active Act's usual answer the standby takes over, ms.
     #[serde(default = "three")]
     pub takeover_margin_ms: f32,
+    /// The active member of a hot-standby pair reads the weights into cache this long before
+    /// each predicted state arrival (see [`prewarm`]); 0 = never.
+    #[serde(default = "thousand")]
+    pub prewarm_us: u64,
+}
+
+fn thousand() -> u64 {
+    1000
 }
 
 fn f16() -> Precision {
@@ -163,6 +172,7 @@ impl ActParams {
             compliance: [0.0; 3],
             hot_standby: false,
             takeover_margin_ms: three(),
+            prewarm_us: thousand(),
         }
     }
 
@@ -205,6 +215,12 @@ impl ActParams {
                     .into(),
             ));
         }
+        if self.prewarm_us > 5000 {
+            return Err((
+                "prewarm_us".into(),
+                format!("expected at most 5000 µs, found {}", self.prewarm_us),
+            ));
+        }
         if !(self.takeover_margin_ms.is_finite() && (0.5..=15.0).contains(&self.takeover_margin_ms))
         {
             return Err((
@@ -245,6 +261,39 @@ impl ActTick {
     }
 }
 
+/// A tick prepared by [`ActController::prepare`].
+#[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)] // moved, never boxed: no allocation on the control path
+pub enum PreparedTick {
+    /// No network to run (e-stop, damping, no latent): the tick as it is.
+    Done(ActTick),
+    /// What the network runs on.
+    Network(NetworkInput),
+}
+
+impl PreparedTick {
+    /// The command, when the tick needs no network (or it has run).
+    pub fn done(&self) -> Option<&ActTick> {
+        match self {
+            PreparedTick::Done(t) => Some(t),
+            PreparedTick::Network(_) => None,
+        }
+    }
+}
+
+/// The inputs of one network run, fixed when the tick was prepared.
+#[derive(Debug, Clone)]
+pub struct NetworkInput {
+    /// Which prepare this was (the history's newest action is its own only until the next).
+    number: u64,
+    state_tick: u64,
+    q: [f32; NUM_JOINTS],
+    obs: [f32; ACT_OBS_DIM],
+    noise: [f32; NUM_JOINTS],
+    source: IntentSource,
+    held: Held,
+}
+
 /// The last latent taken from a chunk, for the grace period.
 #[derive(Debug, Clone, Copy)]
 struct Held {
@@ -272,6 +321,8 @@ pub struct ActController {
     pub safety: SafetyLayer,
     pub intents: IntentBuffer,
     held: Option<Held>,
+    /// Ticks prepared so far (see [`NetworkInput`]).
+    prepared: u64,
     /// The model's learned stop latent, decoded when nothing is due past the grace period.
     stop: Option<[f32; LATENT_DIM]>,
     estopped: bool,
@@ -305,6 +356,7 @@ impl ActController {
             ),
             intents: IntentBuffer::new((dt * 1e9).round() as u64),
             held: None,
+            prepared: 0,
             stop: m.stop_latent.as_ref().map(|v| {
                 let mut z = [0.0; LATENT_DIM];
                 z[..v.len()].copy_from_slice(v);
@@ -398,8 +450,18 @@ impl ActController {
 
     /// One control tick answering `state`.
     pub fn tick(&mut self, state: &RobotState) -> ActTick {
+        let p = self.prepare(state);
+        self.finish(p)
+    }
+
+    /// A tick up to DAJI-Act's network: the state is in the history, the latent and the
+    /// noise are chosen and the observation is built. [`Self::finish`] runs the network; a
+    /// hot standby runs it only for the states it has to answer (the peer's command stands in
+    /// for the rest), so a pair costs the control cores one network per state, not two.
+    /// Call `finish` before the next `prepare`, or not at all.
+    pub fn prepare(&mut self, state: &RobotState) -> PreparedTick {
         if self.estopped || !safety::state_is_finite(state) {
-            return self.fallback(state.tick);
+            return PreparedTick::Done(self.fallback(state.tick));
         }
         if self.damping {
             // Back from damping: the robot is not where the last target was.
@@ -438,19 +500,42 @@ impl ActController {
                 }),
             },
         };
-        let Some((source, h)) = latent else {
+        let Some((source, held)) = latent else {
             // Nothing to execute and no learned stop: stand (default pose through the rate
             // limiter); the observation records a zero action.
             let q = self.safety.apply(&self.default_q, &state.joints.q);
             self.obs.push_action(&[0.0; NUM_JOINTS]);
-            return self.no_latent(safety::position(state.tick, &q, &self.kp, &self.kd));
+            return PreparedTick::Done(
+                self.no_latent(safety::position(state.tick, &q, &self.kp, &self.kd)),
+            );
         };
         self.obs.build(self.params.compliance, &mut self.obs_buf);
-        self.model.net.e_prop(&self.obs_buf[..], &mut self.feat);
         self.draw_noise(state.tick);
+        // This tick's place in the action history: `finish` (or the peer's command) fills it.
+        self.obs.push_action(&[0.0; NUM_JOINTS]);
+        self.prepared += 1;
+        PreparedTick::Network(NetworkInput {
+            number: self.prepared,
+            state_tick: state.tick,
+            q: state.joints.q,
+            obs: *self.obs_buf,
+            noise: self.noise,
+            source,
+            held,
+        })
+    }
+
+    /// Runs the network of a prepared tick and the safety layer: the command.
+    pub fn finish(&mut self, p: PreparedTick) -> ActTick {
+        let n = match p {
+            PreparedTick::Done(t) => return t,
+            PreparedTick::Network(n) => n,
+        };
+        self.model.net.e_prop(&n.obs[..], &mut self.feat);
         let mut action = [0.0f32; NUM_JOINTS];
-        let noise = self.noise;
-        self.model.net.decode(&self.feat, &h.z, &noise, &mut action);
+        self.model
+            .net
+            .decode(&self.feat, &n.held.z, &n.noise, &mut action);
         let clipped: [f32; NUM_JOINTS];
         let wanted = if action.iter().all(|v| v.is_finite()) {
             clipped = std::array::from_fn(|i| action[i].clamp(-self.clip, self.clip));
@@ -460,11 +545,15 @@ impl ActController {
             clipped = [0.0; NUM_JOINTS];
             self.default_q
         };
-        self.obs.push_action(&clipped);
-        let q = self.safety.apply(&wanted, &state.joints.q);
+        debug_assert_eq!(n.number, self.prepared, "finish before the next prepare");
+        if n.number == self.prepared {
+            self.obs.replace_newest_action(&clipped);
+        }
+        let q = self.safety.apply(&wanted, &n.q);
+        let h = n.held;
         ActTick {
-            command: safety::position(state.tick, &q, &self.kp, &self.kd),
-            source,
+            command: safety::position(n.state_tick, &q, &self.kp, &self.kd),
+            source: n.source,
             chunk_index: h.chunk_index,
             instruction_id: h.instruction_id,
             frame: h.frame,

@@ -441,6 +441,18 @@ impl ActNet {
         on && ok
     }
 
+    /// Brings the deployment path's weights (E_prop and the denoiser) into cache: see
+    /// [`Linear::touch`].
+    pub fn touch(&self) -> f32 {
+        self.e_prop
+            .layers
+            .iter()
+            .chain([&self.x_in, &self.c_proj, &self.modulation, &self.out])
+            .chain(self.fc.iter().flatten())
+            .map(Linear::touch)
+            .sum()
+    }
+
     pub fn is_f16(&self) -> bool {
         self.modulation.is_f16()
     }
