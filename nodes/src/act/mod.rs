@@ -70,7 +70,7 @@ fn default_urdf() -> PathBuf {
 #[serde(rename_all = "snake_case")]
 pub enum Precision {
     F32,
-    /// Half-precision weights, f32 arithmetic (AVX-512 CPUs; f32 elsewhere).
+    /// Half-precision weights, f32 arithmetic (AVX-512 or AVX2 + F16C; f32 elsewhere).
     F16,
 }
 

@@ -420,7 +420,7 @@ impl ActNet {
 
     /// Half-precision weights for the deployment path (E_prop and the denoiser; f32
     /// activations and accumulation): half the memory traffic of a tick, at a relative weight
-    /// error ≤ 4.9e-4. Returns whether this CPU runs it (AVX-512); otherwise stays f32. The
+    /// error ≤ 4.9e-4. Returns whether this CPU runs it (AVX-512, or AVX2 + F16C); otherwise stays f32. The
     /// time embeddings of the sampling steps keep their f32 values.
     pub fn use_f16(&mut self, on: bool) -> bool {
         let mut ok = true;
