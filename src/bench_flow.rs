@@ -85,6 +85,7 @@ pub fn run(small_chunks: usize, paper_chunks: usize) -> anyhow::Result<()> {
     gen.clear_history();
     let guided = chunks(&mut gen, small_chunks)?;
     gen.set_guidance(1.0)?;
+    let passes = guidance_passes(&gen.model.net, small_chunks)?;
     // Switch: a new instruction arrives → encoded → the next chunk generated with it.
     let mut switch = Vec::new();
     for (i, p) in PHRASES.iter().cycle().take(24).enumerate() {
@@ -150,7 +151,7 @@ pub fn run(small_chunks: usize, paper_chunks: usize) -> anyhow::Result<()> {
         small,
     );
     let p_guided = row(
-        "chunk, small preset, guided (w = 2: two passes per step)",
+        "chunk, small preset, guided (w = 2: both branches in one pass)",
         guided,
     );
     row("text encoding per instruction (all-MiniLM-L6-v2)", enc);
@@ -167,6 +168,19 @@ pub fn run(small_chunks: usize, paper_chunks: usize) -> anyhow::Result<()> {
         if p_small <= 60.0 { "met" } else { "NOT met" },
         if p_guided <= 60.0 { "met" } else { "NOT met" },
         p_guided / p_small
+    );
+    let one = row(
+        "DiT of a guided chunk (4 Euler steps, w = 2), one pass",
+        passes.0,
+    );
+    let two = row(
+        "  the same in two passes per step (baseline: cond, then null)",
+        passes.1,
+    );
+    println!(
+        "  one pass / two passes: {:.2}× the time; max |Δ chunk| = {:.2e}",
+        one / two,
+        passes.2
     );
     match engines {
         None => println!(
@@ -189,4 +203,45 @@ pub fn run(small_chunks: usize, paper_chunks: usize) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// A guided chunk's DiT part on `net` (conditioning prepared once, 4 Euler steps), timed `n`
+/// times with both branches in one pass ([`FlowNet::sample_guided`]) and in two passes per
+/// step; returns both series and the largest difference of the chunks.
+fn guidance_passes(net: &FlowNet, n: usize) -> anyhow::Result<(Vec<u64>, Vec<u64>, f32)> {
+    use candle_core::Tensor;
+    let a = &net.arch;
+    let dev = Device::Cpu;
+    let text = Tensor::randn(0f32, 1.0, (8, a.d_text), &dev)?;
+    let null = Tensor::randn(0f32, 1.0, (1, a.d_text), &dev)?;
+    let hist = Tensor::randn(0f32, 1.0, (a.max_obs, a.d_z), &dev)?;
+    let noise = Tensor::randn(0f32, 1.0, (a.chunk_len, a.d_z), &dev)?;
+    let c = net.prepare(&text, Some(&hist))?;
+    let u = net.prepare(&null, Some(&hist))?;
+    let m = a.euler_steps;
+    let two_pass = || -> anyhow::Result<Tensor> {
+        let mut x = noise.clone();
+        for k in 0..m {
+            let s = k as f64 / m as f64;
+            let vc = net.velocity(&x, s, &c)?;
+            let vu = net.velocity(&x, s, &u)?;
+            let v = ((vc * 2.0)? - vu)?;
+            x = (x + (v / m as f64)?)?;
+        }
+        Ok(x)
+    };
+    let diff = (net.sample_guided(&noise, &c, Some((&u, 2.0)))? - two_pass()?)?
+        .abs()?
+        .max_all()?
+        .to_scalar::<f32>()?;
+    let (mut one, mut two) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    for _ in 0..n {
+        let t0 = Instant::now();
+        net.sample_guided(&noise, &c, Some((&u, 2.0)))?;
+        one.push(t0.elapsed().as_nanos() as u64);
+        let t0 = Instant::now();
+        two_pass()?;
+        two.push(t0.elapsed().as_nanos() as u64);
+    }
+    Ok((one, two, diff))
 }

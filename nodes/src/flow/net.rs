@@ -225,19 +225,15 @@ impl Attention {
         ))
     }
 
-    /// Multi-head attention of x [N, w] over prepared (K, V) [heads, M, dh].
-    fn attend(&self, x: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor> {
-        self.attend_qkv(&self.q.forward(x)?, k, v)
-    }
-
-    /// As [`Self::attend`] with the projected queries q [N, w].
-    fn attend_qkv(&self, q: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor> {
+    /// Multi-head attention of the projected queries q [N, w] over prepared (K, V)
+    /// [heads, M, dh]: the heads' outputs [N, w], before the output projection `o` (which
+    /// the caller runs once over every branch's rows).
+    fn mix(&self, q: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor> {
         let (n, w) = q.dims2()?;
         let dh = w / self.heads;
         let q = (self.split(q)? * (1.0 / (dh as f64).sqrt()))?;
         let att = softmax(&q.matmul(&k.t()?)?)?;
-        let y = att.matmul(v)?.transpose(0, 1)?.reshape((n, w))?;
-        self.o.forward(&y)
+        att.matmul(v)?.transpose(0, 1)?.reshape((n, w))
     }
 }
 
@@ -505,47 +501,103 @@ impl FlowNet {
 
     /// v(X_s, s, C): x [chunk_len, d_z] → velocity [chunk_len, d_z].
     pub fn velocity(&self, x: &Tensor, s: f64, c: &Prepared) -> Result<Tensor> {
-        let a = &self.arch;
-        let w = a.width;
-        let eps = a.ln_eps;
-        let m_steps = a.euler_steps as f64;
-        let computed;
+        Ok(self.velocity_branches(x, s, &[c])?.remove(0))
+    }
+
+    /// The modulations of conditioning `c` at flow time s: cached for the Euler steps,
+    /// computed for any other s.
+    fn modulations_for(&self, s: f64, c: &Prepared) -> Result<Modulations> {
+        let m_steps = self.arch.euler_steps as f64;
         let (cached, g) = match &c.text {
             Some((g, mods)) => (mods, Some(g)),
             None => (&self.step_mods, None),
         };
-        let (mods, fmod) = match cached
+        match cached
             .iter()
             .enumerate()
             .find(|(k, _)| *k as f64 / m_steps == s)
         {
-            Some((_, m)) => (&m.0, &m.1),
-            None => {
-                computed = self.modulations(s, g)?;
-                (&computed.0, &computed.1)
-            }
-        };
-        let lat = (self.x_in.forward(x)? + &self.lat_pos)?;
-        let mut h = Tensor::cat(&[&self.queries, &lat], 0)?;
-        for ((b, (k, v)), m) in self.blocks.iter().zip(&c.kv).zip(mods) {
-            let part = |i: usize| m.narrow(1, i * w, w);
-            let n = adaln(&h, &part(0)?, &part(1)?, eps)?;
-            let qkv = b.self_qkv.forward(&n)?;
-            let sa = b.self_attn.attend_qkv(
-                &qkv.narrow(1, 0, w)?,
-                &b.self_attn.split(&qkv.narrow(1, w, w)?)?,
-                &b.self_attn.split(&qkv.narrow(1, 2 * w, w)?)?,
-            )?;
-            h = gated_add(&h, &part(2)?, &sa)?;
-            let n = adaln(&h, &part(3)?, &part(4)?, eps)?;
-            h = gated_add(&h, &part(5)?, &b.cross_attn.attend(&n, k, v)?)?;
-            let n = adaln(&h, &part(6)?, &part(7)?, eps)?;
-            let y = b.fc2.forward(&gelu(&b.fc1.forward(&n)?)?)?;
-            h = gated_add(&h, &part(8)?, &y)?;
+            Some((_, m)) => Ok(m.clone()),
+            None => self.modulations(s, g),
         }
-        let m = fmod;
-        let lat = h.narrow(0, a.n_query, a.chunk_len)?;
-        let mut y = adaln(&lat, &m.narrow(1, 0, w)?, &m.narrow(1, w, w)?, eps)?;
+    }
+
+    /// v(X_s, s, C) for every conditioning in `branches` in one pass: one velocity
+    /// [chunk_len, d_z] per branch. The branches' token rows are stacked, so each linear
+    /// layer runs once over all of them (classifier-free guidance's two branches cost one
+    /// pass of matmuls); AdaLN, gates and attention stay per branch.
+    pub fn velocity_branches(
+        &self,
+        x: &Tensor,
+        s: f64,
+        branches: &[&Prepared],
+    ) -> Result<Vec<Tensor>> {
+        let a = &self.arch;
+        let (w, eps, nb) = (a.width, a.ln_eps, branches.len());
+        let mods = branches
+            .iter()
+            .map(|c| self.modulations_for(s, c))
+            .collect::<Result<Vec<_>>>()?;
+        let lat = (self.x_in.forward(x)? + &self.lat_pos)?;
+        let h0 = Tensor::cat(&[&self.queries, &lat], 0)?;
+        let n = h0.dim(0)?;
+        // f on each branch's rows (i·n .. (i+1)·n), the results stacked again.
+        let per_branch =
+            |t: &Tensor, f: &dyn Fn(&Tensor, usize) -> Result<Tensor>| -> Result<Tensor> {
+                if nb == 1 {
+                    return f(t, 0);
+                }
+                let parts = (0..nb)
+                    .map(|i| f(&t.narrow(0, i * n, n)?, i))
+                    .collect::<Result<Vec<_>>>()?;
+                Tensor::cat(&parts, 0)
+            };
+        let mut h = if nb == 1 {
+            h0
+        } else {
+            Tensor::cat(&vec![&h0; nb], 0)?
+        };
+        for (bi, b) in self.blocks.iter().enumerate() {
+            let part = |i: usize, k: usize| mods[i].0[bi].narrow(1, k * w, w);
+            let norm = |h: &Tensor, k: usize| {
+                per_branch(h, &|r, i| adaln(r, &part(i, k)?, &part(i, k + 1)?, eps))
+            };
+            let gate = |h: &Tensor, y: &Tensor, k: usize| {
+                per_branch(h, &|r, i| {
+                    gated_add(r, &part(i, k)?, &y.narrow(0, i * n, n)?)
+                })
+            };
+            let nrm = norm(&h, 0)?;
+            let qkv = b.self_qkv.forward(&nrm)?;
+            let sa = per_branch(&qkv, &|r, _| {
+                b.self_attn.mix(
+                    &r.narrow(1, 0, w)?,
+                    &b.self_attn.split(&r.narrow(1, w, w)?)?,
+                    &b.self_attn.split(&r.narrow(1, 2 * w, w)?)?,
+                )
+            })?;
+            h = gate(&h, &b.self_attn.o.forward(&sa)?, 2)?;
+            let nrm = norm(&h, 3)?;
+            let q = b.cross_attn.q.forward(&nrm)?;
+            let ca = per_branch(&q, &|r, i| {
+                let (k, v) = &branches[i].kv[bi];
+                b.cross_attn.mix(r, k, v)
+            })?;
+            h = gate(&h, &b.cross_attn.o.forward(&ca)?, 5)?;
+            let nrm = norm(&h, 6)?;
+            let y = b.fc2.forward(&gelu(&b.fc1.forward(&nrm)?)?)?;
+            h = gate(&h, &y, 8)?;
+        }
+        let lat = per_branch(&h, &|r, i| {
+            let m = &mods[i].1;
+            adaln(
+                &r.narrow(0, a.n_query, a.chunk_len)?,
+                &m.narrow(1, 0, w)?,
+                &m.narrow(1, w, w)?,
+                eps,
+            )
+        })?;
+        let mut y = lat;
         let last = self.out.len() - 1;
         for (k, l) in self.out.iter().enumerate() {
             y = l.forward(&y)?;
@@ -553,7 +605,9 @@ impl FlowNet {
                 y = gelu(&y)?;
             }
         }
-        Ok(y)
+        (0..nb)
+            .map(|i| y.narrow(0, i * a.chunk_len, a.chunk_len))
+            .collect()
     }
 
     /// A chunk X₀ [chunk_len, d_z] by Euler integration from `noise`.
@@ -562,7 +616,8 @@ impl FlowNet {
     }
 
     /// [`Self::sample`] with classifier-free guidance: `guide` = (C with the null text, w),
-    /// v = v(∅) + w·(v(C) − v(∅)) at every Euler step (w = 1 is plain sampling).
+    /// v = v(∅) + w·(v(C) − v(∅)) at every Euler step (w = 1 is plain sampling), both
+    /// branches in one pass ([`Self::velocity_branches`]).
     pub fn sample_guided(
         &self,
         noise: &Tensor,
@@ -573,13 +628,13 @@ impl FlowNet {
         let mut x = noise.clone();
         for k in 0..m {
             let s = k as f64 / m as f64;
-            let v = self.velocity(&x, s, c)?;
             let v = match guide {
                 Some((u, w)) if w != 1.0 => {
-                    let vu = self.velocity(&x, s, u)?;
-                    ((v * w)? + (vu * (1.0 - w))?)?
+                    let mut v = self.velocity_branches(&x, s, &[c, u])?;
+                    let (vu, vc) = (v.remove(1), v.remove(0));
+                    ((vc * w)? + (vu * (1.0 - w))?)?
                 }
-                _ => v,
+                _ => self.velocity(&x, s, c)?,
             };
             x = (x + (v * (1.0 / m as f64))?)?;
         }
@@ -1058,6 +1113,13 @@ mod tests {
         }
         let w2 = net.sample_guided(&noise, &c, Some((&u, 2.0))).unwrap();
         assert!(max_diff(&w2, &x) < 1e-4, "{}", max_diff(&w2, &x));
+        // The one-pass branches are the two single passes.
+        for s in [0.0, 0.25, 0.4] {
+            let pair = net.velocity_branches(&noise, s, &[&c, &u]).unwrap();
+            let d_c = max_diff(&pair[0], &net.velocity(&noise, s, &c).unwrap());
+            let d_u = max_diff(&pair[1], &net.velocity(&noise, s, &u).unwrap());
+            assert!(d_c < 1e-5 && d_u < 1e-5, "s = {s}: {d_c} {d_u}");
+        }
         assert!(max_diff(&w2, &plain) > 1e-3, "guidance changes the chunk");
     }
 
