@@ -78,7 +78,7 @@ pub fn run(small_chunks: usize, paper_chunks: usize) -> anyhow::Result<()> {
         }
     }
     let small = chunks(&mut gen, small_chunks)?;
-    // Classifier-free guidance: two network passes per Euler step (the seeded model gets a
+    // Classifier-free guidance, both branches in one pass per Euler step (the seeded model gets a
     // null text for this; the time does not depend on the weights).
     gen.model.manifest.null_text = Some(String::new());
     gen.set_guidance(2.0)?;

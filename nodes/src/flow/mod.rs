@@ -217,12 +217,15 @@ impl FlowGenerator {
             .then(|| Tensor::from_vec(hist.clone(), (hist.len() / a.d_z, a.d_z), &dev))
             .transpose()?;
         let net = &self.model.net;
+        // The history's part of the conditioning once, for the text and the null text.
+        let history = net.prepare_history(hist_t.as_ref())?;
+        let text = &self.instruction.2;
         let prep = match &self.sentence_only {
-            Some(null) => net.prepare_split(null, &self.instruction.2, hist_t.as_ref())?,
-            None => net.prepare(&self.instruction.2, hist_t.as_ref())?,
+            Some(null) => net.prepare_with_history(null, text, history.as_ref())?,
+            None => net.prepare_with_history(text, text, history.as_ref())?,
         };
         let null = match &self.guide {
-            Some((w, h)) => Some((net.prepare(h, hist_t.as_ref())?, *w)),
+            Some((w, h)) => Some((net.prepare_with_history(h, h, history.as_ref())?, *w)),
             None => None,
         };
         let mut rng = daji_sim::Rng::new(self.seed ^ first.wrapping_mul(0x9E37_79B9_7F4A_7C15));

@@ -275,6 +275,12 @@ pub struct Prepared {
     text: Option<(Tensor, Vec<Modulations>)>,
 }
 
+/// The history's share of C: its cross-attention keys and values per block
+/// ([`FlowNet::prepare_history`]).
+pub struct PreparedHistory {
+    kv: Vec<(Tensor, Tensor)>,
+}
+
 /// Every block's modulation vector and the final AdaLN's, at one flow time.
 type Modulations = (Vec<Tensor>, Tensor);
 
@@ -476,14 +482,50 @@ impl FlowNet {
         h_pooled: &Tensor,
         hist: Option<&Tensor>,
     ) -> Result<Prepared> {
-        let c = match hist {
-            Some(z) if z.dim(0)? > 0 => Tensor::cat(&[h_text, &self.e_obs(z)?], 0)?,
-            _ => h_text.clone(),
-        };
+        let history = self.prepare_history(hist)?;
+        self.prepare_with_history(h_text, h_pooled, history.as_ref())
+    }
+
+    /// H_obs of the history and its cross-attention keys and values in every block: the part
+    /// of C that both branches of a guided chunk share. None for an empty history.
+    pub fn prepare_history(&self, hist: Option<&Tensor>) -> Result<Option<PreparedHistory>> {
+        match hist {
+            Some(z) if z.dim(0)? > 0 => {
+                let h_obs = self.e_obs(z)?;
+                let kv = self
+                    .blocks
+                    .iter()
+                    .map(|b| b.cross_attn.kv(&h_obs))
+                    .collect::<Result<_>>()?;
+                Ok(Some(PreparedHistory { kv }))
+            }
+            _ => Ok(None),
+        }
+    }
+
+    /// [`Self::prepare_split`] on a history prepared once for several texts: the keys and
+    /// values of C = [H_text; H_obs] are the text's and the history's, stacked (the
+    /// projections act row by row).
+    pub fn prepare_with_history(
+        &self,
+        h_text: &Tensor,
+        h_pooled: &Tensor,
+        history: Option<&PreparedHistory>,
+    ) -> Result<Prepared> {
         let kv = self
             .blocks
             .iter()
-            .map(|b| b.cross_attn.kv(&c))
+            .enumerate()
+            .map(|(i, b)| {
+                let (k, v) = b.cross_attn.kv(h_text)?;
+                match history {
+                    Some(h) => {
+                        let (hk, hv) = &h.kv[i];
+                        Ok((Tensor::cat(&[&k, hk], 1)?, Tensor::cat(&[&v, hv], 1)?))
+                    }
+                    None => Ok((k, v)),
+                }
+            })
             .collect::<Result<_>>()?;
         let n_tok = Tensor::new(&[h_pooled.dim(0)? as f32], &self.device)?;
         let text = match self.text_embedding(&h_pooled.sum_keepdim(0)?, &n_tok)? {
