@@ -3,11 +3,11 @@
 use std::path::{Path, PathBuf};
 
 use clap::Subcommand;
+use daji_control::act::manifest::{ActManifest, RobotSpec, MANIFEST_FORMAT};
+use daji_control::act::{ActArch, ActModel, ActNet};
+use daji_control::obs::ActObsScales;
+use daji_control::policy::PolicyController;
 use daji_msgs::JOINT_NAMES;
-use daji_nodes::act::manifest::{ActManifest, RobotSpec, MANIFEST_FORMAT};
-use daji_nodes::act::{ActArch, ActModel, ActNet};
-use daji_nodes::obs::ActObsScales;
-use daji_nodes::policy::PolicyController;
 
 #[derive(Subcommand)]
 pub enum ActCmd {
@@ -93,20 +93,20 @@ pub fn run(cmd: ActCmd) -> anyhow::Result<()> {
             write,
         } => {
             let mut m = ActModel::load(&model)?;
-            let spec = daji_nodes::policy::PolicySpec::load(&walker)?;
-            let (z, spread) = daji_nodes::teacher::stop_latent(&mut m, &spec)?;
+            let spec = daji_control::policy::PolicySpec::load(&walker)?;
+            let (z, spread) = daji_offline::teacher::stop_latent(&mut m, &spec)?;
             let norm = z.iter().map(|v| v * v).sum::<f32>().sqrt();
             println!(
                 "stop latent of {}: |z| = {norm:.3}, largest spread over the stand reference {spread:.2e}",
                 m.describe()
             );
             if write {
-                let manifest = daji_nodes::act::ActManifest {
+                let manifest = daji_control::act::ActManifest {
                     stop_latent: Some(z),
                     ..m.manifest.clone()
                 };
                 let dir = m.file.parent().unwrap_or(Path::new("."));
-                let f = daji_nodes::model_file::write_manifest(dir, &manifest)?;
+                let f = daji_control::model_file::write_manifest(dir, &manifest)?;
                 ActModel::load(&f)?;
                 println!("wrote {}", f.display());
             }

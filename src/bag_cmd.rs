@@ -8,8 +8,8 @@ use clap::Subcommand;
 use daji_msgs::{
     EStop, ExecutedIntent, Instruction, IntentChunk, JointCommand, RobotState, VelocityCommand,
 };
-use daji_nodes::bag::{self, reader, Compression};
-use daji_nodes::recorder::{Recorder, RecorderParams};
+use daji_recorder::bag::{self, reader, Compression};
+use daji_recorder::recorder::{Recorder, RecorderParams};
 use daji_runtime::executor::{monotonic_ns, sleep_until};
 use daji_runtime::transport::{event_loop, topics, Transport};
 
@@ -308,8 +308,8 @@ fn play(
 fn replay_act(path: &Path, graph_file: &Path) -> anyhow::Result<ExitCode> {
     use daji_msgs::ros::{IntentChunkMsg, JointCommandMsg, RobotStateMsg};
     let graph = daji_runtime::config::Graph::load(graph_file, &daji_nodes::check_node)?;
-    let (params, base) = daji_nodes::act::graph_act_params(&graph, None)?;
-    let mut act = daji_nodes::act::ActController::load(params, &base)?;
+    let (params, base) = daji_control::act::graph_act_params(&graph, None)?;
+    let mut act = daji_control::act::ActController::load(params, &base)?;
     let msgs = reader::messages(path)?;
     let topic = |t: &str| bag::CHANNELS[bag::channel_by_daji_topic(t).expect("table")].ros_topic;
     let (ts, tc, tj) = (

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use daji_msgs::ros::RosMessage;
-use daji_nodes::ros2::{dds, types};
+use daji_ros2::{dds, types};
 use futures::StreamExt;
 
 pub struct Args<'a> {

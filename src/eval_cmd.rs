@@ -4,10 +4,11 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use daji_nodes::controller::{Controller, Posture};
-use daji_nodes::eval::{rollout, summarize, RolloutOptions, RolloutResult, Scenario, Summary};
-use daji_nodes::policy::{PolicyController, PolicyParams};
-use daji_nodes::posture::PostureParams;
+use daji_control::policy::{PolicyController, PolicyParams};
+use daji_control::posture::Posture;
+use daji_control::posture::PostureParams;
+use daji_offline::eval::{rollout, summarize, RolloutOptions, RolloutResult, Scenario, Summary};
+use daji_offline::evaluated::Evaluated;
 use daji_runtime::config::{parse_params, Graph};
 use daji_sim::{G1Sim, GifWriter, PushConfig, Renderer};
 
@@ -26,9 +27,9 @@ pub struct EvalArgs {
     pub teacher: bool,
     pub walker: PathBuf,
     /// With `teacher`: the walker that labels the pure sidesteps.
-    pub sidestep: Option<daji_nodes::teacher::SidestepTeacher>,
+    pub sidestep: Option<daji_offline::teacher::SidestepTeacher>,
     /// Phrasings DAJI-Flow is instructed with (graphs with a flow node).
-    pub phrasings: daji_nodes::phrases::Split,
+    pub phrasings: daji_offline::phrases::Split,
     /// random:N sequences switch behaviour every this many seconds (else 3–8 s at random).
     pub switch_every: Option<f64>,
     /// Replaces the flow node's model (an ablation on the same graph).
@@ -37,7 +38,7 @@ pub struct EvalArgs {
     pub guidance: Option<f64>,
 }
 
-fn controller(graph: &Graph, name: Option<&str>) -> anyhow::Result<Box<dyn Controller>> {
+fn controller(graph: &Graph, name: Option<&str>) -> anyhow::Result<Box<dyn Evaluated>> {
     let (index, node) = graph
         .config
         .nodes
@@ -82,8 +83,8 @@ fn controller(graph: &Graph, name: Option<&str>) -> anyhow::Result<Box<dyn Contr
             let script = parse_params(&graph.file, si, &sn.params)
                 .map_err(|e| anyhow::anyhow!("{e} (node {})", sn.name))?;
             let params = parse_params(&graph.file, index, &node.params)?;
-            let act = daji_nodes::act::ActController::load(params, base)?;
-            Box::new(daji_nodes::intent_script::ScriptedAct::new(
+            let act = daji_control::act::ActController::load(params, base)?;
+            Box::new(daji_offline::intent_script::ScriptedAct::new(
                 act, script, base,
             )?)
         }
@@ -132,8 +133,8 @@ fn behaviour_scenarios(
     graph: &Graph,
     cfg: &daji_sim::SimConfig,
     list: &str,
-) -> anyhow::Result<(Vec<Scenario>, Box<dyn Controller>)> {
-    use daji_nodes::teacher::{behaviour, CompositeTeacher, Script, BEHAVIOURS};
+) -> anyhow::Result<(Vec<Scenario>, Box<dyn Evaluated>)> {
+    use daji_offline::teacher::{behaviour, CompositeTeacher, Script, BEHAVIOURS};
     let probe = G1Sim::new(cfg, Path::new("."))?;
     let teacher = CompositeTeacher::load_with(&a.walker, a.sidestep.as_ref(), &probe)?;
     let dt = 1.0 / teacher.walker.spec.control_hz;
@@ -160,7 +161,7 @@ fn behaviour_scenarios(
         })?;
         let scenarios = (0..n)
             .map(|i| {
-                let mut rng = daji_sim::Rng::new(0x5EED_0000 + i);
+                let mut rng = daji_msgs::Rng::new(0x5EED_0000 + i);
                 let script = match a.switch_every {
                     Some(p) => Script::every(&mut rng, a.seconds, p),
                     None => Script::random(&mut rng, a.seconds),
@@ -204,10 +205,10 @@ fn behaviour_scenarios(
 fn behaviour_controller(
     a: &EvalArgs,
     graph: &Graph,
-    teacher: daji_nodes::teacher::CompositeTeacher,
-) -> anyhow::Result<Box<dyn Controller>> {
-    use daji_nodes::teacher::ReferenceAct;
-    let ctl: Box<dyn Controller> = if a.teacher {
+    teacher: daji_offline::teacher::CompositeTeacher,
+) -> anyhow::Result<Box<dyn Evaluated>> {
+    use daji_offline::teacher::ReferenceAct;
+    let ctl: Box<dyn Evaluated> = if a.teacher {
         Box::new(teacher)
     } else {
         let (index, node) = graph
@@ -233,7 +234,7 @@ fn behaviour_controller(
         );
         let params = parse_params(&graph.file, index, &node.params)?;
         let base = graph.file.parent().unwrap_or(Path::new("."));
-        let act = daji_nodes::act::ActController::load(params, base)?;
+        let act = daji_control::act::ActController::load(params, base)?;
         let flow = graph
             .config
             .nodes
@@ -242,8 +243,7 @@ fn behaviour_controller(
             .find(|(_, n)| n.kind == "flow");
         if let Some((fi, fnode)) = flow {
             // DAJI-Flow generates the latents from the behaviours' phrasings.
-            let mut fp: daji_nodes::flow::FlowParams =
-                parse_params(&graph.file, fi, &fnode.params)?;
+            let mut fp: daji_flow::FlowParams = parse_params(&graph.file, fi, &fnode.params)?;
             if let Some(m) = &a.flow_model {
                 // Relative to the working directory, as a command-line path.
                 fp.model = std::path::absolute(m)?;
@@ -251,8 +251,8 @@ fn behaviour_controller(
             if a.guidance.is_some() {
                 fp.guidance = a.guidance;
             }
-            let gen = daji_nodes::flow::FlowGenerator::load(&fp, base)?;
-            Box::new(daji_nodes::flow::driven::FlowAct::new(
+            let gen = daji_flow::FlowGenerator::load(&fp, base)?;
+            Box::new(daji_offline::flow_act::FlowAct::new(
                 act,
                 gen,
                 a.phrasings,
@@ -260,11 +260,11 @@ fn behaviour_controller(
             ))
         } else {
             anyhow::ensure!(
-                act.model.manifest.arch.d_ref == daji_nodes::teacher::REF_DIM,
+                act.model.manifest.arch.d_ref == daji_offline::teacher::REF_DIM,
                 "{}: arch.d_ref is {}, not the composite teacher's o_ref ({}): not a distilled model",
                 act.model.file.display(),
                 act.model.manifest.arch.d_ref,
-                daji_nodes::teacher::REF_DIM
+                daji_offline::teacher::REF_DIM
             );
             Box::new(ReferenceAct::new(act))
         }
@@ -280,7 +280,7 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
         );
     }
     let graph = Graph::load(&a.graph, &daji_nodes::check_node)?;
-    let mut cfg = daji_nodes::sim::graph_sim_config(&graph, None)?;
+    let mut cfg = daji_sim::node::graph_sim_config(&graph, None)?;
     cfg.initial_q_noise = a.noise;
     if let Some(p) = &a.push {
         let (i, v) = p.split_once(':').ok_or_else(|| {
@@ -291,7 +291,7 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
             max_velocity: v.parse()?,
         });
     }
-    let (scenarios, mut ctl): (Vec<Scenario>, Box<dyn Controller>) = match &a.behaviours {
+    let (scenarios, mut ctl): (Vec<Scenario>, Box<dyn Evaluated>) = match &a.behaviours {
         Some(list) => behaviour_scenarios(a, &graph, &cfg, list)?,
         None => (
             velocity_scenarios(a)?,
@@ -450,9 +450,9 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
         if let Some(acc) = all.accuracy_pct {
             println!(
                 "(accuracy: no fall; walking within ±{:.0} % of each nominal velocity component with its sign, zero components within ±{} m/s or rad/s; gestures: hand-trajectory correlation ≥ {} at the best lag within ±1 s) → {acc:.1}%",
-                daji_nodes::eval::VELOCITY_TOLERANCE * 100.0,
-                daji_nodes::eval::ZERO_TOLERANCE,
-                daji_nodes::eval::HAND_CORRELATION_MIN
+                daji_offline::eval::VELOCITY_TOLERANCE * 100.0,
+                daji_offline::eval::ZERO_TOLERANCE,
+                daji_offline::eval::HAND_CORRELATION_MIN
             );
         }
     }

@@ -12,17 +12,6 @@ use daji_runtime::supervisor::{exit, LaunchOptions, Supervisor};
 mod act_cmd;
 mod bag_cmd;
 mod bench;
-mod bench_act;
-mod bench_control;
-mod bench_e2e;
-mod bench_faults;
-mod bench_flow;
-mod bench_flow_ort;
-mod bench_graph;
-mod bench_policy;
-mod bench_record;
-mod bench_ros2;
-mod bench_sim;
 mod echo;
 mod echo_ros;
 mod eval_cmd;
@@ -162,8 +151,8 @@ enum Cmd {
         /// the behaviours' phrasings from data/phrases/: `development` (held out; the recipe
         /// was tuned on it), `validation` (held out; choices are made on it), `test` (held
         /// out; reported only) or `train`.
-        #[arg(long, default_value = "development", value_parser = daji_nodes::phrases::Split::parse)]
-        phrasings: daji_nodes::phrases::Split,
+        #[arg(long, default_value = "development", value_parser = daji_offline::phrases::Split::parse)]
+        phrasings: daji_offline::phrases::Split,
         /// With --behaviours random:N: a new behaviour every this many seconds (streaming
         /// instruction switches) instead of every 3–8 s; with seq: its period (5 s).
         #[arg(long, requires = "behaviours")]
@@ -530,7 +519,7 @@ fn main() -> ExitCode {
                 behaviours,
                 teacher,
                 walker,
-                sidestep: sidestep_walker.map(|walker| daji_nodes::teacher::SidestepTeacher {
+                sidestep: sidestep_walker.map(|walker| daji_offline::teacher::SidestepTeacher {
                     walker,
                     lateral_gain: sidestep_gain,
                 }),

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use daji_nodes::posture::{posture_command, PostureParams};
+use daji_control::posture::{posture_command, PostureParams};
 use daji_runtime::config::Graph;
 use daji_sim::{G1Sim, GifWriter, Renderer};
 
@@ -20,7 +20,7 @@ pub struct RenderArgs {
 
 pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
     let graph = Graph::load(&a.graph, &daji_nodes::check_node)?;
-    let cfg = daji_nodes::sim::graph_sim_config(&graph, None)?;
+    let cfg = daji_sim::node::graph_sim_config(&graph, None)?;
     let mut sim = G1Sim::new(&cfg, Path::new("."))?;
     let mut renderer = Renderer::new(
         Arc::clone(sim.model()),

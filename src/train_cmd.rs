@@ -3,10 +3,10 @@
 use std::path::PathBuf;
 
 use clap::Subcommand;
-use daji_nodes::phrases::Split;
-use daji_nodes::teacher::{SidestepTeacher, BEHAVIOURS};
-use daji_nodes::train::act::{train, ActTrainConfig};
-use daji_nodes::train::flow::FlowTrainConfig;
+use daji_offline::phrases::Split;
+use daji_offline::teacher::{SidestepTeacher, BEHAVIOURS};
+use daji_offline::train::act::{train, ActTrainConfig};
+use daji_offline::train::flow::FlowTrainConfig;
 
 // Parsed once per process: the size of the Flow variant costs nothing worth boxing for.
 #[allow(clippy::large_enum_variant)]
@@ -307,7 +307,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 cfg.batch > 0 && cfg.iterations > 0,
                 "--batch and --iterations must be > 0"
             );
-            let changes = daji_nodes::train::act::ResumeChanges {
+            let changes = daji_offline::train::act::ResumeChanges {
                 long_segments,
                 gesture_weight,
             };
@@ -323,7 +323,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             seed,
         } => {
             let d = ActTrainConfig::default();
-            let file = daji_nodes::train::extract::extract(
+            let file = daji_offline::train::extract::extract(
                 &model,
                 &d.walker,
                 &d.sim(),
@@ -416,11 +416,8 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 "--text-dropout must be in [0, 1), found {}",
                 cfg.text_dropout
             );
-            daji_nodes::flow::model::check_guidance(
-                cfg.guidance,
-                (cfg.text_dropout > 0.0).then_some(""),
-            )
-            .map_err(|e| anyhow::anyhow!("--guidance: {e}"))?;
+            daji_flow::model::check_guidance(cfg.guidance, (cfg.text_dropout > 0.0).then_some(""))
+                .map_err(|e| anyhow::anyhow!("--guidance: {e}"))?;
             anyhow::ensure!(
                 (0.0..=1.0).contains(&cfg.sc_start)
                     && (0.0..=1.0).contains(&cfg.sc_full)
@@ -437,7 +434,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 "--lr must be > 0, found {}",
                 cfg.lr
             );
-            use daji_nodes::train::flow::Start;
+            use daji_offline::train::flow::Start;
             let start = match (branch_from, resume) {
                 (Some(snapshot), _) => Start::Branch {
                     snapshot,
@@ -446,7 +443,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 (None, true) => Start::Resume { steps },
                 (None, false) => Start::Fresh,
             };
-            if let Some(file) = daji_nodes::train::flow::train(cfg, &out, start, stop_after)? {
+            if let Some(file) = daji_offline::train::flow::train(cfg, &out, start, stop_after)? {
                 println!("wrote {}", file.display());
             }
             Ok(())
@@ -498,9 +495,9 @@ fn probe(
     (every_phrasing, sentence_only): (bool, bool),
     json: Option<PathBuf>,
 ) -> anyhow::Result<()> {
-    use daji_nodes::train::probe::{calibration, probe, text_similarity, Library, Start};
+    use daji_offline::train::probe::{calibration, probe, text_similarity, Library, Start};
     anyhow::ensure!(chunks >= 2, "--chunks must be ≥ 2");
-    let data = daji_nodes::train::flow::LatentData::load(data)?;
+    let data = daji_offline::train::flow::LatentData::load(data)?;
     let at = |name: &str| {
         data.behaviours
             .iter()
@@ -563,7 +560,7 @@ fn probe(
             r.text
         );
     }
-    let mean = |f: fn(&daji_nodes::train::probe::ProbeRow) -> f64| {
+    let mean = |f: fn(&daji_offline::train::probe::ProbeRow) -> f64| {
         rows.iter().map(f).sum::<f64>() / rows.len().max(1) as f64
     };
     println!(

@@ -8,11 +8,11 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use common::*;
+use daji_control::act::ActModel;
 use daji_msgs::{
     CommandMode, EStop, ExecutedIntent, IntentChunk, JointCommand, Message, RobotState, CHUNK_LEN,
     NUM_JOINTS,
 };
-use daji_nodes::act::ActModel;
 use daji_runtime::transport::{topics, Publisher, Subscriber, Transport};
 
 const DT: u64 = 20_000_000;
@@ -295,14 +295,15 @@ fn out_of_limit_targets_are_clamped_to_the_urdf_band_and_rate_limited() {
     );
     let rig = Rig::start("actlim", &m, ", max_joint_speed = 5.0", "");
     let limits =
-        daji_nodes::kinematics::joint_limits(&std::fs::read_to_string(g1_urdf()).unwrap()).unwrap();
+        daji_control::kinematics::joint_limits(&std::fs::read_to_string(g1_urdf()).unwrap())
+            .unwrap();
     assert_eq!(
         limits[0],
         (-2.5307, 2.8798),
         "left hip pitch, from the URDF"
     );
     // The node's default band: the URDF limits widened by `limit_overshoot`.
-    let o = daji_nodes::act::ActParams::new("m".into()).limit_overshoot;
+    let o = daji_control::act::ActParams::new("m".into()).limit_overshoot;
     assert!(o > 0.0 && o < 0.5, "{o}");
     let limits: [(f32, f32); NUM_JOINTS] =
         std::array::from_fn(|i| (limits[i].0 - o, limits[i].1 + o));
@@ -348,7 +349,8 @@ fn lockstep_60_s_with_a_scripted_intent_stream_every_command_finite_and_in_limit
         script,
     );
     let limits =
-        daji_nodes::kinematics::joint_limits(&std::fs::read_to_string(g1_urdf()).unwrap()).unwrap();
+        daji_control::kinematics::joint_limits(&std::fs::read_to_string(g1_urdf()).unwrap())
+            .unwrap();
     let cfg = daji_sim::SimConfig {
         model: g1_model(),
         mode: daji_sim::SimMode::Lockstep,

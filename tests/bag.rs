@@ -250,7 +250,7 @@ fn kill_9_leaves_a_bag_readable_up_to_its_last_chunk() {
         .map(|v| v.as_u64().unwrap())
         .sum();
     assert_eq!(total, streamed, "{back}");
-    let msgs = daji_nodes::bag::reader::messages(&out).unwrap();
+    let msgs = daji_recorder::bag::reader::messages(&out).unwrap();
     let last = msgs.iter().map(|m| m.log_ns).max().unwrap();
     assert!(
         killed_ns.saturating_sub(last) <= 1_000_000_000,

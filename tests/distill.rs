@@ -323,17 +323,17 @@ fn extracted_latents_are_labelled_finite_and_tell_behaviours_apart() {
 /// stand, up and nearly still, instead of jumping to the default pose.
 #[test]
 fn the_shipped_model_stops_to_a_stand_when_its_intents_stop_while_walking() {
+    use daji_control::act::{ActController, ActParams};
+    use daji_control::intent::IntentSource;
     use daji_msgs::{IntentChunk, Message, CHUNK_LEN};
-    use daji_nodes::act::{ActController, ActParams};
-    use daji_nodes::intent::IntentSource;
-    use daji_nodes::teacher;
+    use daji_offline::teacher;
     let model = repo().join("models/daji-act-g1");
     let mut act = ActController::load(ActParams::new(model.clone()), &repo()).unwrap();
     assert!(
         act.model.manifest.stop_latent.is_some(),
         "the shipped model has a stop latent"
     );
-    let spec = daji_nodes::policy::PolicySpec::load(
+    let spec = daji_control::policy::PolicySpec::load(
         &repo().join("configs/policies/holosoma_g1_walk.toml"),
     )
     .unwrap();

@@ -389,7 +389,8 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
     );
     // Each rollout names the instructions it was given: here one test phrasing, at the start.
     let given = &v["rollouts"][0]["instructions"];
-    let fresh = daji_nodes::phrases::phrasings("walk_forward", daji_nodes::phrases::Split::Test);
+    let fresh =
+        daji_offline::phrases::phrasings("walk_forward", daji_offline::phrases::Split::Test);
     assert!(
         given.as_array().is_some_and(|g| g.len() == 1
             && g[0][0].as_f64().is_some_and(|t| t < 0.05)

@@ -446,7 +446,7 @@ fn hardware_mode_ramps_then_runs_the_policy_against_a_lowstate_board() {
         .iter()
         .map(|v| v.as_f64().unwrap())
         .collect();
-    assert_eq!(kp[0], daji_sim::G1_STIFF_KP[3], "{r}");
+    assert_eq!(kp[0], daji_msgs::g1::G1_STIFF_KP[3], "{r}");
     assert!(
         kp.iter().any(|&k| k > 0.0 && k != kp[0]),
         "the policy's commands reached the board: {r}"

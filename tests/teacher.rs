@@ -302,8 +302,8 @@ fn dance_tracker_follows_its_clip_for_30_s_without_falling() {
 /// next labels change, by about the walker's last-action gain.
 #[test]
 fn a_teacher_told_the_executed_command_labels_from_that_history() {
-    use daji_nodes::controller::Controller;
-    use daji_nodes::teacher::{behaviour, CompositeTeacher, Script, ARM_START};
+    use daji_control::controller::Controller;
+    use daji_offline::teacher::{behaviour, CompositeTeacher, Script, ARM_START};
     use std::sync::Arc;
     let cfg = daji_sim::SimConfig {
         model: g1_model(),
@@ -337,7 +337,7 @@ fn a_teacher_told_the_executed_command_labels_from_that_history() {
         state = sim.state();
     }
     assert!(
-        !daji_nodes::eval::FallCriteria::default().fallen(&state),
+        !daji_offline::eval::FallCriteria::default().fallen(&state),
         "the driving teacher fell"
     );
     assert!(own_gap < 1e-4, "told its own command: {own_gap} rad apart");
@@ -358,8 +358,8 @@ fn a_teacher_told_the_executed_command_labels_from_that_history() {
 /// not a positive number, or that has another gait clock, is refused with the reason named.
 #[test]
 fn a_sidestep_walker_labels_only_the_pure_sidesteps() {
-    use daji_nodes::controller::Controller;
-    use daji_nodes::teacher::{
+    use daji_control::controller::Controller;
+    use daji_offline::teacher::{
         behaviour, is_sidestep, CompositeTeacher, Script, SidestepTeacher, ARM_START,
     };
     use std::sync::Arc;
@@ -403,7 +403,7 @@ fn a_sidestep_walker_labels_only_the_pure_sidesteps() {
         state = sim.state();
     }
     assert!(
-        !daji_nodes::eval::FallCriteria::default().fallen(&state),
+        !daji_offline::eval::FallCriteria::default().fallen(&state),
         "the teacher fell across the walker hand-overs"
     );
     assert!(same_gap < 1e-5, "off the sidestep: {same_gap} rad apart");

@@ -19,8 +19,10 @@
 
 pub mod assets;
 pub mod command;
+pub mod g1;
 pub mod instruction;
 pub mod intent;
+pub mod rng;
 pub mod ros;
 pub mod state;
 pub mod status;
@@ -32,6 +34,7 @@ pub use command::{
 };
 pub use instruction::{Instruction, InstructionError, MAX_INSTRUCTION_BYTES};
 pub use intent::{ExecutedIntent, IntentChunk, CHUNK_LEN, LATENT_DIM};
+pub use rng::Rng;
 pub use state::{ImuState, JointStateArrays, Privileged, RobotState, StateSource};
 pub use status::{Histogram, NodeHealth, NodeStatus, HIST_BUCKETS};
 pub use velocity::VelocityCommand;

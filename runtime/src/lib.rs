@@ -6,6 +6,7 @@
 //! - [`telemetry`]: timing histograms published as `NodeStatus` on the diagnostics topic.
 //! - [`config`]: graph files (TOML) with errors that name file, key and expectation.
 //! - [`node`]: a node process's context and readiness report.
+//! - [`kind`]: a node kind (name, parameter check, run function) and helpers for its params.
 //! - [`supervisor`]: `daji launch` — start in dependency order, respawn, orderly shutdown.
 //! - [`signal`]: SIGINT/SIGTERM as a shutdown flag.
 //!
@@ -14,6 +15,7 @@
 
 pub mod config;
 pub mod executor;
+pub mod kind;
 pub mod logging;
 pub mod node;
 pub mod signal;

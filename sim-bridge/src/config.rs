@@ -3,6 +3,7 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
+use daji_msgs::g1::G1_STAND_Q;
 use daji_msgs::NUM_JOINTS;
 use serde::Deserialize;
 
@@ -70,34 +71,6 @@ pub struct SimConfig {
     pub seed: u64,
     pub joints: BTreeMap<String, JointOverride>,
 }
-
-/// The G1 standing pose used by the pretrained walking policies (motor order).
-pub const G1_STAND_Q: [f64; NUM_JOINTS] = [
-    -0.312, 0.0, 0.0, 0.669, -0.363, 0.0, // left leg
-    -0.312, 0.0, 0.0, 0.669, -0.363, 0.0, // right leg
-    0.0, 0.0, 0.0, // waist
-    0.2, 0.2, 0.0, 0.6, 0.0, 0.0, 0.0, // left arm
-    0.2, -0.2, 0.0, 0.6, 0.0, 0.0, 0.0, // right arm
-];
-
-/// Stiff PD gains (kp) that hold the free-base G1 model standing at [`G1_STAND_Q`]
-/// (measured: it stands for 10 s; typical RL gains, ankle kp 40, fall within ~1.5 s).
-pub const G1_STIFF_KP: [f64; NUM_JOINTS] = [
-    200.0, 200.0, 200.0, 300.0, 300.0, 300.0, // left leg
-    200.0, 200.0, 200.0, 300.0, 300.0, 300.0, // right leg
-    200.0, 200.0, 200.0, // waist
-    40.0, 40.0, 40.0, 40.0, 20.0, 20.0, 20.0, // left arm
-    40.0, 40.0, 40.0, 40.0, 20.0, 20.0, 20.0, // right arm
-];
-
-/// Velocity gains (kd) matching [`G1_STIFF_KP`].
-pub const G1_STIFF_KD: [f64; NUM_JOINTS] = [
-    2.0, 2.0, 2.0, 4.0, 2.0, 2.0, // left leg
-    2.0, 2.0, 2.0, 4.0, 2.0, 2.0, // right leg
-    5.0, 5.0, 5.0, // waist
-    1.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.5, // left arm
-    1.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.5, // right arm
-];
 
 impl Default for SimConfig {
     fn default() -> Self {

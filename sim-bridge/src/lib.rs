@@ -20,14 +20,12 @@
 
 pub mod config;
 pub mod model;
+pub mod node;
 pub mod render;
-pub mod rng;
+pub mod render_node;
 pub mod sim;
 
-pub use config::{
-    JointOverride, PushConfig, SimConfig, SimMode, G1_STAND_Q, G1_STIFF_KD, G1_STIFF_KP,
-};
+pub use config::{JointOverride, PushConfig, SimConfig, SimMode};
 pub use model::{G1Model, JointMap, ModelError};
 pub use render::{GifWriter, RenderError, Renderer};
-pub use rng::Rng;
 pub use sim::{AppliedMode, G1Sim, LocalBodies};

@@ -1,7 +1,7 @@
 //! The simulated robot: Unitree MotorCmd PD at every physics step, modes, sensing, resets and
 //! perturbations. Deterministic: the same commands from the same reset give bit-identical states.
 
-use crate::Rng;
+use daji_msgs::Rng;
 use std::path::Path;
 use std::sync::Arc;
 

@@ -2,8 +2,9 @@
 
 use std::path::{Path, PathBuf};
 
+use daji_msgs::g1::{G1_STAND_Q, G1_STIFF_KD, G1_STIFF_KP};
 use daji_msgs::{CommandMode, JointCommand, Message, MotorCommand, JOINT_NAMES, NUM_JOINTS};
-use daji_sim::{AppliedMode, G1Sim, SimConfig, G1_STAND_Q, G1_STIFF_KD, G1_STIFF_KP};
+use daji_sim::{AppliedMode, G1Sim, SimConfig};
 
 fn base() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -7,7 +7,7 @@
 use std::path::Path;
 use std::process::Command;
 
-use daji_nodes::nn::Tensors;
+use daji_control::nn::Tensors;
 
 /// `python3 nodes/reference/SCRIPT` with set-up's numpy on the path; `root` is the repository.
 pub fn command(root: &Path, script: &str) -> Command {

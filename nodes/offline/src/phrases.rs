@@ -1,0 +1,262 @@
+//! Natural-language phrasings of every teacher behaviour: the text half of DAJI-Flow's
+//! text–intent pairs. They are data (`data/phrases/*.toml`, one file per role, built into the
+//! binary): the phrasings training samples from, and three sets training never sees — the
+//! validation set choices are made on, the development set the recipe was tuned on, and the
+//! test set that is only reported.
+
+use std::collections::BTreeMap;
+use std::sync::OnceLock;
+
+use serde::Deserialize;
+
+use crate::teacher::BEHAVIOURS;
+
+/// Behaviour name → phrasings, in file order.
+type Table = BTreeMap<String, Vec<&'static str>>;
+
+/// A set file: its role and its table (the training file's tables are its tiers).
+#[derive(Deserialize)]
+struct SetFile {
+    role: String,
+    #[serde(flatten)]
+    rest: toml::Table,
+}
+
+/// The four phrasing files, parsed once.
+struct Phrasebook {
+    tiers: [Table; 3],
+    held_out: [Table; 3],
+}
+
+const TRAIN_FILE: (&str, &str) = (
+    "train.toml",
+    include_str!("../../../data/phrases/train.toml"),
+);
+const HELD_OUT_FILES: [(&str, &str); 3] = [
+    (
+        "development.toml",
+        include_str!("../../../data/phrases/development.toml"),
+    ),
+    (
+        "validation.toml",
+        include_str!("../../../data/phrases/validation.toml"),
+    ),
+    ("test.toml", include_str!("../../../data/phrases/test.toml")),
+];
+/// The training file's tiers, in the order `--extra-phrasings` / `--more-phrasings` add them.
+const TIERS: [&str; 3] = ["base", "extra", "more"];
+
+/// Parses a `behaviour = ["phrasing", …]` table (strings live for the process).
+fn table(file: &str, value: &toml::Value) -> Result<Table, String> {
+    let t = value
+        .as_table()
+        .ok_or_else(|| format!("{file}: expected a table of behaviour = [phrasings]"))?;
+    let mut out = Table::new();
+    for (b, v) in t {
+        let list = v
+            .as_array()
+            .ok_or_else(|| format!("{file}: {b}: expected a list of phrasings"))?;
+        let mut ps = Vec::with_capacity(list.len());
+        for p in list {
+            let p = p
+                .as_str()
+                .ok_or_else(|| format!("{file}: {b}: every phrasing must be a string"))?;
+            ps.push(&*Box::leak(p.to_owned().into_boxed_str()));
+        }
+        out.insert(b.clone(), ps);
+    }
+    Ok(out)
+}
+
+fn parse(file: &str, text: &str) -> Result<SetFile, String> {
+    toml::from_str(text).map_err(|e| format!("{file}: {e}"))
+}
+
+fn load() -> Result<Phrasebook, String> {
+    let (name, text) = TRAIN_FILE;
+    let train = parse(name, text)?;
+    let mut tiers: [Table; 3] = Default::default();
+    for (tier, key) in tiers.iter_mut().zip(TIERS) {
+        let v = train
+            .rest
+            .get(key)
+            .ok_or_else(|| format!("{name}: no [{key}] table"))?;
+        *tier = table(name, v)?;
+    }
+    let mut held_out: [Table; 3] = Default::default();
+    for (set, (name, text)) in held_out.iter_mut().zip(HELD_OUT_FILES) {
+        let f = parse(name, text)?;
+        *set = table(name, &toml::Value::Table(f.rest))?;
+    }
+    Ok(Phrasebook { tiers, held_out })
+}
+
+fn book() -> &'static Phrasebook {
+    static BOOK: OnceLock<Phrasebook> = OnceLock::new();
+    BOOK.get_or_init(|| load().unwrap_or_else(|e| panic!("built-in phrasings: {e}")))
+}
+
+/// Which phrasings: those training uses, or one of the three sets it never sees.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Split {
+    Train,
+    /// Held out; the shipped recipe was tuned on it (reported beside the others).
+    Development,
+    /// Held out; choices between runs are made on it.
+    Validation,
+    /// Held out of training and of every choice; reported only.
+    Test,
+}
+
+impl Split {
+    /// From a command line's `--phrasings` value (clap's parser for it, which names the flag).
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "train" => Ok(Self::Train),
+            "development" => Ok(Self::Development),
+            "validation" => Ok(Self::Validation),
+            "test" => Ok(Self::Test),
+            p => Err(format!(
+                "{p:?}: expected train, development, validation or test"
+            )),
+        }
+    }
+
+    /// How reports name it.
+    pub fn label(self) -> &'static str {
+        match self {
+            Self::Train => "training",
+            Self::Development => "development",
+            Self::Validation => "validation",
+            Self::Test => "test",
+        }
+    }
+}
+
+/// `behaviour`'s row of a table (empty for an unknown behaviour).
+fn row(table: &'static Table, behaviour: &str) -> &'static [&'static str] {
+    table.get(behaviour).map_or(&[], Vec::as_slice)
+}
+
+/// The phrasings of `behaviour` in `split` (training: the base tier; empty for an unknown
+/// behaviour).
+pub fn phrasings(behaviour: &str, split: Split) -> &'static [&'static str] {
+    let b = book();
+    match split {
+        Split::Train => row(&b.tiers[0], behaviour),
+        Split::Development => row(&b.held_out[0], behaviour),
+        Split::Validation => row(&b.held_out[1], behaviour),
+        Split::Test => row(&b.held_out[2], behaviour),
+    }
+}
+
+/// How many tiers of the training file training samples from: base (7 per behaviour), plus
+/// extra (15), plus more (23).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PhraseSets {
+    Base,
+    Extra,
+    More,
+}
+
+impl PhraseSets {
+    /// From `daji train flow`'s `--extra-phrasings` / `--more-phrasings` (more implies extra).
+    pub fn from_flags(extra: bool, more: bool) -> Self {
+        match (extra, more) {
+            (_, true) => Self::More,
+            (true, false) => Self::Extra,
+            (false, false) => Self::Base,
+        }
+    }
+
+    fn tiers(self) -> usize {
+        match self {
+            Self::Base => 1,
+            Self::Extra => 2,
+            Self::More => 3,
+        }
+    }
+}
+
+/// The phrasings training samples for `behaviour` from `sets`.
+pub fn training_phrasings(behaviour: &str, sets: PhraseSets) -> Vec<&'static str> {
+    book().tiers[..sets.tiers()]
+        .iter()
+        .flat_map(|t| row(t, behaviour).iter().copied())
+        .collect()
+}
+
+/// Every behaviour has phrasings in every set, no set names a behaviour the teacher lacks,
+/// every file has its role, and no phrasing is in two places.
+pub fn check() -> Result<(), String> {
+    let b = book();
+    for (name, text) in std::iter::once(TRAIN_FILE).chain(HELD_OUT_FILES) {
+        let want = name.trim_end_matches(".toml");
+        let role = parse(name, text)?.role;
+        if role != want {
+            return Err(format!("{name}: role {role:?}, expected {want:?}"));
+        }
+    }
+    let tables = b.tiers.iter().chain(b.held_out.iter());
+    let mut seen: BTreeMap<&str, usize> = BTreeMap::new();
+    for (i, t) in tables.enumerate() {
+        for beh in BEHAVIOURS.iter() {
+            if row(t, beh.name).is_empty() {
+                return Err(format!(
+                    "behaviour {} has no phrasings in set {i}",
+                    beh.name
+                ));
+            }
+        }
+        for (beh, ps) in t {
+            if !BEHAVIOURS.iter().any(|x| x.name == beh) {
+                return Err(format!("phrasings for unknown behaviour {beh}"));
+            }
+            for p in ps {
+                if let Some(j) = seen.insert(p, i) {
+                    return Err(format!("{p:?} is in sets {j} and {i}"));
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_set_covers_every_behaviour_and_the_sets_are_disjoint() {
+        check().unwrap();
+        for b in BEHAVIOURS.iter() {
+            assert_eq!(
+                training_phrasings(b.name, PhraseSets::Base).len(),
+                7,
+                "{}",
+                b.name
+            );
+            assert_eq!(
+                training_phrasings(b.name, PhraseSets::Extra).len(),
+                15,
+                "{}",
+                b.name
+            );
+            assert_eq!(
+                training_phrasings(b.name, PhraseSets::More).len(),
+                23,
+                "{}",
+                b.name
+            );
+            assert_eq!(
+                &training_phrasings(b.name, PhraseSets::More)[..7],
+                phrasings(b.name, Split::Train)
+            );
+        }
+        assert_eq!(Split::parse("test"), Ok(Split::Test));
+        assert_eq!(Split::parse("validation"), Ok(Split::Validation));
+        assert!(Split::parse("held-out")
+            .unwrap_err()
+            .contains("expected train, development, validation or test"));
+    }
+}

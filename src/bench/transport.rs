@@ -1,0 +1,154 @@
+//! `daji bench transport`: one 3.8 KB chunk from process to process over iceoryx2, against a
+//! Unix socket, in the same run.
+
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+
+use daji_msgs::{IntentChunk, Message};
+use daji_runtime::executor::{monotonic_ns, sleep_until};
+use daji_runtime::transport::{self, Transport};
+
+use super::common::{read_line, spawn_self, us, WARMUP};
+
+pub(super) fn run(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        samples > 0 && rate_hz > 0.0 && rate_hz <= 100_000.0,
+        "samples > 0 and 0 < rate_hz ≤ 100000"
+    );
+    let graph = format!("bench{}", std::process::id());
+    let total = samples + WARMUP;
+    let period = (1e9 / rate_hz) as u64;
+    let size = std::mem::size_of::<IntentChunk>();
+    println!(
+        "transport: IntentChunk ({size} bytes), {samples} samples after {WARMUP} warm-up, {rate_hz} Hz, process → process"
+    );
+
+    let iox = measure_iceoryx2(&graph, total, period)?;
+
+    // Baseline: the same bytes over a Unix SOCK_SEQPACKET socket, blocking read in the child.
+    let mut fds = [0; 2];
+    // SAFETY: valid array for two descriptors.
+    anyhow::ensure!(
+        unsafe {
+            libc::socketpair(
+                libc::AF_UNIX,
+                libc::SOCK_SEQPACKET | libc::SOCK_CLOEXEC,
+                0,
+                fds.as_mut_ptr(),
+            )
+        } == 0,
+        "socketpair: {}",
+        std::io::Error::last_os_error()
+    );
+    // SAFETY: fresh descriptors from socketpair.
+    let (ours, theirs) = unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) };
+    let mut child = spawn_self(
+        &[
+            "transport-sub",
+            "--mode",
+            "uds",
+            "--graph",
+            &graph,
+            "--samples",
+            &total.to_string(),
+        ],
+        Some(theirs.as_raw_fd()),
+    )?;
+    drop(theirs);
+    anyhow::ensure!(
+        read_line(&mut child)? == "ready",
+        "socket subscriber did not start"
+    );
+    let mut msg = IntentChunk::zeroed();
+    let mut next = monotonic_ns() + 10_000_000;
+    for i in 0..total {
+        sleep_until(next);
+        next += period;
+        msg.header.seq = i as u64;
+        msg.header.stamp_ns = daji_msgs::now_ns();
+        msg.chunk_index = i as u64;
+        msg.latents[0][0] = i as f32;
+        // SAFETY: IntentChunk is plain old data; we send its bytes.
+        let bytes = unsafe { std::slice::from_raw_parts(&msg as *const _ as *const u8, size) };
+        // SAFETY: valid buffer and descriptor.
+        let n = unsafe { libc::send(ours.as_raw_fd(), bytes.as_ptr().cast(), size, 0) };
+        anyhow::ensure!(
+            n == size as isize,
+            "send: {}",
+            std::io::Error::last_os_error()
+        );
+    }
+    let uds = read_line(&mut child)?;
+    child.wait()?;
+
+    println!(
+        "{:<28} {:>9} {:>9} {:>9} {:>8} {:>6}",
+        "path", "p50 µs", "p99 µs", "max µs", "samples", "lost"
+    );
+    for (label, line) in [
+        ("iceoryx2 + WaitSet (daji)", &iox),
+        ("unix socket (baseline)", &uds),
+    ] {
+        let f: Vec<u64> = line
+            .split_whitespace()
+            .filter_map(|x| x.parse().ok())
+            .collect();
+        anyhow::ensure!(f.len() == 5, "{label}: unexpected result line {line:?}");
+        println!(
+            "{label:<28} {:>9.1} {:>9.1} {:>9.1} {:>8} {:>6}",
+            us(f[1]),
+            us(f[2]),
+            us(f[3]),
+            f[0],
+            f[4]
+        );
+    }
+    let p50: f64 = iox
+        .split_whitespace()
+        .nth(1)
+        .and_then(|x| x.parse::<u64>().ok())
+        .map_or(f64::NAN, us);
+    println!(
+        "goal: iceoryx2 p50 ≤ 20 µs: {}",
+        if p50 <= 20.0 { "met" } else { "NOT met" }
+    );
+    Ok(())
+}
+
+/// IntentChunk publisher here, iceoryx2 subscriber (WaitSet on its listener) in a child process;
+/// the child's result line.
+pub(crate) fn measure_iceoryx2(graph: &str, total: usize, period: u64) -> anyhow::Result<String> {
+    let t = Transport::new(graph, "bench-pub")?;
+    let publisher = t.publisher::<IntentChunk>("bench_chunk")?;
+    let mut child = spawn_self(
+        &[
+            "transport-sub",
+            "--mode",
+            "iceoryx2",
+            "--graph",
+            graph,
+            "--samples",
+            &total.to_string(),
+        ],
+        None,
+    )?;
+    anyhow::ensure!(
+        read_line(&mut child)? == "ready",
+        "subscriber did not start"
+    );
+    daji_runtime::executor::set_min_timer_slack();
+    let mut next = monotonic_ns() + 10_000_000;
+    for i in 0..total {
+        sleep_until(next);
+        next += period;
+        publisher.publish_with(|c| {
+            c.chunk_index = i as u64;
+            c.latents[0][0] = i as f32;
+        })?;
+    }
+    let iox = read_line(&mut child)?;
+    child.wait()?;
+    drop(publisher);
+    drop(t);
+    let _ = transport::remove_graph_files(graph);
+    Ok(iox)
+}
