@@ -189,3 +189,47 @@ pub fn run(graph: &str, topic: &str, count: Option<u64>, timeout: Option<f64>) -
         }
     }
 }
+
+// `daji echo`'s arguments (its help text is the variant's doc comment in main.rs).
+#[derive(clap::Args)]
+pub struct EchoArgs {
+    /// An iceoryx2 topic, or with --ros a ROS 2 topic (`/joint_states`, `/lowcmd`, …).
+    pub topic: String,
+    /// Graph name.
+    #[arg(long, default_value = "demo")]
+    pub graph: String,
+    /// Read the topic from ROS 2 (prints JSON lines).
+    #[arg(long)]
+    pub ros: bool,
+    /// ROS 2 type (`sensor_msgs/msg/JointState`); default: from the bridge's topic names.
+    #[arg(long = "type", requires = "ros")]
+    pub ros_type: Option<String>,
+    /// Network for DDS: lo (default), an interface name, an IP address, or all.
+    #[arg(long, default_value = "lo")]
+    pub interface: String,
+    /// DDS domain (default: $ROS_DOMAIN_ID, else 0).
+    #[arg(long)]
+    pub domain_id: Option<u16>,
+    /// Stop after this many messages (exit 1 if fewer arrive before --timeout).
+    #[arg(long)]
+    pub count: Option<u64>,
+    /// Stop after this many seconds.
+    #[arg(long)]
+    pub timeout: Option<f64>,
+}
+
+/// `daji echo`: an iceoryx2 topic of a running graph, or with `--ros` a ROS 2 topic.
+pub fn run_cli(a: EchoArgs) -> ExitCode {
+    if a.ros {
+        crate::echo_ros::run(crate::echo_ros::Args {
+            topic: &a.topic,
+            ros_type: a.ros_type.as_deref(),
+            interface: &a.interface,
+            domain_id: a.domain_id,
+            count: a.count,
+            timeout: a.timeout,
+        })
+    } else {
+        run(&a.graph, &a.topic, a.count, a.timeout)
+    }
+}

@@ -12,30 +12,84 @@ use daji_offline::evaluated::Evaluated;
 use daji_runtime::config::{parse_params, Graph};
 use daji_sim::{G1Sim, GifWriter, PushConfig, Renderer};
 
+// `daji eval`'s arguments (its help text is the variant's doc comment in main.rs).
+#[derive(clap::Args)]
 pub struct EvalArgs {
+    #[arg(default_value = "configs/teacher-walk.toml")]
     pub graph: PathBuf,
+    /// Controller node of the graph (default: its onnx-policy or posture node).
+    #[arg(long)]
     pub node: Option<String>,
+    /// Comma-separated: stand, forward, backward, turn, circle, sidestep, switch, or
+    /// vel:VX:VY:YAW for a constant command (m/s, m/s, rad/s).
+    #[arg(long, default_value = "stand,forward,backward,turn,circle")]
     pub scenarios: String,
+    #[arg(long, default_value_t = 5)]
     pub seeds: u64,
+    #[arg(long, default_value_t = 20.0)]
     pub seconds: f64,
+    /// Initial joint noise, ± rad (seeded).
+    #[arg(long, default_value_t = 0.05)]
     pub noise: f64,
+    /// Pushes: INTERVAL_S:MAX_VELOCITY (m/s), e.g. 5:0.5.
+    #[arg(long)]
     pub push: Option<String>,
+    #[arg(long)]
     pub json: Option<PathBuf>,
+    #[arg(long)]
     pub csv: Option<PathBuf>,
+    /// GIF of the first scenario's first rollout.
+    #[arg(long)]
     pub video: Option<PathBuf>,
+    /// Behaviour references instead of velocity scenarios: `all`, a comma-separated list
+    /// (stand, walk_forward, wave_right, …; `daji train behaviours`), `random:N` (N
+    /// random switch sequences, a behaviour every 3–8 s, as in training), or `seq:A,B,…`
+    /// (one sequence, a behaviour every --switch-every s). The act node is fed E_ref
+    /// latents of the references, or, when the graph has a flow node, DAJI-Flow's latents
+    /// for the behaviours' phrasings; with --teacher the composite teacher runs.
+    #[arg(long)]
     pub behaviours: Option<String>,
+    /// Evaluate the composite teacher (walker + scripted arms) on the behaviours.
+    #[arg(long, requires = "behaviours")]
     pub teacher: bool,
+    /// The walker policy of the composite teacher (also the gait clock of references).
+    #[arg(long, default_value = "configs/policies/holosoma_g1_walk.toml")]
     pub walker: PathBuf,
-    /// With `teacher`: the walker that labels the pure sidesteps.
-    pub sidestep: Option<daji_offline::teacher::SidestepTeacher>,
-    /// Phrasings DAJI-Flow is instructed with (graphs with a flow node).
+    /// With --teacher: a second walker that labels the pure sidesteps, as in
+    /// `daji train act --sidestep-walker`.
+    #[arg(long, requires = "teacher")]
+    pub sidestep_walker: Option<PathBuf>,
+    /// The sidestep walker's lateral command is the behaviour's times this.
+    #[arg(long, requires = "sidestep_walker", default_value_t = 2.0)]
+    pub sidestep_gain: f64,
+    /// With a flow node in the graph, DAJI-Flow drives the act node from instructions:
+    /// the behaviours' phrasings from data/phrases/: `development` (held out; the recipe
+    /// was tuned on it), `validation` (held out; choices are made on it), `test` (held
+    /// out; reported only) or `train`.
+    #[arg(long, default_value = "development", value_parser = daji_offline::phrases::Split::parse)]
     pub phrasings: daji_offline::phrases::Split,
-    /// random:N sequences switch behaviour every this many seconds (else 3–8 s at random).
+    /// With --behaviours random:N: a new behaviour every this many seconds (streaming
+    /// instruction switches) instead of every 3–8 s; with seq: its period (5 s).
+    #[arg(long, requires = "behaviours")]
     pub switch_every: Option<f64>,
-    /// Replaces the flow node's model (an ablation on the same graph).
+    /// Evaluate this DAJI-Flow model in place of the graph's (e.g. an ablation).
+    #[arg(long)]
     pub flow_model: Option<PathBuf>,
-    /// Replaces the flow model's classifier-free guidance weight.
+    /// DAJI-Flow's classifier-free guidance weight (1: unguided) instead of the model's.
+    #[arg(long)]
     pub guidance: Option<f64>,
+}
+
+impl EvalArgs {
+    /// With `teacher`: the walker that labels the pure sidesteps.
+    fn sidestep(&self) -> Option<daji_offline::teacher::SidestepTeacher> {
+        self.sidestep_walker
+            .clone()
+            .map(|walker| daji_offline::teacher::SidestepTeacher {
+                walker,
+                lateral_gain: self.sidestep_gain,
+            })
+    }
 }
 
 fn controller(graph: &Graph, name: Option<&str>) -> anyhow::Result<Box<dyn Evaluated>> {
@@ -136,7 +190,7 @@ fn behaviour_scenarios(
 ) -> anyhow::Result<(Vec<Scenario>, Box<dyn Evaluated>)> {
     use daji_offline::teacher::{behaviour, CompositeTeacher, Script, BEHAVIOURS};
     let probe = G1Sim::new(cfg, Path::new("."))?;
-    let teacher = CompositeTeacher::load_with(&a.walker, a.sidestep.as_ref(), &probe)?;
+    let teacher = CompositeTeacher::load_with(&a.walker, a.sidestep().as_ref(), &probe)?;
     let dt = 1.0 / teacher.walker.spec.control_hz;
     let ticks = (a.seconds / dt).round() as usize;
     if let Some(seq) = list.strip_prefix("seq:") {

@@ -9,12 +9,23 @@ use daji_control::posture::{posture_command, PostureParams};
 use daji_runtime::config::Graph;
 use daji_sim::{G1Sim, GifWriter, Renderer};
 
+// `daji render`'s arguments (its help text is the variant's doc comment in main.rs).
+#[derive(clap::Args)]
 pub struct RenderArgs {
+    /// Graph file with a `sim` node (its model and overrides are used).
+    #[arg(default_value = "configs/g1_sim.toml")]
     pub graph: PathBuf,
+    #[arg(long, default_value = "robot.png")]
     pub out: PathBuf,
+    /// GIF: seconds of robot time.
+    #[arg(long, default_value_t = 3.0)]
     pub seconds: f64,
+    /// GIF: frames per second of robot time.
+    #[arg(long, default_value_t = 10.0)]
     pub fps: f64,
+    #[arg(long, default_value_t = 320)]
     pub width: usize,
+    #[arg(long, default_value_t = 240)]
     pub height: usize,
 }
 

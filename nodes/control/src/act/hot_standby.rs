@@ -31,8 +31,9 @@ use daji_runtime::executor::monotonic_ns;
 use daji_runtime::node::NodeContext;
 use daji_runtime::transport::{event_loop_until, Publisher, Subscriber};
 
+use super::controller::{ActController, ActTick, PreparedTick};
+use super::inputs::{drain_inputs, log_stop, tick_health};
 use super::prewarm::Prewarm;
-use super::{drain_inputs, log_stop, tick_health, ActController, ActTick, PreparedTick};
 
 /// Answers of the active Act whose latency sets the takeover deadline.
 pub const LATENCY_WINDOW: usize = 100;

@@ -1,11 +1,14 @@
 //! `daji bag recover`: a complete bag from one cut short (the recorder was killed), with every
 //! channel it holds: daji's own and the ROS 2 topics the recorder took off the wire, each with
-//! the schema it was recorded with.
+//! the schema it was recorded with; and continuing a bag a killed recorder left, which recovers
+//! its cut file first ([`BagWriter::resume_with`]).
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use super::{channel_by_ros_topic, reader, BagError, BagOptions, BagWriter, ChannelSpec, CHANNELS};
+use super::{
+    channel_by_ros_topic, reader, BagError, BagOptions, BagWriter, ChannelSpec, FileInfo, CHANNELS,
+};
 
 /// Writes every message of the bag at `path` that can still be read (each file up to its last
 /// complete record) into a new, finished bag at `out` (MCAP files and `metadata.yaml`).
@@ -56,6 +59,71 @@ pub fn recover(path: &Path, out: &Path) -> Result<u64, BagError> {
     let n = w.messages();
     w.finish()?;
     Ok(n)
+}
+
+impl BagWriter {
+    /// Continues the bag a killed recorder of the same run left in `dir` (one run, one bag):
+    /// a file cut short is first rewritten complete (up to its last complete record, as
+    /// [`recover`] does), every old file stays listed in `metadata.yaml` with its
+    /// counts, and recording goes on in the next file. A folder without MCAP files gets a new
+    /// bag. Returns the writer and what it kept: (files, messages, files recovered).
+    pub fn resume_with(
+        dir: &Path,
+        mut channels: Vec<usize>,
+        extra: Vec<ChannelSpec>,
+        opts: BagOptions,
+    ) -> Result<(Self, (usize, u64, usize)), BagError> {
+        let err = |what, e: &dyn std::fmt::Display| BagError {
+            path: dir.display().to_string(),
+            what,
+            detail: e.to_string(),
+        };
+        let old = match reader::bag_files(dir) {
+            Ok(f) => f,
+            Err(_) => {
+                let _ = std::fs::remove_file(dir.join("metadata.yaml"));
+                return Ok((Self::create_with(dir, channels, extra, opts)?, (0, 0, 0)));
+            }
+        };
+        channels.extend(CHANNELS.len()..CHANNELS.len() + extra.len());
+        let mut w = Self::empty(dir, channels, extra, opts);
+        let mut recovered = 0;
+        for path in &old {
+            let mut read = reader::read_file(path).map_err(|e| err("reading", &e))?;
+            if read.truncated.is_some() {
+                let tmp = dir.join(".recovering");
+                let _ = std::fs::remove_dir_all(&tmp);
+                recover(path, &tmp)?;
+                let fixed = reader::bag_files(&tmp).map_err(|e| err("recovering", &e))?;
+                std::fs::rename(&fixed[0], path).map_err(|e| err("recovering", &e))?;
+                let _ = std::fs::remove_dir_all(&tmp);
+                read = reader::read_file(path).map_err(|e| err("reading", &e))?;
+                recovered += 1;
+            }
+            let mut info = FileInfo {
+                path: path
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default(),
+                start_ns: u64::MAX,
+                end_ns: 0,
+                messages: read.messages.len() as u64,
+            };
+            for m in &read.messages {
+                info.start_ns = info.start_ns.min(m.log_ns);
+                info.end_ns = info.end_ns.max(m.log_ns);
+                let c = (0..CHANNELS.len() + w.extra.len())
+                    .find(|&c| w.channels.contains(&c) && w.spec(c).ros_topic == m.topic);
+                if let Some(c) = c {
+                    *w.counts.entry(c).or_insert(0) += 1;
+                }
+            }
+            w.files.push(info);
+        }
+        let kept = (w.files.len(), w.messages(), recovered);
+        w.open_next(0)?;
+        Ok((w, kept))
+    }
 }
 
 #[cfg(test)]
