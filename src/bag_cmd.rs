@@ -9,7 +9,7 @@ use daji_msgs::{
     EStop, ExecutedIntent, Instruction, IntentChunk, JointCommand, RobotState, VelocityCommand,
 };
 use daji_recorder::bag::{self, reader, Compression};
-use daji_recorder::recorder::{Recorder, RecorderParams};
+use daji_recorder::{Recorder, RecorderParams};
 use daji_runtime::executor::{monotonic_ns, sleep_until};
 use daji_runtime::transport::{event_loop, topics, Transport};
 

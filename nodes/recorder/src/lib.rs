@@ -1,6 +1,6 @@
 //! # daji-recorder: MCAP bags
 //!
-//! The `recorder` node ([`recorder`]) writes every iceoryx2 topic of a graph, chosen ROS 2
+//! The `recorder` node ([`RECORDER`], [`Recorder`]) writes every iceoryx2 topic of a graph, chosen ROS 2
 //! topics and `/tf` into a bag; [`bag`] is the bag format itself (writer, reader, recovery of a
 //! cut file), shared by the node, `daji bag` and the tests.
 //!
@@ -8,6 +8,13 @@
 //! (DDS and the ROS 2 type table), `mcap`.
 
 pub mod bag;
+mod node;
+pub mod params;
 pub mod recorder;
+mod ros_input;
+pub mod sources;
+mod tf;
 
-pub use recorder::RECORDER;
+pub use node::RECORDER;
+pub use params::RecorderParams;
+pub use recorder::Recorder;
