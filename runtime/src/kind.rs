@@ -31,3 +31,45 @@ pub fn check_params<T: serde::de::DeserializeOwned>(
 ) -> Result<(), ConfigError> {
     parse_params::<T>(file, index, params).map(|_| ())
 }
+
+/// A parameter value its type cannot rule out: the key within `params` and what was expected
+/// and found. [`ParamError::in_node`] places it in a graph file.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("params.{key}: {reason}")]
+pub struct ParamError {
+    pub key: String,
+    pub reason: String,
+}
+
+impl ParamError {
+    pub fn new(key: impl Into<String>, reason: impl Into<String>) -> Self {
+        Self {
+            key: key.into(),
+            reason: reason.into(),
+        }
+    }
+
+    /// The same error for a parameter table nested under `prefix` (`hardware`).
+    pub fn within(self, prefix: &str) -> Self {
+        Self {
+            key: format!("{prefix}.{}", self.key),
+            reason: self.reason,
+        }
+    }
+
+    /// The error as the graph loader reports it: file, `node[i].params.KEY`, reason.
+    pub fn in_node(self, file: &Path, index: usize) -> ConfigError {
+        ConfigError {
+            file: file.to_path_buf(),
+            key: format!("node[{index}].params.{}", self.key),
+            position: None,
+            message: self.reason,
+        }
+    }
+}
+
+impl From<(String, String)> for ParamError {
+    fn from((key, reason): (String, String)) -> Self {
+        Self { key, reason }
+    }
+}

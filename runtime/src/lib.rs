@@ -6,18 +6,21 @@
 //! - [`telemetry`]: timing histograms published as `NodeStatus` on the diagnostics topic.
 //! - [`config`]: graph files (TOML) with errors that name file, key and expectation.
 //! - [`node`]: a node process's context and readiness report.
-//! - [`kind`]: a node kind (name, parameter check, run function) and helpers for its params.
+//! - [`kind`]: a node kind (name, parameter check, run function) and typed parameter errors.
+//! - [`runner`]: the [`runner::Node`] contract every node kind implements, and its runner.
 //! - [`supervisor`]: `daji launch` — start in dependency order, respawn, orderly shutdown.
 //! - [`signal`]: SIGINT/SIGTERM as a shutdown flag.
 //!
-//! A node is a loop: periodic ([`executor::run_periodic`]) or event driven
-//! ([`transport::event_loop`]); its critical path neither allocates nor logs.
+//! A node implements [`runner::Node`] (parameters, ports, trigger, step); the runner loops
+//! periodically ([`executor::run_periodic`]) or on its ports ([`transport::event_loop`]); the
+//! step neither allocates nor logs.
 
 pub mod config;
 pub mod executor;
 pub mod kind;
 pub mod logging;
 pub mod node;
+pub mod runner;
 pub mod signal;
 pub mod supervisor;
 pub mod telemetry;

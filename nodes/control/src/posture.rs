@@ -5,13 +5,17 @@
 //! lockstep): targets ramp linearly from the first measured pose to `target_q` over `ramp_s`
 //! of robot time, with gains `kp` / `kd`.
 
+use std::path::Path;
+
 use daji_msgs::g1::{G1_STAND_Q, G1_STIFF_KD, G1_STIFF_KP};
 use daji_msgs::{JointCommand, RobotState, NUM_JOINTS};
-use daji_runtime::config::{parse_params, ConfigError};
 use daji_runtime::node::NodeContext;
 use serde::Deserialize;
 
-use daji_runtime::kind::NodeKind;
+use daji_runtime::kind::{NodeKind, ParamError};
+use daji_runtime::runner::{node_kind, Node, Step, Trigger};
+
+use crate::controller::{ControllerNode, StatePorts};
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -97,24 +101,30 @@ pub fn posture_command(
     crate::obs::position_command(state, &q, &kp, &kd)
 }
 
-pub const POSTURE: NodeKind = NodeKind {
-    name: "posture",
-    about: "ramps to a joint pose and holds it with PD gains (start-up / standing controller)",
-    check: |f, i, p| {
-        let params: PostureParams = parse_params(f, i, p)?;
-        params.check().map_err(|(k, m)| ConfigError {
-            file: f.to_path_buf(),
-            key: format!("node[{i}].params.{k}"),
-            position: None,
-            message: m,
-        })
-    },
-    run,
-};
+pub const POSTURE: NodeKind = node_kind::<ControllerNode<Posture>>(
+    "posture",
+    "ramps to a joint pose and holds it with PD gains (start-up / standing controller)",
+);
 
-fn run(ctx: NodeContext) -> anyhow::Result<()> {
-    let p: PostureParams = ctx.params()?;
-    crate::controller::run_controller_node(ctx, &mut Posture::new(p))
+impl Node for ControllerNode<Posture> {
+    type Params = PostureParams;
+    type Ports = StatePorts;
+
+    fn check(p: &PostureParams, _: &Path) -> Result<(), ParamError> {
+        p.check().map_err(ParamError::from)
+    }
+
+    fn setup(p: PostureParams, ctx: &mut NodeContext) -> anyhow::Result<(Self, StatePorts)> {
+        Ok((ControllerNode::new(Posture::new(p)), StatePorts::open(ctx)?))
+    }
+
+    fn trigger<'p>(&self, ports: &'p StatePorts) -> Trigger<'p> {
+        ports.trigger()
+    }
+
+    fn step(&mut self, ports: &StatePorts, step: &mut Step) -> anyhow::Result<()> {
+        self.answer(ports, step)
+    }
 }
 
 /// The posture controller as an in-process [`crate::controller::Controller`].

@@ -8,14 +8,16 @@ pub mod spec;
 use std::path::{Path, PathBuf};
 
 use daji_msgs::{JointCommand, RobotState, NUM_JOINTS};
-use daji_runtime::config::{parse_params, ConfigError};
 use daji_runtime::node::NodeContext;
 use serde::Deserialize;
 
 use nalgebra::{Quaternion, UnitQuaternion};
 
 use crate::obs::{action_to_targets, position_command, projected_gravity, yaw_of, GaitPhase};
-use daji_runtime::kind::NodeKind;
+use daji_runtime::kind::{NodeKind, ParamError};
+use daji_runtime::runner::{node_kind, Node, Step, Trigger};
+
+use crate::controller::{ControllerNode, StatePorts};
 pub use onnx::{ModelFileError, OnnxPolicy};
 pub use spec::{PolicySpec, SpecError, Term};
 
@@ -418,42 +420,41 @@ impl Default for PolicyParams {
     }
 }
 
-fn spec_path(graph_file: &Path, p: &PolicyParams) -> PathBuf {
-    graph_file
-        .parent()
-        .unwrap_or(Path::new("."))
-        .join(&p.policy)
-}
+pub const POLICY: NodeKind = node_kind::<ControllerNode<PolicyController>>(
+    "onnx-policy",
+    "runs an ONNX control policy described by a policy config (holosoma G1 walker, …)",
+);
 
-pub const POLICY: NodeKind = NodeKind {
-    name: "onnx-policy",
-    about: "runs an ONNX control policy described by a policy config (holosoma G1 walker, …)",
-    check: |f, i, p| {
-        let params: PolicyParams = parse_params(f, i, p)?;
-        let bad = |m: String| ConfigError {
-            file: f.to_path_buf(),
-            key: format!("node[{i}].params.policy"),
-            position: None,
-            message: m,
-        };
-        let c =
-            PolicyController::load(&spec_path(f, &params)).map_err(|e| bad(format!("{e:#}")))?;
-        drop(c);
-        Ok(())
-    },
-    run,
-};
+impl Node for ControllerNode<PolicyController> {
+    type Params = PolicyParams;
+    type Ports = StatePorts;
 
-fn run(ctx: NodeContext) -> anyhow::Result<()> {
-    let p: PolicyParams = ctx.params()?;
-    let mut policy = PolicyController::load(&spec_path(&ctx.graph.file, &p))?;
-    policy.set_command(p.command).map_err(anyhow::Error::msg)?;
-    log::info!(
-        "{} loaded from {}",
-        policy.spec.name,
-        policy.net.file.display()
-    );
-    crate::controller::run_controller_node(ctx, &mut policy)
+    /// Loads the policy (config, ONNX model, shapes), so a bad one fails `daji launch`.
+    fn check(p: &PolicyParams, graph_dir: &Path) -> Result<(), ParamError> {
+        PolicyController::load(&graph_dir.join(&p.policy))
+            .map(drop)
+            .map_err(|e| ParamError::new("policy", format!("{e:#}")))
+    }
+
+    fn setup(p: PolicyParams, ctx: &mut NodeContext) -> anyhow::Result<(Self, StatePorts)> {
+        let dir = daji_runtime::kind::graph_dir(&ctx.graph.file);
+        let mut policy = PolicyController::load(&dir.join(&p.policy))?;
+        policy.set_command(p.command).map_err(anyhow::Error::msg)?;
+        log::info!(
+            "{} loaded from {}",
+            policy.spec.name,
+            policy.net.file.display()
+        );
+        Ok((ControllerNode::new(policy), StatePorts::open(ctx)?))
+    }
+
+    fn trigger<'p>(&self, ports: &'p StatePorts) -> Trigger<'p> {
+        ports.trigger()
+    }
+
+    fn step(&mut self, ports: &StatePorts, step: &mut Step) -> anyhow::Result<()> {
+        self.answer(ports, step)
+    }
 }
 
 impl crate::controller::Controller for PolicyController {

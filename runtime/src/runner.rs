@@ -1,0 +1,223 @@
+//! The node contract and its runner.
+//!
+//! A node declares its parameters ([`Node::Params`], checked by `daji launch` before anything
+//! starts), opens its ports in [`Node::setup`], says when it runs ([`Node::trigger`]: at a rate,
+//! or when a port fires) and implements the critical [`Node::step`]. The runner owns the rest:
+//! readiness, the loop and its deadlines, telemetry (compute time per step, period error),
+//! stale inputs, an error → `Error` health and exit, and shutdown. Ports live apart from the
+//! node's state, so the runner can wait on them while `step` changes the state.
+//!
+//! ```ignore
+//! struct Counter { seen: u64 }
+//! impl Node for Counter {
+//!     type Params = CounterParams;
+//!     type Ports = Subscriber<IntentChunk>;
+//!     fn setup(p: CounterParams, ctx: &mut NodeContext) -> anyhow::Result<(Self, Self::Ports)> {
+//!         Ok((Counter { seen: 0 }, ctx.transport.subscriber(&p.topic)?))
+//!     }
+//!     fn trigger<'p>(&self, sub: &'p Self::Ports) -> Trigger<'p> {
+//!         Trigger::on(vec![sub.listener()])
+//!     }
+//!     fn step(&mut self, sub: &Self::Ports, _: &mut Step) -> anyhow::Result<()> {
+//!         while let Some(_) = sub.receive()? { self.seen += 1; }
+//!         Ok(())
+//!     }
+//! }
+//! pub const COUNTER: NodeKind = node_kind::<Counter>("counter", "counts chunks");
+//! ```
+
+use std::ops::ControlFlow;
+use std::path::Path;
+use std::time::Duration;
+
+use daji_msgs::NodeHealth;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::ipc;
+use serde::de::DeserializeOwned;
+
+use crate::config::{parse_params, ConfigError};
+use crate::executor::{monotonic_ns, run_periodic, PeriodicOptions, Tick};
+use crate::kind::{graph_dir, NodeKind, ParamError};
+use crate::node::NodeContext;
+use crate::telemetry::Telemetry;
+use crate::transport::event_loop_until;
+
+/// What every node kind implements; [`run`] drives it.
+pub trait Node: Sized {
+    /// The node's `params` table in the graph file.
+    type Params: DeserializeOwned;
+    /// What the node reads and writes (subscribers, publishers).
+    type Ports;
+
+    /// Checks what the parameter types cannot (ranges, files that must exist); relative paths
+    /// start at `graph_dir`. Runs before the graph starts.
+    fn check(_params: &Self::Params, _graph_dir: &Path) -> Result<(), ParamError> {
+        Ok(())
+    }
+
+    /// Loads what the node needs and opens its ports; the node reports ready after it.
+    fn setup(params: Self::Params, ctx: &mut NodeContext) -> anyhow::Result<(Self, Self::Ports)>;
+
+    /// When [`Node::step`] runs.
+    fn trigger<'p>(&self, ports: &'p Self::Ports) -> Trigger<'p>;
+
+    /// The critical path: take inputs, compute, publish. It neither allocates nor logs in
+    /// steady state. An error ends the node with `Error` health (the supervisor decides what
+    /// happens next).
+    fn step(&mut self, ports: &Self::Ports, step: &mut Step) -> anyhow::Result<()>;
+
+    /// After the loop, before the process exits (finish files, hand over).
+    fn stop(&mut self, _ports: &Self::Ports, _ctx: &mut NodeContext) -> anyhow::Result<()> {
+        Ok(())
+    }
+}
+
+/// When a node steps.
+pub enum Trigger<'p> {
+    /// At `rate_hz` on the runtime's periodic executor (absolute deadlines, misses counted).
+    Periodic { rate_hz: f64 },
+    /// When any listener fires; also after `idle` without one (so the node can do
+    /// housekeeping). With `stale_after`, health turns `Warn` while no listener fires for that
+    /// long, and back when one does.
+    Ports {
+        listeners: Vec<&'p Listener<ipc::Service>>,
+        idle: Duration,
+        stale_after: Option<Duration>,
+    },
+}
+
+impl<'p> Trigger<'p> {
+    /// On these listeners, with a 100 ms idle wake-up and no staleness check.
+    pub fn on(listeners: Vec<&'p Listener<ipc::Service>>) -> Self {
+        Trigger::Ports {
+            listeners,
+            idle: Duration::from_millis(100),
+            stale_after: None,
+        }
+    }
+}
+
+/// What one step knows about its wake-up, and the node's telemetry.
+pub struct Step<'a> {
+    /// The periodic cycle (periodic nodes).
+    pub tick: Option<&'a Tick>,
+    /// Bit i set: listener i of the trigger fired (0: the idle timeout).
+    pub fired: u64,
+    pub telemetry: &'a mut Telemetry,
+    stop: bool,
+}
+
+impl Step<'_> {
+    /// Ends the loop after this step (the node has finished its job).
+    pub fn finish(&mut self) {
+        self.stop = true;
+    }
+}
+
+/// The [`NodeKind`] of a node type: its check and its run function, generated.
+pub const fn node_kind<N: Node>(name: &'static str, about: &'static str) -> NodeKind {
+    NodeKind {
+        name,
+        about,
+        check: check::<N>,
+        run: run::<N>,
+    }
+}
+
+fn check<N: Node>(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigError> {
+    let p: N::Params = parse_params(file, index, params)?;
+    N::check(&p, graph_dir(file)).map_err(|e| e.in_node(file, index))
+}
+
+/// Runs node `N` until shutdown, its step fails or it finishes.
+pub fn run<N: Node>(mut ctx: NodeContext) -> anyhow::Result<()> {
+    let params: N::Params = ctx.params()?;
+    let (mut node, ports) = N::setup(params, &mut ctx)?;
+    ctx.ready();
+    let result = match node.trigger(&ports) {
+        Trigger::Periodic { rate_hz } => {
+            let mut failure = None;
+            run_periodic(
+                PeriodicOptions::new(rate_hz, &ctx.config.rt),
+                &mut ctx.telemetry,
+                |tick, telemetry| {
+                    let mut s = Step {
+                        tick: Some(tick),
+                        fired: 0,
+                        telemetry,
+                        stop: false,
+                    };
+                    match node.step(&ports, &mut s) {
+                        Ok(()) if s.stop => ControlFlow::Break(()),
+                        Ok(()) => ControlFlow::Continue(()),
+                        Err(e) => {
+                            failure = Some(e);
+                            ControlFlow::Break(())
+                        }
+                    }
+                },
+            );
+            failure.map_or(Ok(()), Err)
+        }
+        Trigger::Ports {
+            listeners,
+            idle,
+            stale_after,
+        } => {
+            let mut failure = None;
+            let mut last_input = monotonic_ns();
+            let mut stale = false;
+            let r = event_loop_until(&listeners, idle, |fired| {
+                let t0 = monotonic_ns();
+                let mut s = Step {
+                    tick: None,
+                    fired,
+                    telemetry: &mut ctx.telemetry,
+                    stop: false,
+                };
+                let r = node.step(&ports, &mut s);
+                let stop = s.stop;
+                if fired != 0 {
+                    ctx.telemetry.record_compute(monotonic_ns() - t0);
+                    last_input = t0;
+                    if stale {
+                        stale = false;
+                        ctx.telemetry.set_health(NodeHealth::Ok, "");
+                    }
+                } else if let Some(limit) = stale_after {
+                    if !stale && t0 - last_input > limit.as_nanos() as u64 {
+                        stale = true;
+                        let msg = format!("no input for {:.1} s", limit.as_secs_f64());
+                        ctx.telemetry.set_health(NodeHealth::Warn, &msg);
+                    }
+                }
+                if let Err(e) = r {
+                    failure = Some(e);
+                    return ControlFlow::Break(());
+                }
+                if stop {
+                    return ControlFlow::Break(());
+                }
+                match ctx.keep_running() {
+                    ControlFlow::Continue(()) => ControlFlow::Continue(idle),
+                    ControlFlow::Break(()) => ControlFlow::Break(()),
+                }
+            });
+            match (failure, r) {
+                (Some(e), _) => Err(e),
+                (None, r) => r.map_err(Into::into),
+            }
+        }
+    };
+    if let Err(e) = &result {
+        ctx.telemetry
+            .set_health(NodeHealth::Error, &format!("{e:#}"));
+        ctx.telemetry.maybe_publish(true);
+        return result;
+    }
+    node.stop(&ports, &mut ctx)?;
+    ctx.telemetry
+        .set_health(NodeHealth::Stopping, "shutting down");
+    ctx.telemetry.maybe_publish(true);
+    Ok(())
+}
