@@ -48,6 +48,9 @@ pub trait Node: Sized {
     type Params: DeserializeOwned;
     /// What the node reads and writes (subscribers, publishers).
     type Ports;
+    /// The node records its compute time itself, per unit of work (a chunk generated), instead
+    /// of the runner per wake-up.
+    const TIMES_ITSELF: bool = false;
 
     /// Checks what the parameter types cannot (ranges, files that must exist); relative paths
     /// start at `graph_dir`. Runs before the graph starts.
@@ -66,7 +69,8 @@ pub trait Node: Sized {
     /// happens next).
     fn step(&mut self, ports: &Self::Ports, step: &mut Step) -> anyhow::Result<()>;
 
-    /// After the loop, before the process exits (finish files, hand over).
+    /// After the loop (also when a step failed), before the process exits: finish files, hand
+    /// over.
     fn stop(&mut self, _ports: &Self::Ports, _ctx: &mut NodeContext) -> anyhow::Result<()> {
         Ok(())
     }
@@ -74,8 +78,9 @@ pub trait Node: Sized {
 
 /// When a node steps.
 pub enum Trigger<'p> {
-    /// At `rate_hz` on the runtime's periodic executor (absolute deadlines, misses counted).
-    Periodic { rate_hz: f64 },
+    /// Every `period_ns` on the runtime's periodic executor (absolute deadlines, misses
+    /// counted).
+    Periodic { period_ns: u64 },
     /// When any listener fires; also after `idle` without one (so the node can do
     /// housekeeping). With `stale_after`, health turns `Warn` while no listener fires for that
     /// long, and back when one does.
@@ -87,6 +92,13 @@ pub enum Trigger<'p> {
 }
 
 impl<'p> Trigger<'p> {
+    /// Periodic at `rate_hz`.
+    pub fn at_rate(rate_hz: f64) -> Self {
+        Trigger::Periodic {
+            period_ns: (1e9 / rate_hz) as u64,
+        }
+    }
+
     /// On these listeners, with a 100 ms idle wake-up and no staleness check.
     pub fn on(listeners: Vec<&'p Listener<ipc::Service>>) -> Self {
         Trigger::Ports {
@@ -135,28 +147,28 @@ pub fn run<N: Node>(mut ctx: NodeContext) -> anyhow::Result<()> {
     let (mut node, ports) = N::setup(params, &mut ctx)?;
     ctx.ready();
     let result = match node.trigger(&ports) {
-        Trigger::Periodic { rate_hz } => {
+        Trigger::Periodic { period_ns } => {
             let mut failure = None;
-            run_periodic(
-                PeriodicOptions::new(rate_hz, &ctx.config.rt),
-                &mut ctx.telemetry,
-                |tick, telemetry| {
-                    let mut s = Step {
-                        tick: Some(tick),
-                        fired: 0,
-                        telemetry,
-                        stop: false,
-                    };
-                    match node.step(&ports, &mut s) {
-                        Ok(()) if s.stop => ControlFlow::Break(()),
-                        Ok(()) => ControlFlow::Continue(()),
-                        Err(e) => {
-                            failure = Some(e);
-                            ControlFlow::Break(())
-                        }
+            let opts = PeriodicOptions {
+                period_ns,
+                spin_max_ns: ctx.config.rt.spin_max_us as u64 * 1000,
+            };
+            run_periodic(opts, &mut ctx.telemetry, |tick, telemetry| {
+                let mut s = Step {
+                    tick: Some(tick),
+                    fired: 0,
+                    telemetry,
+                    stop: false,
+                };
+                match node.step(&ports, &mut s) {
+                    Ok(()) if s.stop => ControlFlow::Break(()),
+                    Ok(()) => ControlFlow::Continue(()),
+                    Err(e) => {
+                        failure = Some(e);
+                        ControlFlow::Break(())
                     }
-                },
-            );
+                }
+            });
             failure.map_or(Ok(()), Err)
         }
         Trigger::Ports {
@@ -178,7 +190,9 @@ pub fn run<N: Node>(mut ctx: NodeContext) -> anyhow::Result<()> {
                 let r = node.step(&ports, &mut s);
                 let stop = s.stop;
                 if fired != 0 {
-                    ctx.telemetry.record_compute(monotonic_ns() - t0);
+                    if !N::TIMES_ITSELF {
+                        ctx.telemetry.record_compute(monotonic_ns() - t0);
+                    }
                     last_input = t0;
                     if stale {
                         stale = false;
@@ -209,15 +223,23 @@ pub fn run<N: Node>(mut ctx: NodeContext) -> anyhow::Result<()> {
             }
         }
     };
-    if let Err(e) = &result {
-        ctx.telemetry
-            .set_health(NodeHealth::Error, &format!("{e:#}"));
-        ctx.telemetry.maybe_publish(true);
-        return result;
+    // `stop` runs after a failed step too: what the node holds (a bag, a GIF) is finished.
+    let stopped = node.stop(&ports, &mut ctx);
+    match (result, stopped) {
+        (Err(e), stopped) => {
+            if let Err(s) = stopped {
+                log::error!("stopping after a failure: {s:#}");
+            }
+            ctx.telemetry
+                .set_health(NodeHealth::Error, &format!("{e:#}"));
+            ctx.telemetry.maybe_publish(true);
+            Err(e)
+        }
+        (Ok(()), stopped) => {
+            ctx.telemetry
+                .set_health(NodeHealth::Stopping, "shutting down");
+            ctx.telemetry.maybe_publish(true);
+            stopped
+        }
     }
-    node.stop(&ports, &mut ctx)?;
-    ctx.telemetry
-        .set_health(NodeHealth::Stopping, "shutting down");
-    ctx.telemetry.maybe_publish(true);
-    Ok(())
 }

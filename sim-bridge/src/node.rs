@@ -8,25 +8,23 @@
 //!   (`state_tick == k`), then advances exactly one tick. While waiting it republishes state k
 //!   every 100 ms, so a controller that starts later still gets it.
 
-use std::ops::ControlFlow;
 use std::path::Path;
-use std::time::Duration;
 
 use crate::{AppliedMode, G1Model, G1Sim, SimConfig, SimMode};
 use daji_msgs::{JointCommand, NodeHealth, RobotState};
-use daji_runtime::config::{parse_params, ConfigError};
-use daji_runtime::executor::{self, run_periodic, PeriodicOptions};
+use daji_runtime::config::parse_params;
+use daji_runtime::executor::{self};
 use daji_runtime::node::NodeContext;
-use daji_runtime::transport::{event_loop, topics, Publisher};
+use daji_runtime::transport::{topics, Publisher, Subscriber};
 
-use daji_runtime::kind::NodeKind;
+use daji_runtime::kind::{NodeKind, ParamError};
+use daji_runtime::runner::{node_kind, Node, Step, Trigger};
+use daji_runtime::telemetry::Telemetry;
 
-pub const SIM: NodeKind = NodeKind {
-    name: "sim",
-    about: "MuJoCo Unitree G1: JointCommand in, RobotState out (realtime or lockstep)",
-    check,
-    run,
-};
+pub const SIM: NodeKind = node_kind::<SimNode>(
+    "sim",
+    "MuJoCo Unitree G1: JointCommand in, RobotState out (realtime or lockstep)",
+);
 
 /// The parameters of a graph's `sim` node (the first, or the one named `name`) with the
 /// model path made absolute, for tools that run the sim in-process (eval, render, benches).
@@ -50,23 +48,6 @@ pub fn graph_sim_config(
     let mut cfg: SimConfig = parse_params(&graph.file, index, &node.params)?;
     cfg.model = daji_runtime::kind::graph_dir(&graph.file).join(&cfg.model);
     Ok(cfg)
-}
-
-/// Parses the params and loads the model, so a bad model path or joint fails `daji launch`
-/// before anything starts.
-fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigError> {
-    let cfg: SimConfig = parse_params(file, index, params)?;
-    let err = |key: String, message: String| ConfigError {
-        file: file.to_path_buf(),
-        key,
-        position: None,
-        message,
-    };
-    cfg.check()
-        .map_err(|(k, m)| err(format!("node[{index}].params.{k}"), m))?;
-    G1Model::load(&cfg, daji_runtime::kind::graph_dir(file))
-        .map_err(|e| err(format!("node[{index}].params.model"), e.to_string()))?;
-    Ok(())
 }
 
 fn describe(mode: AppliedMode) -> (NodeHealth, &'static str) {
@@ -95,134 +76,161 @@ fn publish_state(sim: &G1Sim, publisher: &Publisher<RobotState>) -> anyhow::Resu
     Ok(())
 }
 
-fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
-    let cfg: SimConfig = ctx.params()?;
-    let mut sim = G1Sim::new(&cfg, daji_runtime::kind::graph_dir(&ctx.graph.file))?;
-    let state_pub = ctx.transport.publisher::<RobotState>(topics::ROBOT_STATE)?;
-    let cmd_sub = ctx
-        .transport
-        .subscriber::<JointCommand>(topics::JOINT_COMMAND)?;
-    log::info!(
-        "{} loaded, {} mode, {} Hz control, physics dt {} s × {}",
-        sim.config().model.display(),
-        if cfg.mode == SimMode::Lockstep {
-            "lockstep"
-        } else {
-            "realtime"
-        },
-        1e9 / cfg.control_period_ns() as f64,
-        cfg.physics_dt,
-        cfg.decimation
-    );
-    publish_state(&sim, &state_pub)?;
-    ctx.ready();
-    let mut last_mode = None;
-    // A fallen robot is an error whatever the commands do (the simulator knows the pelvis).
-    let mut report =
-        |mode: AppliedMode, tel: &mut daji_runtime::telemetry::Telemetry, sim: &G1Sim| {
-            let down = sim.pelvis_height() < DOWN_Z;
-            if last_mode != Some((mode, down)) {
-                let (h, m) = describe(mode);
-                if down {
-                    let m = format!("robot down (pelvis {:.2} m), {m}", sim.pelvis_height());
-                    tel.set_health(NodeHealth::Error, &m);
-                    log::error!("tick {}: {m}", sim.tick_count());
-                } else {
-                    tel.set_health(h, m);
-                    if last_mode.is_some() || mode != AppliedMode::NoCommand {
-                        log::info!("tick {}: {m}", sim.tick_count());
-                    }
+pub struct SimNode {
+    sim: G1Sim,
+    cfg: SimConfig,
+    /// The applied mode and whether the robot was down, as last reported.
+    last_mode: Option<(AppliedMode, bool)>,
+    /// Realtime: physics has started (the first valid command came).
+    started: bool,
+    /// Lockstep: when the state was last offered, and commands for another tick.
+    last_publish: u64,
+    stale: u64,
+}
+
+pub struct SimPorts {
+    states: Publisher<RobotState>,
+    commands: Subscriber<JointCommand>,
+}
+
+impl SimNode {
+    /// Health and a log line when the applied mode changes. A fallen robot is an error
+    /// whatever the commands do (the simulator knows the pelvis).
+    fn report(&mut self, mode: AppliedMode, tel: &mut Telemetry) {
+        let sim = &self.sim;
+        let down = sim.pelvis_height() < DOWN_Z;
+        if self.last_mode != Some((mode, down)) {
+            let (h, m) = describe(mode);
+            if down {
+                let m = format!("robot down (pelvis {:.2} m), {m}", sim.pelvis_height());
+                tel.set_health(NodeHealth::Error, &m);
+                log::error!("tick {}: {m}", sim.tick_count());
+            } else {
+                tel.set_health(h, m);
+                if self.last_mode.is_some() || mode != AppliedMode::NoCommand {
+                    log::info!("tick {}: {m}", sim.tick_count());
                 }
-                last_mode = Some((mode, down));
             }
-        };
-    let mut failure = None;
-    match cfg.mode {
-        SimMode::Realtime => {
-            let mut started = false;
-            let opts = PeriodicOptions {
-                period_ns: cfg.control_period_ns(),
-                spin_max_ns: ctx.config.rt.spin_max_us as u64 * 1000,
-            };
-            run_periodic(opts, &mut ctx.telemetry, |tick, tel| {
-                let cmd = match cmd_sub.latest() {
-                    Ok(c) => c,
-                    Err(e) => {
-                        log::warn!("{e}");
-                        None
-                    }
-                };
-                if cfg.wait_for_first_command && !started {
-                    match &cmd {
-                        Some(c) if c.is_valid() => started = true,
-                        _ => {
-                            let _ = publish_state(&sim, &state_pub);
-                            return ControlFlow::Continue(());
-                        }
-                    }
-                }
-                let mode = sim.tick(cmd.as_ref(), tick.wake_ns);
-                report(mode, tel, &sim);
-                if let Err(e) = publish_state(&sim, &state_pub) {
-                    failure = Some(e);
-                    return ControlFlow::Break(());
-                }
-                ControlFlow::Continue(())
-            });
-        }
-        SimMode::Lockstep => {
-            let mut last_publish = executor::monotonic_ns();
-            let mut stale = 0u64;
-            event_loop(&[cmd_sub.listener()], Duration::from_millis(100), |_| {
-                loop {
-                    let cmd = match cmd_sub.receive() {
-                        Ok(Some(c)) => *c,
-                        Ok(None) => break,
-                        Err(e) => {
-                            log::warn!("{e}");
-                            continue;
-                        }
-                    };
-                    if cmd.state_tick != sim.tick_count() {
-                        stale += 1;
-                        continue;
-                    }
-                    let t0 = executor::monotonic_ns();
-                    let sim_ns = (sim.sim_time() * 1e9).round() as u64;
-                    let mode = sim.tick(Some(&cmd), sim_ns);
-                    report(mode, &mut ctx.telemetry, &sim);
-                    if let Err(e) = publish_state(&sim, &state_pub) {
-                        failure = Some(e);
-                        return ControlFlow::Break(());
-                    }
-                    last_publish = executor::monotonic_ns();
-                    ctx.telemetry.record_compute(last_publish - t0);
-                }
-                let now = executor::monotonic_ns();
-                if now - last_publish >= 100_000_000 {
-                    // Nobody answered: offer the same state again.
-                    if let Err(e) = publish_state(&sim, &state_pub) {
-                        failure = Some(e);
-                        return ControlFlow::Break(());
-                    }
-                    last_publish = now;
-                }
-                ctx.telemetry.status.skipped_periods = stale;
-                ctx.keep_running()
-            })?;
+            self.last_mode = Some((mode, down));
         }
     }
-    log::info!(
-        "stopped at tick {} (t = {:.2} s, pelvis z {:.3} m, {} commands refused)",
-        sim.tick_count(),
-        sim.sim_time(),
-        sim.pelvis_height(),
-        sim.rejected_commands()
-    );
-    ctx.telemetry.set_health(NodeHealth::Stopping, "stopped");
-    ctx.telemetry.maybe_publish(true);
-    match failure {
-        Some(e) => Err(e),
-        None => Ok(()),
+
+    /// Realtime: one control period with the newest command.
+    fn step_realtime(&mut self, ports: &SimPorts, step: &mut Step) -> anyhow::Result<()> {
+        let cmd = ports.commands.latest().unwrap_or_else(|e| {
+            log::warn!("{e}");
+            None
+        });
+        if self.cfg.wait_for_first_command && !self.started {
+            match &cmd {
+                Some(c) if c.is_valid() => self.started = true,
+                _ => return publish_state(&self.sim, &ports.states),
+            }
+        }
+        let wake_ns = step.tick.map_or_else(executor::monotonic_ns, |t| t.wake_ns);
+        let mode = self.sim.tick(cmd.as_ref(), wake_ns);
+        self.report(mode, step.telemetry);
+        publish_state(&self.sim, &ports.states)
+    }
+
+    /// Lockstep: one tick per command computed from the current state; the state is offered
+    /// again every 100 ms while nobody answers.
+    fn step_lockstep(&mut self, ports: &SimPorts, step: &mut Step) -> anyhow::Result<()> {
+        loop {
+            let cmd = match ports.commands.receive() {
+                Ok(Some(c)) => *c,
+                Ok(None) => break,
+                Err(e) => {
+                    log::warn!("{e}");
+                    continue;
+                }
+            };
+            if cmd.state_tick != self.sim.tick_count() {
+                self.stale += 1;
+                continue;
+            }
+            let sim_ns = (self.sim.sim_time() * 1e9).round() as u64;
+            let mode = self.sim.tick(Some(&cmd), sim_ns);
+            self.report(mode, step.telemetry);
+            publish_state(&self.sim, &ports.states)?;
+            self.last_publish = executor::monotonic_ns();
+        }
+        let now = executor::monotonic_ns();
+        if now - self.last_publish >= 100_000_000 {
+            publish_state(&self.sim, &ports.states)?;
+            self.last_publish = now;
+        }
+        step.telemetry.status.skipped_periods = self.stale;
+        Ok(())
+    }
+}
+
+impl Node for SimNode {
+    type Params = SimConfig;
+    type Ports = SimPorts;
+
+    /// Loads the model, so a bad model path or joint fails `daji launch` before anything
+    /// starts.
+    fn check(cfg: &SimConfig, graph_dir: &Path) -> Result<(), ParamError> {
+        cfg.check().map_err(ParamError::from)?;
+        G1Model::load(cfg, graph_dir).map_err(|e| ParamError::new("model", e.to_string()))?;
+        Ok(())
+    }
+
+    fn setup(cfg: SimConfig, ctx: &mut NodeContext) -> anyhow::Result<(Self, SimPorts)> {
+        let sim = G1Sim::new(&cfg, daji_runtime::kind::graph_dir(&ctx.graph.file))?;
+        let ports = SimPorts {
+            states: ctx.transport.publisher(topics::ROBOT_STATE)?,
+            commands: ctx.transport.subscriber(topics::JOINT_COMMAND)?,
+        };
+        log::info!(
+            "{} loaded, {} mode, {} Hz control, physics dt {} s × {}",
+            sim.config().model.display(),
+            if cfg.mode == SimMode::Lockstep {
+                "lockstep"
+            } else {
+                "realtime"
+            },
+            1e9 / cfg.control_period_ns() as f64,
+            cfg.physics_dt,
+            cfg.decimation
+        );
+        publish_state(&sim, &ports.states)?;
+        let node = SimNode {
+            sim,
+            cfg,
+            last_mode: None,
+            started: false,
+            last_publish: executor::monotonic_ns(),
+            stale: 0,
+        };
+        Ok((node, ports))
+    }
+
+    fn trigger<'p>(&self, ports: &'p SimPorts) -> Trigger<'p> {
+        match self.cfg.mode {
+            SimMode::Realtime => Trigger::Periodic {
+                period_ns: self.cfg.control_period_ns(),
+            },
+            SimMode::Lockstep => Trigger::on(vec![ports.commands.listener()]),
+        }
+    }
+
+    fn step(&mut self, ports: &SimPorts, step: &mut Step) -> anyhow::Result<()> {
+        match self.cfg.mode {
+            SimMode::Realtime => self.step_realtime(ports, step),
+            SimMode::Lockstep => self.step_lockstep(ports, step),
+        }
+    }
+
+    fn stop(&mut self, _: &SimPorts, _: &mut NodeContext) -> anyhow::Result<()> {
+        log::info!(
+            "stopped at tick {} (t = {:.2} s, pelvis z {:.3} m, {} commands refused)",
+            self.sim.tick_count(),
+            self.sim.sim_time(),
+            self.sim.pelvis_height(),
+            self.sim.rejected_commands()
+        );
+        Ok(())
     }
 }

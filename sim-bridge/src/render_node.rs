@@ -4,19 +4,17 @@
 //! It poses the model of the graph's sim node (`params.sim_node`) from each state, so it
 //! shows the real run, whatever produced the states.
 
-use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::time::Duration;
 
 use crate::{G1Model, GifWriter, Renderer};
-use daji_msgs::{NodeHealth, RobotState};
-use daji_runtime::config::{parse_params, ConfigError};
+use daji_msgs::RobotState;
 use daji_runtime::node::NodeContext;
-use daji_runtime::transport::{event_loop, topics};
+use daji_runtime::transport::{topics, Subscriber};
 use serde::Deserialize;
 
-use daji_runtime::kind::NodeKind;
+use daji_runtime::kind::{NodeKind, ParamError};
+use daji_runtime::runner::{node_kind, Node, Step, Trigger};
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -46,105 +44,113 @@ impl Default for RendererParams {
     }
 }
 
-pub const RENDERER: NodeKind = NodeKind {
-    name: "renderer",
-    about: "renders RobotState offscreen to a GIF and PNGs (EGL)",
-    check: |f, i, p| {
-        let params: RendererParams = parse_params(f, i, p)?;
-        let bad = |k: &str, m: String| ConfigError {
-            file: f.to_path_buf(),
-            key: format!("node[{i}].params.{k}"),
-            position: None,
-            message: m,
-        };
-        if !(params.fps.is_finite() && params.fps > 0.0 && params.fps <= 50.0) {
-            return Err(bad(
-                "fps",
-                format!("expected 0 < fps ≤ 50, found {}", params.fps),
-            ));
-        }
-        if !(16..=640).contains(&params.width) || !(16..=480).contains(&params.height) {
-            return Err(bad(
-                "width",
-                format!(
-                    "expected 16..=640 × 16..=480 pixels, found {}×{}",
-                    params.width, params.height
-                ),
-            ));
+pub const RENDERER: NodeKind = node_kind::<RenderNode>(
+    "renderer",
+    "renders RobotState offscreen to a GIF and PNGs (EGL)",
+);
+
+pub struct RenderNode {
+    p: RendererParams,
+    renderer: Renderer,
+    gif: GifWriter,
+    gif_path: PathBuf,
+    frame_ns: u64,
+    next_ns: u64,
+    last: Option<RobotState>,
+}
+
+impl RenderNode {
+    fn draw(&mut self, s: &RobotState) -> anyhow::Result<()> {
+        let frame = self.gif.frames();
+        let rgb = self.renderer.render(s)?.to_vec();
+        self.gif.add(&rgb)?;
+        if self.p.png_frames {
+            let png = self.p.out_dir.join(format!("frame_{frame:05}.png"));
+            self.renderer.save_png(s, &png)?;
         }
         Ok(())
-    },
-    run,
-};
+    }
+}
 
-fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
-    let p: RendererParams = ctx.params()?;
-    let cfg = crate::node::graph_sim_config(&ctx.graph, Some(&p.sim_node))?;
-    let g1 = G1Model::load(&cfg, Path::new("."))?;
-    let mut renderer = Renderer::new(
-        Arc::new(g1.model),
-        g1.map,
-        p.width,
-        p.height,
-        cfg.initial_height,
-    )?;
-    std::fs::create_dir_all(&p.out_dir)
-        .map_err(|e| anyhow::anyhow!("{}: {e}", p.out_dir.display()))?;
-    let gif_path = p.out_dir.join("run.gif");
-    let mut gif = GifWriter::create(&gif_path, p.width, p.height, p.fps)?;
-    let sub = ctx
-        .transport
-        .subscriber::<RobotState>(topics::ROBOT_STATE)?;
-    ctx.ready();
-    let frame_ns = (1e9 / p.fps) as u64;
-    let mut next_ns = 0u64;
-    let mut last: Option<RobotState> = None;
-    let mut failure = None;
-    event_loop(&[sub.listener()], Duration::from_millis(100), |_| {
+impl Node for RenderNode {
+    type Params = RendererParams;
+    type Ports = Subscriber<RobotState>;
+
+    fn check(p: &RendererParams, _: &Path) -> Result<(), ParamError> {
+        if !(p.fps.is_finite() && p.fps > 0.0 && p.fps <= 50.0) {
+            let found = format!("expected 0 < fps ≤ 50, found {}", p.fps);
+            return Err(ParamError::new("fps", found));
+        }
+        if !(16..=640).contains(&p.width) || !(16..=480).contains(&p.height) {
+            let found = format!(
+                "expected 16..=640 × 16..=480 pixels, found {}×{}",
+                p.width, p.height
+            );
+            return Err(ParamError::new("width", found));
+        }
+        Ok(())
+    }
+
+    fn setup(p: RendererParams, ctx: &mut NodeContext) -> anyhow::Result<(Self, Self::Ports)> {
+        let cfg = crate::node::graph_sim_config(&ctx.graph, Some(&p.sim_node))?;
+        let g1 = G1Model::load(&cfg, Path::new("."))?;
+        let renderer = Renderer::new(
+            Arc::new(g1.model),
+            g1.map,
+            p.width,
+            p.height,
+            cfg.initial_height,
+        )?;
+        std::fs::create_dir_all(&p.out_dir)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", p.out_dir.display()))?;
+        let gif_path = p.out_dir.join("run.gif");
+        let gif = GifWriter::create(&gif_path, p.width, p.height, p.fps)?;
+        let sub = ctx
+            .transport
+            .subscriber::<RobotState>(topics::ROBOT_STATE)?;
+        let node = RenderNode {
+            frame_ns: (1e9 / p.fps) as u64,
+            p,
+            renderer,
+            gif,
+            gif_path,
+            next_ns: 0,
+            last: None,
+        };
+        Ok((node, sub))
+    }
+
+    fn trigger<'p>(&self, sub: &'p Self::Ports) -> Trigger<'p> {
+        Trigger::on(vec![sub.listener()])
+    }
+
+    fn step(&mut self, sub: &Self::Ports, _: &mut Step) -> anyhow::Result<()> {
         while let Ok(Some(s)) = sub.receive() {
             let s = *s;
-            if s.robot_time_ns < next_ns.saturating_sub(frame_ns) {
-                next_ns = 0; // the robot was reset
+            if s.robot_time_ns < self.next_ns.saturating_sub(self.frame_ns) {
+                self.next_ns = 0; // the robot was reset
             }
-            last = Some(s);
-            if s.robot_time_ns >= next_ns {
-                next_ns = s.robot_time_ns + frame_ns;
-                let t0 = daji_runtime::executor::monotonic_ns();
-                let frame = gif.frames();
-                let r = renderer
-                    .render(&s)
-                    .map(|rgb| rgb.to_vec())
-                    .map_err(anyhow::Error::from)
-                    .and_then(|rgb| {
-                        gif.add(&rgb)?;
-                        if p.png_frames {
-                            renderer
-                                .save_png(&s, &p.out_dir.join(format!("frame_{frame:05}.png")))?;
-                        }
-                        Ok(())
-                    });
-                if let Err(e) = r {
-                    failure = Some(e);
-                    return ControlFlow::Break(());
-                }
-                ctx.telemetry
-                    .record_compute(daji_runtime::executor::monotonic_ns() - t0);
+            self.last = Some(s);
+            if s.robot_time_ns >= self.next_ns {
+                self.next_ns = s.robot_time_ns + self.frame_ns;
+                self.draw(&s)?;
             }
         }
-        ctx.keep_running()
-    })?;
-    if let Some(s) = last {
-        renderer.save_png(&s, &p.out_dir.join("last.png"))?;
+        Ok(())
     }
-    log::info!(
-        "wrote {} frames to {} and the last state to {}",
-        gif.frames(),
-        gif_path.display(),
-        p.out_dir.join("last.png").display()
-    );
-    ctx.telemetry.set_health(NodeHealth::Stopping, "stopped");
-    match failure {
-        Some(e) => Err(e),
-        None => Ok(()),
+
+    /// The last state as a PNG beside the GIF.
+    fn stop(&mut self, _: &Self::Ports, _: &mut NodeContext) -> anyhow::Result<()> {
+        let last_png = self.p.out_dir.join("last.png");
+        if let Some(s) = self.last {
+            self.renderer.save_png(&s, &last_png)?;
+        }
+        log::info!(
+            "wrote {} frames to {} and the last state to {}",
+            self.gif.frames(),
+            self.gif_path.display(),
+            last_png.display()
+        );
+        Ok(())
     }
 }

@@ -11,35 +11,22 @@
 pub mod bert;
 pub mod model;
 pub mod net;
+mod node;
 pub mod resume;
 pub mod text;
 
+pub use node::FLOW;
+
 use std::collections::BTreeMap;
-use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 
 use candle_core::Tensor;
-use daji_msgs::{
-    ExecutedIntent, Instruction, IntentChunk, Message, NodeHealth, CHUNK_LEN, LATENT_DIM,
-};
-use daji_runtime::config::{parse_params, ConfigError};
-use daji_runtime::executor::monotonic_ns;
-use daji_runtime::node::NodeContext;
-use daji_runtime::transport::{event_loop, topics};
+use daji_msgs::{ExecutedIntent, Instruction, IntentChunk, Message, CHUNK_LEN, LATENT_DIM};
 use serde::Deserialize;
 
-use daji_control::intent::{ChunkDue, ChunkSchedule, IntentSource};
-use daji_runtime::kind::NodeKind;
+use daji_control::intent::{ChunkDue, IntentSource};
 use model::FlowModel;
 use text::TextEncoder;
-
-pub const FLOW: NodeKind = NodeKind {
-    name: "flow",
-    about: "DAJI-Flow: Instruction + ExecutedIntent → IntentChunk, one chunk ahead of the robot",
-    check,
-    run,
-};
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -261,224 +248,5 @@ impl FlowGenerator {
     /// Drops planned frames from `first` on (a chunk about to be regenerated).
     pub fn forget_planned_from(&mut self, first_frame_ns: u64) {
         let _ = self.frames.split_off(&(first_frame_ns / self.dt_ns));
-    }
-}
-
-fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigError> {
-    let p: FlowParams = parse_params(file, index, params)?;
-    let err = |key: &str, message: String| ConfigError {
-        file: file.to_path_buf(),
-        key: format!("node[{index}].params.{key}"),
-        position: None,
-        message,
-    };
-    if let Err(e) = Instruction::new(0, &p.default_instruction, 0, 0) {
-        return Err(err("default_instruction", e.to_string()));
-    }
-    if !(p.control_hz.is_finite() && p.control_hz > 0.0) {
-        return Err(err(
-            "control_hz",
-            format!("expected > 0, found {}", p.control_hz),
-        ));
-    }
-    let m = FlowModel::load(&daji_runtime::kind::graph_dir(file).join(&p.model))
-        .map_err(|e| err("model", e.to_string()))?;
-    if let Some(w) = p.guidance {
-        model::check_guidance(w, m.manifest.null_text.as_deref())
-            .map_err(|e| err("guidance", format!("{e} ({})", m.file.display())))?;
-    }
-    if p.sentence_only {
-        model::check_sentence_only(&m.manifest)
-            .map_err(|e| err("sentence_only", format!("{e} ({})", m.file.display())))?;
-    }
-    Ok(())
-}
-
-fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
-    let p: FlowParams = ctx.params()?;
-    let mut gen = FlowGenerator::load(&p, daji_runtime::kind::graph_dir(&ctx.graph.file))?;
-    if gen.model.manifest.trained {
-        log::info!("model {}", gen.model.describe());
-    } else {
-        log::warn!("model {} — it has not been trained", gen.model.describe());
-    }
-    log::info!(
-        "text encoder {}; default instruction {:?}; guidance {}",
-        gen.text.name(),
-        p.default_instruction,
-        gen.guidance()
-    );
-    let instructions = ctx
-        .transport
-        .subscriber::<Instruction>(topics::INSTRUCTION)?;
-    let executed = ctx
-        .transport
-        .subscriber::<ExecutedIntent>(topics::EXECUTED_INTENT)?;
-    let out = ctx
-        .transport
-        .publisher::<IntentChunk>(topics::INTENT_CHUNK)?;
-    let keeper = resume::InstructionKeeper::new(ctx.graph.name(), &ctx.config.name);
-    // Instructions with this id or older are replays (publishers' history) of what was
-    // resumed or replaced before this process started.
-    let mut resumed_id = 0u64;
-    if let Some((id, text)) = keeper.resume(ctx.restarts) {
-        match gen.set_instruction(id, &text) {
-            Ok(()) => {
-                log::warn!("restarted: resuming instruction {id} {text:?}");
-                resumed_id = id;
-            }
-            Err(e) => log::error!("restarted: cannot resume instruction {id}: {e}"),
-        }
-    }
-    ctx.ready();
-    let mut schedule = ChunkSchedule::new(gen.dt_ns(), p.lead_chunks);
-    // Published chunks that have not started yet (regenerated on an instruction switch).
-    let mut unstarted: Vec<ChunkDue> = Vec::new();
-    let mut switch_at: Option<u64> = None;
-    let mut failure = None;
-    // Instructions that a newer one replaced before they were encoded (a flood coalesces),
-    // counting those the full queue overwrote (gaps in each publisher's sequence numbers).
-    let mut superseded = 0u64;
-    let mut last_seq: std::collections::HashMap<daji_runtime::transport::PublisherId, u64> =
-        std::collections::HashMap::new();
-    let mut superseded_log = daji_runtime::logging::RateLimited::new(Duration::from_secs(1));
-    // Chunks published after their first frame was due, and the robot time of the last one.
-    let (mut late, mut last_late_ns) = (0u64, None::<u64>);
-    // What the health line says now: (late recently, late, superseded); rewritten on change only.
-    let mut shown: Option<(bool, u64, u64)> = None;
-    let publish = |gen: &mut FlowGenerator,
-                   due: ChunkDue,
-                   tel: &mut daji_runtime::telemetry::Telemetry|
-     -> anyhow::Result<()> {
-        let t0 = monotonic_ns();
-        let c = gen.generate(due)?;
-        out.publish(&c)?;
-        tel.record_compute(monotonic_ns() - t0);
-        Ok(())
-    };
-    event_loop(
-        &[instructions.listener(), executed.listener()],
-        Duration::from_millis(50),
-        |_| {
-            // Drain the queue first: the newest valid instruction wins and is encoded once, so
-            // no number of messages can keep the loop from the chunks the robot needs.
-            let mut newest: Option<(u64, String)> = None;
-            while let Ok(Some(i)) = instructions.receive() {
-                let seq = i.header.seq;
-                if let Some(prev) = last_seq.insert(i.publisher(), seq) {
-                    superseded += seq.saturating_sub(prev + 1);
-                }
-                if resumed_id > 0 && i.id <= resumed_id {
-                    continue;
-                }
-                match accept_instruction(&i) {
-                    Ok(text) => {
-                        superseded += newest.is_some() as u64;
-                        newest = Some((i.id, text));
-                    }
-                    Err(e) => log::error!(
-                        "instruction {} rejected: {e}; still generating for {:?}",
-                        i.id,
-                        gen.instruction().1
-                    ),
-                }
-            }
-            if superseded > 0 && superseded_log.allow(monotonic_ns()).is_some() {
-                log::warn!("{superseded} instructions superseded by newer ones before they were encoded (the newest wins)");
-            }
-            if let Some((id, text)) = newest
-                .filter(|(id, text)| *id != gen.instruction().0 || *text != gen.instruction().1)
-            {
-                let t0 = monotonic_ns();
-                match gen.set_instruction(id, &text) {
-                    Ok(()) => {
-                        log::info!(
-                            "instruction {id} {text:?} (encoded in {:.1} ms)",
-                            (monotonic_ns() - t0) as f64 / 1e6
-                        );
-                        switch_at = Some(t0);
-                        if let Err(e) = keeper.keep(id, &text) {
-                            log::warn!("cannot keep the instruction for a restart: {e}");
-                        }
-                    }
-                    Err(e) => log::error!("instruction {id}: cannot encode: {e}"),
-                }
-            }
-            while let Ok(Some(e)) = executed.receive() {
-                if schedule.observe(e.robot_time_ns) {
-                    log::info!("robot clock went back: new timeline");
-                    gen.clear_history();
-                    unstarted.clear();
-                }
-                gen.observe(&e);
-            }
-            let Some(t) = schedule.now() else {
-                return ctx.keep_running();
-            };
-            unstarted.retain(|d| d.first_frame_ns > t);
-            if let Some(at) = switch_at.take() {
-                // The new text goes into every chunk that has not started, at once.
-                if let Some(first) = unstarted.first().map(|d| d.first_frame_ns) {
-                    gen.forget_planned_from(first);
-                }
-                for d in unstarted.clone() {
-                    if let Err(e) = publish(&mut gen, d, &mut ctx.telemetry) {
-                        failure = Some(e);
-                        return ControlFlow::Break(());
-                    }
-                }
-                if !unstarted.is_empty() {
-                    log::info!(
-                        "switched: first chunk with the new instruction {:.1} ms after it arrived",
-                        (monotonic_ns() - at) as f64 / 1e6
-                    );
-                } else {
-                    switch_at = Some(at);
-                }
-            }
-            while let Some(due) = schedule.due(t) {
-                if let Err(e) = publish(&mut gen, due, &mut ctx.telemetry) {
-                    failure = Some(e);
-                    return ControlFlow::Break(());
-                }
-                if due.first_frame_ns > t {
-                    unstarted.push(due);
-                } else {
-                    late += 1;
-                    last_late_ns = Some(t);
-                }
-                if let Some(at) = switch_at.take() {
-                    log::info!(
-                        "switched: first chunk with the new instruction {:.1} ms after it arrived",
-                        (monotonic_ns() - at) as f64 / 1e6
-                    );
-                }
-            }
-            // Degraded while chunks arrive late (within the last second of robot time).
-            let recent = last_late_ns.is_some_and(|l| t.saturating_sub(l) < 1_000_000_000);
-            let now = (recent, late, superseded);
-            if shown != Some(now) {
-                shown = Some(now);
-                match now {
-                    (true, ..) => ctx.telemetry.set_health(
-                        NodeHealth::Warn,
-                        &format!("{late} chunks published after their first frame was due"),
-                    ),
-                    (false, _, 1..) => ctx.telemetry.set_health(
-                        NodeHealth::Ok,
-                        &format!("generating ({superseded} instructions superseded)"),
-                    ),
-                    _ => ctx.telemetry.set_health(NodeHealth::Ok, "generating"),
-                }
-            }
-            ctx.keep_running()
-        },
-    )?;
-    match failure {
-        Some(e) => Err(e),
-        None => {
-            keeper.forget();
-            Ok(())
-        }
     }
 }

@@ -9,26 +9,22 @@
 //! `segment_s` long, then the last one holds), what Flow is trained to generate. Latent k is
 //! for robot time k·dt.
 
-use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::time::Duration;
 
 use daji_msgs::{ExecutedIntent, IntentChunk, Message, LATENT_DIM};
-use daji_runtime::config::{parse_params, ConfigError};
 use daji_runtime::node::NodeContext;
-use daji_runtime::transport::{event_loop, topics};
+use daji_runtime::transport::{topics, Publisher, Subscriber};
 use serde::Deserialize;
 
 use daji_control::intent::{ChunkDue, ChunkSchedule};
-use daji_runtime::kind::NodeKind;
+use daji_runtime::kind::{NodeKind, ParamError};
+use daji_runtime::runner::{node_kind, Node, Step, Trigger};
 
-pub const INTENT_SCRIPT: NodeKind = NodeKind {
-    name: "intent-script",
-    about: "scripted IntentChunk stream on the robot clock (a stand-in for DAJI-Flow)",
-    check,
-    run,
-};
+pub const INTENT_SCRIPT: NodeKind = node_kind::<ScriptNode>(
+    "intent-script",
+    "scripted IntentChunk stream on the robot clock (a stand-in for DAJI-Flow)",
+);
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -129,14 +125,8 @@ fn rate() -> f64 {
     50.0
 }
 
-fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigError> {
-    let p: ScriptParams = parse_params(file, index, params)?;
-    let bad = |k: &str, m: String| ConfigError {
-        file: file.to_path_buf(),
-        key: format!("node[{index}].params.{k}"),
-        position: None,
-        message: m,
-    };
+fn check(p: &ScriptParams, base: &Path) -> Result<(), ParamError> {
+    let bad = |k: &str, m: String| ParamError::new(k, m);
     if !(0.0..1.0).contains(&p.smoothing) {
         return Err(bad(
             "smoothing",
@@ -180,7 +170,6 @@ fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigEr
                 ));
             }
         }
-        let base = daji_runtime::kind::graph_dir(file);
         let Some(m) = &p.model else {
             return Err(bad(
                 "model",
@@ -273,41 +262,65 @@ impl Script {
     }
 }
 
-fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
-    let p: ScriptParams = ctx.params()?;
-    let dt_ns = (1e9 / p.control_hz).round() as u64;
-    let mut schedule = ChunkSchedule::new(dt_ns, p.lead_chunks);
-    let reference = reference_latents(&p, daji_runtime::kind::graph_dir(&ctx.graph.file))?;
-    let mut script = Script::new(p).with_reference(reference);
-    let executed = ctx
-        .transport
-        .subscriber::<ExecutedIntent>(topics::EXECUTED_INTENT)?;
-    let out = ctx
-        .transport
-        .publisher::<IntentChunk>(topics::INTENT_CHUNK)?;
-    ctx.ready();
-    let mut published = 0u64;
-    let mut failure = None;
-    event_loop(&[executed.listener()], Duration::from_millis(100), |_| {
-        while let Ok(Some(e)) = executed.receive() {
+/// The `intent-script` node: a chunk for every chunk slot the robot clock (`ExecutedIntent`)
+/// makes due.
+pub struct ScriptNode {
+    script: Script,
+    schedule: ChunkSchedule,
+    published: u64,
+}
+
+pub struct ScriptPorts {
+    executed: Subscriber<ExecutedIntent>,
+    out: Publisher<IntentChunk>,
+}
+
+impl Node for ScriptNode {
+    type Params = ScriptParams;
+    type Ports = ScriptPorts;
+
+    fn check(p: &ScriptParams, graph_dir: &Path) -> Result<(), ParamError> {
+        check(p, graph_dir)
+    }
+
+    fn setup(p: ScriptParams, ctx: &mut NodeContext) -> anyhow::Result<(Self, ScriptPorts)> {
+        let dt_ns = (1e9 / p.control_hz).round() as u64;
+        let schedule = ChunkSchedule::new(dt_ns, p.lead_chunks);
+        let reference = reference_latents(&p, daji_runtime::kind::graph_dir(&ctx.graph.file))?;
+        let script = Script::new(p).with_reference(reference);
+        let ports = ScriptPorts {
+            executed: ctx.transport.subscriber(topics::EXECUTED_INTENT)?,
+            out: ctx.transport.publisher(topics::INTENT_CHUNK)?,
+        };
+        let node = ScriptNode {
+            script,
+            schedule,
+            published: 0,
+        };
+        Ok((node, ports))
+    }
+
+    fn trigger<'p>(&self, ports: &'p ScriptPorts) -> Trigger<'p> {
+        Trigger::on(vec![ports.executed.listener()])
+    }
+
+    fn step(&mut self, ports: &ScriptPorts, _: &mut Step) -> anyhow::Result<()> {
+        while let Ok(Some(e)) = ports.executed.receive() {
             let t = e.robot_time_ns;
-            if schedule.observe(t) {
+            if self.schedule.observe(t) {
                 log::info!("robot clock went back: new timeline");
             }
-            while let Some(due) = schedule.due(t) {
-                if let Err(e) = out.publish(&script.chunk(due)) {
-                    failure = Some(e);
-                    return ControlFlow::Break(());
-                }
-                published += 1;
+            while let Some(due) = self.schedule.due(t) {
+                ports.out.publish(&self.script.chunk(due))?;
+                self.published += 1;
             }
         }
-        ctx.keep_running()
-    })?;
-    log::info!("published {published} chunks");
-    match failure {
-        Some(e) => Err(e.into()),
-        None => Ok(()),
+        Ok(())
+    }
+
+    fn stop(&mut self, _: &ScriptPorts, _: &mut NodeContext) -> anyhow::Result<()> {
+        log::info!("published {} chunks", self.published);
+        Ok(())
     }
 }
 

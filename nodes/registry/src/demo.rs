@@ -144,9 +144,7 @@ impl Node for Talker {
     }
 
     fn trigger<'p>(&self, _: &'p Self::Ports) -> Trigger<'p> {
-        Trigger::Periodic {
-            rate_hz: self.p.rate_hz,
-        }
+        Trigger::at_rate(self.p.rate_hz)
     }
 
     fn step(&mut self, out: &Self::Ports, step: &mut Step) -> anyhow::Result<()> {

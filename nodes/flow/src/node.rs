@@ -1,0 +1,293 @@
+//! The `flow` node: drains instructions (the newest valid one wins, a flood coalesces), follows
+//! the robot clock in `ExecutedIntent`, keeps `lead_chunks` chunks ahead, regenerates the
+//! chunks not started yet on a switch, and resumes the instruction after a restart.
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::time::Duration;
+
+use daji_msgs::{ExecutedIntent, Instruction, IntentChunk, NodeHealth};
+use daji_runtime::executor::monotonic_ns;
+use daji_runtime::kind::{NodeKind, ParamError};
+use daji_runtime::logging::RateLimited;
+use daji_runtime::node::NodeContext;
+use daji_runtime::runner::{node_kind, Node, Step, Trigger};
+use daji_runtime::telemetry::Telemetry;
+use daji_runtime::transport::{topics, Publisher, PublisherId, Subscriber};
+
+use crate::model::{self, FlowModel};
+use crate::resume::InstructionKeeper;
+use crate::{accept_instruction, FlowGenerator, FlowParams};
+use daji_control::intent::{ChunkDue, ChunkSchedule};
+
+pub const FLOW: NodeKind = node_kind::<FlowNode>(
+    "flow",
+    "DAJI-Flow: Instruction + ExecutedIntent → IntentChunk, one chunk ahead of the robot",
+);
+
+pub struct FlowNode {
+    gen: FlowGenerator,
+    schedule: ChunkSchedule,
+    keeper: InstructionKeeper,
+    /// Instructions with this id or older are replays (publishers' history) of what was
+    /// resumed or replaced before this process started.
+    resumed_id: u64,
+    /// Published chunks that have not started yet (regenerated on an instruction switch).
+    unstarted: Vec<ChunkDue>,
+    switch_at: Option<u64>,
+    /// Instructions that a newer one replaced before they were encoded (a flood coalesces),
+    /// counting those the full queue overwrote (gaps in each publisher's sequence numbers).
+    superseded: u64,
+    last_seq: HashMap<PublisherId, u64>,
+    superseded_log: RateLimited,
+    /// Chunks published after their first frame was due, and the robot time of the last one.
+    late: u64,
+    last_late_ns: Option<u64>,
+    /// What the health line says now: (late recently, late, superseded); rewritten on change.
+    shown: Option<(bool, u64, u64)>,
+    failed: bool,
+}
+
+pub struct FlowPorts {
+    instructions: Subscriber<Instruction>,
+    executed: Subscriber<ExecutedIntent>,
+    out: Publisher<IntentChunk>,
+}
+
+impl Node for FlowNode {
+    type Params = FlowParams;
+    type Ports = FlowPorts;
+    /// Compute is the time to generate and publish one chunk.
+    const TIMES_ITSELF: bool = true;
+
+    fn check(p: &FlowParams, graph_dir: &Path) -> Result<(), ParamError> {
+        if let Err(e) = Instruction::new(0, &p.default_instruction, 0, 0) {
+            return Err(ParamError::new("default_instruction", e.to_string()));
+        }
+        if !(p.control_hz.is_finite() && p.control_hz > 0.0) {
+            let found = format!("expected > 0, found {}", p.control_hz);
+            return Err(ParamError::new("control_hz", found));
+        }
+        let m = FlowModel::load(&graph_dir.join(&p.model))
+            .map_err(|e| ParamError::new("model", e.to_string()))?;
+        if let Some(w) = p.guidance {
+            model::check_guidance(w, m.manifest.null_text.as_deref())
+                .map_err(|e| ParamError::new("guidance", format!("{e} ({})", m.file.display())))?;
+        }
+        if p.sentence_only {
+            model::check_sentence_only(&m.manifest).map_err(|e| {
+                ParamError::new("sentence_only", format!("{e} ({})", m.file.display()))
+            })?;
+        }
+        Ok(())
+    }
+
+    fn setup(p: FlowParams, ctx: &mut NodeContext) -> anyhow::Result<(Self, FlowPorts)> {
+        let mut gen = FlowGenerator::load(&p, daji_runtime::kind::graph_dir(&ctx.graph.file))?;
+        if gen.model.manifest.trained {
+            log::info!("model {}", gen.model.describe());
+        } else {
+            log::warn!("model {} — it has not been trained", gen.model.describe());
+        }
+        log::info!(
+            "text encoder {}; default instruction {:?}; guidance {}",
+            gen.text.name(),
+            p.default_instruction,
+            gen.guidance()
+        );
+        let ports = FlowPorts {
+            instructions: ctx.transport.subscriber(topics::INSTRUCTION)?,
+            executed: ctx.transport.subscriber(topics::EXECUTED_INTENT)?,
+            out: ctx.transport.publisher(topics::INTENT_CHUNK)?,
+        };
+        let keeper = InstructionKeeper::new(ctx.graph.name(), &ctx.config.name);
+        let mut resumed_id = 0u64;
+        if let Some((id, text)) = keeper.resume(ctx.restarts) {
+            match gen.set_instruction(id, &text) {
+                Ok(()) => {
+                    log::warn!("restarted: resuming instruction {id} {text:?}");
+                    resumed_id = id;
+                }
+                Err(e) => log::error!("restarted: cannot resume instruction {id}: {e}"),
+            }
+        }
+        let schedule = ChunkSchedule::new(gen.dt_ns(), p.lead_chunks);
+        let node = FlowNode {
+            gen,
+            schedule,
+            keeper,
+            resumed_id,
+            unstarted: Vec::new(),
+            switch_at: None,
+            superseded: 0,
+            last_seq: HashMap::new(),
+            superseded_log: RateLimited::new(Duration::from_secs(1)),
+            late: 0,
+            last_late_ns: None,
+            shown: None,
+            failed: false,
+        };
+        Ok((node, ports))
+    }
+
+    fn trigger<'p>(&self, ports: &'p FlowPorts) -> Trigger<'p> {
+        Trigger::Ports {
+            listeners: vec![ports.instructions.listener(), ports.executed.listener()],
+            idle: Duration::from_millis(50),
+            stale_after: None,
+        }
+    }
+
+    fn step(&mut self, ports: &FlowPorts, step: &mut Step) -> anyhow::Result<()> {
+        let r = self.generate(ports, step.telemetry);
+        self.failed |= r.is_err();
+        r
+    }
+
+    /// A clean stop forgets the kept instruction (the next start is a fresh one).
+    fn stop(&mut self, _: &FlowPorts, _: &mut NodeContext) -> anyhow::Result<()> {
+        if !self.failed {
+            self.keeper.forget();
+        }
+        Ok(())
+    }
+}
+
+impl FlowNode {
+    fn generate(&mut self, ports: &FlowPorts, tel: &mut Telemetry) -> anyhow::Result<()> {
+        self.take_instructions(ports);
+        while let Ok(Some(e)) = ports.executed.receive() {
+            if self.schedule.observe(e.robot_time_ns) {
+                log::info!("robot clock went back: new timeline");
+                self.gen.clear_history();
+                self.unstarted.clear();
+            }
+            self.gen.observe(&e);
+        }
+        let Some(t) = self.schedule.now() else {
+            return Ok(());
+        };
+        self.unstarted.retain(|d| d.first_frame_ns > t);
+        if let Some(at) = self.switch_at.take() {
+            // The new text goes into every chunk that has not started, at once.
+            if let Some(first) = self.unstarted.first().map(|d| d.first_frame_ns) {
+                self.gen.forget_planned_from(first);
+            }
+            for d in self.unstarted.clone() {
+                self.publish(ports, d, tel)?;
+            }
+            if !self.unstarted.is_empty() {
+                log::info!(
+                    "switched: first chunk with the new instruction {:.1} ms after it arrived",
+                    (monotonic_ns() - at) as f64 / 1e6
+                );
+            } else {
+                self.switch_at = Some(at);
+            }
+        }
+        while let Some(due) = self.schedule.due(t) {
+            self.publish(ports, due, tel)?;
+            if due.first_frame_ns > t {
+                self.unstarted.push(due);
+            } else {
+                self.late += 1;
+                self.last_late_ns = Some(t);
+            }
+            if let Some(at) = self.switch_at.take() {
+                log::info!(
+                    "switched: first chunk with the new instruction {:.1} ms after it arrived",
+                    (monotonic_ns() - at) as f64 / 1e6
+                );
+            }
+        }
+        self.report(t, tel);
+        Ok(())
+    }
+
+    /// Drains the queue first: the newest valid instruction wins and is encoded once, so no
+    /// number of messages can keep the node from the chunks the robot needs.
+    fn take_instructions(&mut self, ports: &FlowPorts) {
+        let mut newest: Option<(u64, String)> = None;
+        while let Ok(Some(i)) = ports.instructions.receive() {
+            let seq = i.header.seq;
+            if let Some(prev) = self.last_seq.insert(i.publisher(), seq) {
+                self.superseded += seq.saturating_sub(prev + 1);
+            }
+            if self.resumed_id > 0 && i.id <= self.resumed_id {
+                continue;
+            }
+            match accept_instruction(&i) {
+                Ok(text) => {
+                    self.superseded += newest.is_some() as u64;
+                    newest = Some((i.id, text));
+                }
+                Err(e) => log::error!(
+                    "instruction {} rejected: {e}; still generating for {:?}",
+                    i.id,
+                    self.gen.instruction().1
+                ),
+            }
+        }
+        if self.superseded > 0 && self.superseded_log.allow(monotonic_ns()).is_some() {
+            log::warn!(
+                "{} instructions superseded by newer ones before they were encoded (the newest wins)",
+                self.superseded
+            );
+        }
+        let current = self.gen.instruction();
+        let Some((id, text)) = newest.filter(|(id, text)| *id != current.0 || *text != current.1)
+        else {
+            return;
+        };
+        let t0 = monotonic_ns();
+        match self.gen.set_instruction(id, &text) {
+            Ok(()) => {
+                log::info!(
+                    "instruction {id} {text:?} (encoded in {:.1} ms)",
+                    (monotonic_ns() - t0) as f64 / 1e6
+                );
+                self.switch_at = Some(t0);
+                if let Err(e) = self.keeper.keep(id, &text) {
+                    log::warn!("cannot keep the instruction for a restart: {e}");
+                }
+            }
+            Err(e) => log::error!("instruction {id}: cannot encode: {e}"),
+        }
+    }
+
+    fn publish(
+        &mut self,
+        ports: &FlowPorts,
+        due: ChunkDue,
+        tel: &mut Telemetry,
+    ) -> anyhow::Result<()> {
+        let t0 = monotonic_ns();
+        let c = self.gen.generate(due)?;
+        ports.out.publish(&c)?;
+        tel.record_compute(monotonic_ns() - t0);
+        Ok(())
+    }
+
+    /// Degraded while chunks arrive late (within the last second of robot time).
+    fn report(&mut self, t: u64, tel: &mut Telemetry) {
+        let recent = self
+            .last_late_ns
+            .is_some_and(|l| t.saturating_sub(l) < 1_000_000_000);
+        let now = (recent, self.late, self.superseded);
+        if self.shown == Some(now) {
+            return;
+        }
+        self.shown = Some(now);
+        match now {
+            (true, late, _) => tel.set_health(
+                NodeHealth::Warn,
+                &format!("{late} chunks published after their first frame was due"),
+            ),
+            (false, _, superseded @ 1..) => tel.set_health(
+                NodeHealth::Ok,
+                &format!("generating ({superseded} instructions superseded)"),
+            ),
+            _ => tel.set_health(NodeHealth::Ok, "generating"),
+        }
+    }
+}
