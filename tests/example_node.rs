@@ -33,7 +33,11 @@ params = {{ topic = "intent_chunk", exit_after = 20 }}
         .parent()
         .unwrap()
         .join("examples/latent_monitor");
-    assert!(exe.is_file(), "{} is built by cargo test", exe.display());
+    assert!(
+        exe.is_file(),
+        "{} missing: a plain `cargo test` builds it (alone: cargo build --release --example latent_monitor)",
+        exe.display()
+    );
     let mut talker = daji()
         .args(["node", "demo-talker", "--graph"])
         .arg(&file)

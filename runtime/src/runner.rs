@@ -117,12 +117,19 @@ pub struct Step<'a> {
     pub fired: u64,
     pub telemetry: &'a mut Telemetry,
     stop: bool,
+    next_idle: Option<Duration>,
 }
 
 impl Step<'_> {
     /// Ends the loop after this step (the node has finished its job).
     pub fn finish(&mut self) {
         self.stop = true;
+    }
+
+    /// Port-triggered nodes: wake after at most `d` this time (a deadline of the node's own)
+    /// instead of the trigger's `idle`.
+    pub fn wake_within(&mut self, d: Duration) {
+        self.next_idle = Some(d);
     }
 }
 
@@ -159,6 +166,7 @@ pub fn run<N: Node>(mut ctx: NodeContext) -> anyhow::Result<()> {
                     fired: 0,
                     telemetry,
                     stop: false,
+                    next_idle: None,
                 };
                 match node.step(&ports, &mut s) {
                     Ok(()) if s.stop => ControlFlow::Break(()),
@@ -186,9 +194,10 @@ pub fn run<N: Node>(mut ctx: NodeContext) -> anyhow::Result<()> {
                     fired,
                     telemetry: &mut ctx.telemetry,
                     stop: false,
+                    next_idle: None,
                 };
                 let r = node.step(&ports, &mut s);
-                let stop = s.stop;
+                let (stop, next_idle) = (s.stop, s.next_idle.unwrap_or(idle));
                 if fired != 0 {
                     if !N::TIMES_ITSELF {
                         ctx.telemetry.record_compute(monotonic_ns() - t0);
@@ -213,7 +222,7 @@ pub fn run<N: Node>(mut ctx: NodeContext) -> anyhow::Result<()> {
                     return ControlFlow::Break(());
                 }
                 match ctx.keep_running() {
-                    ControlFlow::Continue(()) => ControlFlow::Continue(idle),
+                    ControlFlow::Continue(()) => ControlFlow::Continue(next_idle),
                     ControlFlow::Break(()) => ControlFlow::Break(()),
                 }
             });

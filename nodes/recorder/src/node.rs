@@ -12,70 +12,79 @@
 //!   the error is reported in the status, and the node keeps running, so the graph does too.
 
 use std::path::Path;
-use std::time::Duration;
 
 use daji_msgs::{NodeHealth, NodeStatus};
-use daji_runtime::config::{parse_params, ConfigError};
 use daji_runtime::executor::monotonic_ns;
 use daji_runtime::node::NodeContext;
-use daji_runtime::transport::{event_loop, topics};
+use daji_runtime::transport::{topics, Publisher};
 
 use crate::params::RecorderParams;
 use crate::recorder::Recorder;
-use daji_runtime::kind::NodeKind;
+use crate::sources::Sources;
+use daji_runtime::kind::{NodeKind, ParamError};
+use daji_runtime::runner::{node_kind, Node, Step, Trigger};
 
-pub const RECORDER: NodeKind = NodeKind {
-    name: "recorder",
-    about: "records the graph's topics into an MCAP bag (ros2msg + CDR, rosbag2 layout)",
-    check,
-    run,
-};
+pub const RECORDER: NodeKind = node_kind::<RecorderNode>(
+    "recorder",
+    "records the graph's topics into an MCAP bag (ros2msg + CDR, rosbag2 layout)",
+);
 
-fn check(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigError> {
-    let p: RecorderParams = parse_params(file, index, params)?;
-    let urdf = daji_runtime::kind::graph_dir(file).join(&p.urdf);
-    let found = if p.urdf.is_empty() || urdf.is_file() {
-        Ok(())
-    } else {
-        Err((
-            "urdf".to_string(),
-            format!(
-                "{}: file not found (the robot's URDF for /robot_description and /tf; \"\" leaves them out)",
-                urdf.display()
-            ),
-        ))
-    };
-    found
-        .and_then(|()| p.check())
-        .map_err(|(k, m)| ConfigError {
-            file: file.to_path_buf(),
-            key: format!("node[{index}].params.{k}"),
-            position: None,
-            message: m,
-        })
+pub struct RecorderNode {
+    rec: Recorder,
+    name: String,
+    last_status: u64,
 }
 
-fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
-    let p: RecorderParams = ctx.params()?;
-    let base = daji_runtime::kind::graph_dir(&ctx.graph.file);
-    // The graph's start time names the bag, so that a respawned recorder finds it.
-    let dir = p.out_dir(base, ctx.graph.name(), ctx.graph_started_s);
-    let (mut rec, sources) = Recorder::new(&ctx.transport, &p, dir, base, ctx.restarts > 0)?;
-    log::info!(
-        "recording {} topics into {}",
-        p.topics.len(),
-        rec.dir.display()
-    );
-    ctx.ready();
-    let mut last_status = 0u64;
-    let per_topic = ctx.transport.publisher::<NodeStatus>(topics::DIAGNOSTICS)?;
-    let name = ctx.name().to_string();
-    event_loop(&sources.listeners(), Duration::from_millis(100), |_| {
-        let t0 = monotonic_ns();
-        rec.poll(&sources);
-        ctx.telemetry.record_compute(monotonic_ns() - t0);
-        if t0.saturating_sub(last_status) >= 1_000_000_000 {
-            last_status = t0;
+pub struct RecorderPorts {
+    sources: Sources,
+    per_topic: Publisher<NodeStatus>,
+}
+
+impl Node for RecorderNode {
+    type Params = RecorderParams;
+    type Ports = RecorderPorts;
+
+    fn check(p: &RecorderParams, base: &Path) -> Result<(), ParamError> {
+        let urdf = base.join(&p.urdf);
+        if !(p.urdf.is_empty() || urdf.is_file()) {
+            let why = format!(
+                "{}: file not found (the robot's URDF for /robot_description and /tf; \"\" leaves them out)",
+                urdf.display()
+            );
+            return Err(ParamError::new("urdf", why));
+        }
+        p.check().map_err(ParamError::from)
+    }
+
+    fn setup(p: RecorderParams, ctx: &mut NodeContext) -> anyhow::Result<(Self, RecorderPorts)> {
+        let base = daji_runtime::kind::graph_dir(&ctx.graph.file);
+        // The graph's start time names the bag, so that a respawned recorder finds it.
+        let dir = p.out_dir(base, ctx.graph.name(), ctx.graph_started_s);
+        let (rec, sources) = Recorder::new(&ctx.transport, &p, dir, base, ctx.restarts > 0)?;
+        log::info!(
+            "recording {} topics into {}",
+            p.topics.len(),
+            rec.dir.display()
+        );
+        let per_topic = ctx.transport.publisher::<NodeStatus>(topics::DIAGNOSTICS)?;
+        let node = RecorderNode {
+            rec,
+            name: ctx.name().to_string(),
+            last_status: 0,
+        };
+        Ok((node, RecorderPorts { sources, per_topic }))
+    }
+
+    fn trigger<'p>(&self, ports: &'p RecorderPorts) -> Trigger<'p> {
+        Trigger::on(ports.sources.listeners())
+    }
+
+    fn step(&mut self, ports: &RecorderPorts, step: &mut Step) -> anyhow::Result<()> {
+        let rec = &mut self.rec;
+        rec.poll(&ports.sources);
+        let now = monotonic_ns();
+        if now.saturating_sub(self.last_status) >= 1_000_000_000 {
+            self.last_status = now;
             let health = if rec.failed.is_some() {
                 NodeHealth::Error
             } else if rec.dropped() > 0 {
@@ -92,26 +101,31 @@ fn run(mut ctx: NodeContext) -> anyhow::Result<()> {
                     rec.dropped()
                 )
             };
-            ctx.telemetry.set_health(health, &summary);
-            for st in rec.topic_statuses(&name) {
-                let _ = per_topic.publish(&st);
+            step.telemetry.set_health(health, &summary);
+            for st in rec.topic_statuses(&self.name) {
+                let _ = ports.per_topic.publish(&st);
             }
         }
-        ctx.keep_running()
-    })?;
-    rec.finish(&sources)?;
-    match &rec.failed {
-        Some(e) => log::error!(
-            "bag {} ended early ({e}): {} messages before that",
-            rec.dir.display(),
-            rec.messages()
-        ),
-        None => log::info!(
-            "bag {} closed: {} messages, {} dropped",
-            rec.dir.display(),
-            rec.messages(),
-            rec.dropped()
-        ),
+        Ok(())
     }
-    Ok(())
+
+    /// Finishes the bag (the last chunk, metadata.yaml).
+    fn stop(&mut self, ports: &RecorderPorts, _: &mut NodeContext) -> anyhow::Result<()> {
+        let rec = &mut self.rec;
+        rec.finish(&ports.sources)?;
+        match &rec.failed {
+            Some(e) => log::error!(
+                "bag {} ended early ({e}): {} messages before that",
+                rec.dir.display(),
+                rec.messages()
+            ),
+            None => log::info!(
+                "bag {} closed: {} messages, {} dropped",
+                rec.dir.display(),
+                rec.messages(),
+                rec.dropped()
+            ),
+        }
+        Ok(())
+    }
 }

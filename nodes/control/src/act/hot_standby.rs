@@ -20,19 +20,15 @@
 //! race) settle by publisher id: the greater one steps back.
 
 use std::collections::VecDeque;
-use std::ops::ControlFlow;
 use std::time::Duration;
 
-use daji_msgs::{
-    CommandMode, EStop, ExecutedIntent, IntentChunk, JointCommand, NodeHealth, RobotState,
-    NUM_JOINTS,
-};
+use daji_msgs::{CommandMode, JointCommand, NodeHealth, RobotState, NUM_JOINTS};
 use daji_runtime::executor::monotonic_ns;
-use daji_runtime::node::NodeContext;
-use daji_runtime::transport::{event_loop_until, Publisher, Subscriber};
+use daji_runtime::telemetry::Telemetry;
+use daji_runtime::transport::PublisherId;
 
 use super::controller::{ActController, ActTick, PreparedTick};
-use super::inputs::{drain_inputs, log_stop, tick_health};
+use super::inputs::{drain_inputs, tick_health, ActPorts};
 use super::prewarm::Prewarm;
 
 /// Answers of the active Act whose latency sets the takeover deadline.
@@ -45,17 +41,6 @@ pub const STANDBY: &str = "hot standby";
 /// States between two updates of a standby's status line, and between two of its checks of
 /// its own targets against the active one's.
 const STATUS_EVERY: u64 = 50;
-
-/// The ports of one member of the pair.
-pub struct Ports {
-    pub states: Subscriber<RobotState>,
-    pub chunks: Subscriber<IntentChunk>,
-    pub estop: Subscriber<EStop>,
-    pub commands: Publisher<JointCommand>,
-    pub executed: Publisher<ExecutedIntent>,
-    /// The command topic, to see the peer's commands.
-    pub peers: Subscriber<JointCommand>,
-}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Role {
@@ -133,252 +118,267 @@ fn checked(mine: &PreparedTick, c: &JointCommand) -> Option<f32> {
 }
 
 /// Runs one member of a hot-standby pair until shutdown.
-pub fn run(ctx: &mut NodeContext, ctl: &mut ActController, p: &Ports) -> anyhow::Result<()> {
-    let me = p.commands.id();
-    let params = ctl.params.clone();
-    let mut clock =
-        TakeoverClock::new((params.takeover_margin_ms as f64 * 1e6) as u64, ctl.dt_ns());
-    let state_timeout = params.state_timeout_ms * 1_000_000;
-    let mut prewarm = Prewarm::new(params.prewarm_us * 1000, ctl.dt_ns());
-    let mut role = Role::Standby;
-    let mut shadow: Option<Shadow> = None;
-    // The peer's command for a state we have not computed yet (the peer is ahead of us).
-    let mut early: Option<JointCommand> = None;
-    let mut last_state: Option<(RobotState, u64)> = None;
-    let mut answered: Option<(u64, u64)> = None;
-    let mut last_fallback = 0u64;
-    let mut health = NodeHealth::Starting;
-    let mut takeovers = 0u64;
-    // When a peer's command last came: a standby takes over only from a peer silent since the
-    // state arrived (the first state a process gets may be the topic's history, which the peer
-    // answered before this process could see it; its next command shows it is alive).
-    let mut last_peer_ns = 0u64;
-    let mut states_seen = 0u64;
-    // Until a peer's command is seen, a process listens LISTEN_NS from its first state before it
-    // takes over: a new subscriber sees the peer's commands only once iceoryx2 has connected
-    // it, and the first state it gets may be history the peer answered out of its sight.
-    let mut first_state_ns: Option<u64> = None;
-    // Over states after the first second (a fresh standby's history fills first); the recent
-    // one (the last STATUS_EVERY states) goes into the status line.
-    let mut max_divergence = 0f32;
-    let mut recent_divergence = 0f32;
-    let mut failure: Option<anyhow::Error> = None;
-    ctx.telemetry.set_health(NodeHealth::Ok, STANDBY);
-    log::info!(
-        "hot standby: publishing only while no other Act does, taking over {} ms after the \
-         active one's usual answer",
-        params.takeover_margin_ms
-    );
+/// One member of a hot-standby pair: both compute every state; the active one publishes, the
+/// standby follows the active one's commands (its history stays the executed one) and takes
+/// over when the active one misses its deadline.
+pub struct Pair {
+    me: PublisherId,
+    clock: TakeoverClock,
+    state_timeout: u64,
+    prewarm: Prewarm,
+    role: Role,
+    shadow: Option<Shadow>,
+    /// The peer's command for a state we have not computed yet (the peer is ahead of us).
+    early: Option<JointCommand>,
+    last_state: Option<(RobotState, u64)>,
+    answered: Option<(u64, u64)>,
+    last_fallback: u64,
+    health: NodeHealth,
+    takeovers: u64,
+    /// When a peer's command last came: a standby takes over only from a peer silent since
+    /// the state arrived (the first state a process gets may be the topic's history, which the
+    /// peer answered before this process could see it; its next command shows it is alive).
+    last_peer_ns: u64,
+    states_seen: u64,
+    /// Until a peer's command is seen, a process listens LISTEN_NS from its first state before
+    /// it takes over: a new subscriber sees the peer's commands only once iceoryx2 has
+    /// connected it, and the first state it gets may be history the peer answered out of its
+    /// sight.
+    first_state_ns: Option<u64>,
+    /// Over states after the first second (a fresh standby's history fills first); the recent
+    /// one (the last STATUS_EVERY states) goes into the status line.
+    max_divergence: f32,
+    recent_divergence: f32,
+}
 
-    let publish = |s: &RobotState, t: &ActTick| -> anyhow::Result<()> {
-        p.commands.publish(&t.command)?;
-        p.executed.publish(&t.executed(s))?;
-        Ok(())
-    };
+fn publish(p: &ActPorts, s: &RobotState, t: &ActTick) -> anyhow::Result<()> {
+    p.commands.publish(&t.command)?;
+    p.executed.publish(&t.executed(s))?;
+    Ok(())
+}
 
-    event_loop_until(
-        &[
-            p.states.listener(),
-            p.chunks.listener(),
-            p.estop.listener(),
-            p.peers.listener(),
-        ],
-        Duration::from_millis(20),
-        |_| {
-            let now = monotonic_ns();
-            let mut step = || -> anyhow::Result<()> {
-                if drain_inputs(ctl, &p.estop, &p.chunks) && role == Role::Active {
-                    let tick = last_state.map_or(0, |s| s.0.tick);
-                    p.commands.publish(&ctl.fallback(tick).command)?;
+impl Pair {
+    pub fn new(ctl: &ActController, p: &ActPorts, tel: &mut Telemetry) -> Self {
+        let params = &ctl.params;
+        tel.set_health(NodeHealth::Ok, STANDBY);
+        log::info!(
+            "hot standby: publishing only while no other Act does, taking over {} ms after the \
+             active one's usual answer",
+            params.takeover_margin_ms
+        );
+        Self {
+            me: p.commands.id(),
+            clock: TakeoverClock::new((params.takeover_margin_ms as f64 * 1e6) as u64, ctl.dt_ns()),
+            state_timeout: params.state_timeout_ms * 1_000_000,
+            prewarm: Prewarm::new(params.prewarm_us * 1000, ctl.dt_ns()),
+            role: Role::Standby,
+            shadow: None,
+            early: None,
+            last_state: None,
+            answered: None,
+            last_fallback: 0,
+            health: NodeHealth::Starting,
+            takeovers: 0,
+            last_peer_ns: 0,
+            states_seen: 0,
+            first_state_ns: None,
+            max_divergence: 0.0,
+            recent_divergence: 0.0,
+        }
+    }
+
+    /// Handles what woke the member; returns how long it may sleep (exactly until the pending
+    /// takeover deadline, if there is one).
+    pub fn wake(
+        &mut self,
+        ctl: &mut ActController,
+        p: &ActPorts,
+        tel: &mut Telemetry,
+    ) -> anyhow::Result<Duration> {
+        let now = monotonic_ns();
+        let peers = p
+            .peers
+            .as_ref()
+            .expect("a pair member subscribes to its peer");
+        if drain_inputs(ctl, &p.estop, &p.chunks) && self.role == Role::Active {
+            let tick = self.last_state.map_or(0, |s| s.0.tick);
+            p.commands.publish(&ctl.fallback(tick).command)?;
+        }
+        // The peer's commands: its latency, our history, who is active.
+        while let Some(c) = peers.receive()? {
+            let from = c.publisher();
+            if from == self.me {
+                continue;
+            }
+            let c = *c;
+            self.last_peer_ns = now;
+            if self.role == Role::Active && self.me > from {
+                self.role = Role::Standby;
+                log::warn!("another Act is publishing commands: standing by");
+                tel.set_health(NodeHealth::Ok, STANDBY);
+                self.health = NodeHealth::Ok;
+            }
+            match self.shadow.take_if(|sh| sh.state.tick == c.state_tick) {
+                Some(sh) => {
+                    self.clock.observe(now - sh.arrived_ns);
+                    if let Some(d) = checked(&sh.tick, &c).filter(|_| self.states_seen > 50) {
+                        self.max_divergence = self.max_divergence.max(d);
+                        self.recent_divergence = self.recent_divergence.max(d);
+                    }
+                    follow(ctl, sh.tick, &c);
                 }
-                // The peer's commands: its latency, our history, who is active.
-                while let Some(c) = p.peers.receive()? {
-                    let from = c.publisher();
-                    if from == me {
-                        continue;
+                None if self.answered.is_none_or(|(t, _)| c.state_tick > t) => self.early = Some(c),
+                None => {}
+            }
+        }
+        // The peer missed its deadline: publish what we computed and stay active.
+        let listening =
+            self.last_peer_ns == 0 && self.first_state_ns.is_none_or(|t| now < t + LISTEN_NS);
+        if let Some(sh) = self
+            .shadow
+            .take_if(|sh| !listening && now >= sh.arrived_ns + self.clock.deadline_ns())
+        {
+            if self.role == Role::Standby && self.last_peer_ns < sh.arrived_ns {
+                self.role = Role::Active;
+                self.takeovers += 1;
+                log::warn!(
+                    "no command from the active Act for state {} within {:.1} ms: \
+                     taking over",
+                    sh.state.tick,
+                    (now - sh.arrived_ns) as f64 / 1e6
+                );
+                self.health = NodeHealth::Starting;
+                let t = ctl.finish(sh.tick);
+                publish(p, &sh.state, &t)?;
+            }
+        }
+        // New states.
+        while let Some(s) = p.states.receive()? {
+            let s = *s;
+            self.last_state = Some((s, now));
+            if self.answered == Some((s.tick, s.robot_time_ns)) {
+                continue;
+            }
+            self.answered = Some((s.tick, s.robot_time_ns));
+            self.prewarm.state_arrived(now);
+            self.states_seen += 1;
+            self.first_state_ns.get_or_insert(now);
+            let t0 = monotonic_ns();
+            // A state left unanswered by both (the peer was silent and its deadline
+            // has not come): its history entry gets our own action, as if self.answered.
+            let unanswered = self.shadow.take();
+            let old = unanswered.map(|sh| {
+                let missed = self.last_peer_ns < sh.arrived_ns;
+                ctl.finish(sh.tick);
+                (missed, sh.state.tick)
+            });
+            let mut prepared = ctl.prepare(&s);
+            if self.role == Role::Active || self.states_seen.is_multiple_of(STATUS_EVERY) {
+                prepared = PreparedTick::Done(ctl.finish(prepared));
+            }
+            tel.record_compute(monotonic_ns() - t0);
+            match self.role {
+                Role::Active => {
+                    let Some(&t) = prepared.done() else {
+                        unreachable!("an active member's tick has run")
+                    };
+                    publish(p, &s, &t)?;
+                    let h = tick_health(ctl, t.source);
+                    if h.0 != self.health {
+                        self.health = h.0;
+                        tel.set_health(h.0, h.1);
+                        log::info!("tick {}: {}", s.tick, h.1);
                     }
-                    let c = *c;
-                    last_peer_ns = now;
-                    if role == Role::Active && me > from {
-                        role = Role::Standby;
-                        log::warn!("another Act is publishing commands: standing by");
-                        ctx.telemetry.set_health(NodeHealth::Ok, STANDBY);
-                        health = NodeHealth::Ok;
-                    }
-                    match shadow.take_if(|sh| sh.state.tick == c.state_tick) {
-                        Some(sh) => {
-                            clock.observe(now - sh.arrived_ns);
-                            if let Some(d) = checked(&sh.tick, &c).filter(|_| states_seen > 50) {
-                                max_divergence = max_divergence.max(d);
-                                recent_divergence = recent_divergence.max(d);
-                            }
-                            follow(ctl, sh.tick, &c);
+                }
+                Role::Standby => match (self.early.take(), old) {
+                    (Some(c), _) if c.state_tick == s.tick => {
+                        self.clock.observe(0);
+                        if let Some(d) = checked(&prepared, &c).filter(|_| self.states_seen > 50) {
+                            self.max_divergence = self.max_divergence.max(d);
+                            self.recent_divergence = self.recent_divergence.max(d);
                         }
-                        None if answered.is_none_or(|(t, _)| c.state_tick > t) => early = Some(c),
-                        None => {}
+                        follow(ctl, prepared, &c);
                     }
-                }
-                // The peer missed its deadline: publish what we computed and stay active.
-                let listening =
-                    last_peer_ns == 0 && first_state_ns.is_none_or(|t| now < t + LISTEN_NS);
-                if let Some(sh) =
-                    shadow.take_if(|sh| !listening && now >= sh.arrived_ns + clock.deadline_ns())
-                {
-                    if role == Role::Standby && last_peer_ns < sh.arrived_ns {
-                        role = Role::Active;
-                        takeovers += 1;
+                    // The previous state is still unanswered and the peer silent since:
+                    // it missed a whole period (its deadline passed unseen).
+                    (_, Some((true, old_tick))) if !listening => {
+                        self.role = Role::Active;
+                        self.takeovers += 1;
                         log::warn!(
-                            "no command from the active Act for state {} within {:.1} ms: \
-                             taking over",
-                            sh.state.tick,
-                            (now - sh.arrived_ns) as f64 / 1e6
+                            "no command from the active Act for state {old_tick}: taking \
+                             over"
                         );
-                        health = NodeHealth::Starting;
-                        let t = ctl.finish(sh.tick);
-                        publish(&sh.state, &t)?;
+                        self.health = NodeHealth::Starting;
+                        let t = ctl.finish(prepared);
+                        publish(p, &s, &t)?;
                     }
-                }
-                // New states.
-                while let Some(s) = p.states.receive()? {
-                    let s = *s;
-                    last_state = Some((s, now));
-                    if answered == Some((s.tick, s.robot_time_ns)) {
-                        continue;
+                    _ => {
+                        self.shadow = Some(Shadow {
+                            state: s,
+                            tick: prepared,
+                            arrived_ns: now,
+                        })
                     }
-                    answered = Some((s.tick, s.robot_time_ns));
-                    prewarm.state_arrived(now);
-                    states_seen += 1;
-                    first_state_ns.get_or_insert(now);
-                    let t0 = monotonic_ns();
-                    // A state left unanswered by both (the peer was silent and its deadline
-                    // has not come): its history entry gets our own action, as if answered.
-                    let unanswered = shadow.take();
-                    let old = unanswered.map(|sh| {
-                        let missed = last_peer_ns < sh.arrived_ns;
-                        ctl.finish(sh.tick);
-                        (missed, sh.state.tick)
-                    });
-                    let mut prepared = ctl.prepare(&s);
-                    if role == Role::Active || states_seen.is_multiple_of(STATUS_EVERY) {
-                        prepared = PreparedTick::Done(ctl.finish(prepared));
-                    }
-                    ctx.telemetry.record_compute(monotonic_ns() - t0);
-                    match role {
-                        Role::Active => {
-                            let Some(&t) = prepared.done() else {
-                                unreachable!("an active member's tick has run")
-                            };
-                            publish(&s, &t)?;
-                            let h = tick_health(ctl, t.source);
-                            if h.0 != health {
-                                health = h.0;
-                                ctx.telemetry.set_health(h.0, h.1);
-                                log::info!("tick {}: {}", s.tick, h.1);
-                            }
-                        }
-                        Role::Standby => match (early.take(), old) {
-                            (Some(c), _) if c.state_tick == s.tick => {
-                                clock.observe(0);
-                                if let Some(d) = checked(&prepared, &c).filter(|_| states_seen > 50)
-                                {
-                                    max_divergence = max_divergence.max(d);
-                                    recent_divergence = recent_divergence.max(d);
-                                }
-                                follow(ctl, prepared, &c);
-                            }
-                            // The previous state is still unanswered and the peer silent since:
-                            // it missed a whole period (its deadline passed unseen).
-                            (_, Some((true, old_tick))) if !listening => {
-                                role = Role::Active;
-                                takeovers += 1;
-                                log::warn!(
-                                    "no command from the active Act for state {old_tick}: taking \
-                                     over"
-                                );
-                                health = NodeHealth::Starting;
-                                let t = ctl.finish(prepared);
-                                publish(&s, &t)?;
-                            }
-                            _ => {
-                                shadow = Some(Shadow {
-                                    state: s,
-                                    tick: prepared,
-                                    arrived_ns: now,
-                                })
-                            }
-                        },
-                    }
-                    if role == Role::Standby
-                        && states_seen > 50
-                        && states_seen.is_multiple_of(STATUS_EVERY)
-                    {
-                        ctx.telemetry.set_health(
-                            NodeHealth::Ok,
-                            &format!(
-                                "{STANDBY} (targets within {recent_divergence:.4} rad of the \
-                                 active Act's)"
-                            ),
-                        );
-                        recent_divergence = 0.0;
-                    }
-                }
-                // The active member warms its weights just before the next state.
-                if prewarm.due(monotonic_ns()) && role == Role::Active {
-                    std::hint::black_box(ctl.model.net.touch());
-                }
-                // The active member damps when the states stop (as a single Act does).
-                if let (Role::Active, Some((s, at))) = (role, last_state) {
-                    let quiet = now.saturating_sub(at);
-                    if quiet > state_timeout && now - last_fallback >= ctl.dt_ns() {
-                        if last_fallback < at {
-                            log::warn!("no robot state for {} ms: damping", quiet / 1_000_000);
-                            ctx.telemetry
-                                .set_health(NodeHealth::Warn, "state stale: damping");
-                            health = NodeHealth::Warn;
-                        }
-                        last_fallback = now;
-                        p.commands.publish(&ctl.fallback(s.tick).command)?;
-                    }
-                }
-                Ok(())
-            };
-            if let Err(e) = step() {
-                failure = Some(e);
-                return ControlFlow::Break(());
+                },
             }
-            if ctx.keep_running().is_break() {
-                return ControlFlow::Break(());
+            if self.role == Role::Standby
+                && self.states_seen > 50
+                && self.states_seen.is_multiple_of(STATUS_EVERY)
+            {
+                tel.set_health(
+                    NodeHealth::Ok,
+                    &format!(
+                        "{STANDBY} (targets within {:.4} rad of the active Act's)",
+                        self.recent_divergence
+                    ),
+                );
+                self.recent_divergence = 0.0;
             }
-            // Sleep until the next event, or exactly until the pending takeover deadline.
-            let listen_end = match (last_peer_ns, first_state_ns) {
-                (0, Some(t)) => t + LISTEN_NS,
-                _ => 0,
-            };
-            let wait_ns = match &shadow {
-                Some(sh) => (sh.arrived_ns + clock.deadline_ns())
-                    .max(listen_end)
-                    .saturating_sub(monotonic_ns()),
-                None if role == Role::Active => {
-                    let now = monotonic_ns();
-                    state_timeout
-                        .min(20_000_000)
-                        .min(prewarm.wait_ns(now).unwrap_or(u64::MAX))
+        }
+        // The active member warms its weights just before the next state.
+        if self.prewarm.due(monotonic_ns()) && self.role == Role::Active {
+            std::hint::black_box(ctl.model.net.touch());
+        }
+        // The active member damps when the states stop (as a single Act does).
+        if let (Role::Active, Some((s, at))) = (self.role, self.last_state) {
+            let quiet = now.saturating_sub(at);
+            if quiet > self.state_timeout && now - self.last_fallback >= ctl.dt_ns() {
+                if self.last_fallback < at {
+                    log::warn!("no robot state for {} ms: damping", quiet / 1_000_000);
+                    tel.set_health(NodeHealth::Warn, "state stale: damping");
+                    self.health = NodeHealth::Warn;
                 }
-                None => 20_000_000,
-            };
-            ControlFlow::Continue(Duration::from_nanos(wait_ns.max(1)))
-        },
-    )?;
-    log::info!(
-        "hot standby: {} takeovers, largest difference from the active Act's targets after the \
-         first second {:.4} rad",
-        takeovers,
-        max_divergence
-    );
-    log_stop(ctl);
-    match failure {
-        Some(e) => Err(e),
-        None => Ok(()),
+                self.last_fallback = now;
+                p.commands.publish(&ctl.fallback(s.tick).command)?;
+            }
+        }
+        // Sleep until the next event, or exactly until the pending takeover deadline.
+        let listen_end = match (self.last_peer_ns, self.first_state_ns) {
+            (0, Some(t)) => t + LISTEN_NS,
+            _ => 0,
+        };
+        let wait_ns = match &self.shadow {
+            Some(sh) => (sh.arrived_ns + self.clock.deadline_ns())
+                .max(listen_end)
+                .saturating_sub(monotonic_ns()),
+            None if self.role == Role::Active => {
+                let now = monotonic_ns();
+                self.state_timeout
+                    .min(20_000_000)
+                    .min(self.prewarm.wait_ns(now).unwrap_or(u64::MAX))
+            }
+            None => 20_000_000,
+        };
+        Ok(Duration::from_nanos(wait_ns.max(1)))
+    }
+
+    pub fn log_stop(&self) {
+        log::info!(
+            "hot standby: {} takeovers, largest difference from the active Act's targets after \
+             the first second {:.4} rad",
+            self.takeovers,
+            self.max_divergence
+        );
     }
 }
 

@@ -1,15 +1,44 @@
-//! What the single Act node and the hot-standby pair share in their loops: draining e-stop and
+//! What the single Act node and the hot-standby pair share: their ports, draining e-stop and
 //! chunks into the controller, and the health a tick reports.
 
-use daji_msgs::{EStop, IntentChunk, NodeHealth};
-use daji_runtime::transport::Subscriber;
+use daji_msgs::{EStop, ExecutedIntent, IntentChunk, JointCommand, NodeHealth, RobotState};
+use daji_runtime::node::NodeContext;
+use daji_runtime::transport::{topics, Publisher, Subscriber, TransportError};
 
 use super::controller::ActController;
 use crate::intent::IntentSource;
 
+/// The ports of an Act node.
+pub struct ActPorts {
+    pub states: Subscriber<RobotState>,
+    pub chunks: Subscriber<IntentChunk>,
+    pub estop: Subscriber<EStop>,
+    pub commands: Publisher<JointCommand>,
+    pub executed: Publisher<ExecutedIntent>,
+    /// A hot-standby member: the command topic, to see the peer's commands.
+    pub peers: Option<Subscriber<JointCommand>>,
+}
+
+impl ActPorts {
+    pub fn open(ctx: &mut NodeContext, hot_standby: bool) -> Result<Self, TransportError> {
+        let t = &ctx.transport;
+        Ok(Self {
+            states: t.subscriber(topics::ROBOT_STATE)?,
+            chunks: t.subscriber(topics::INTENT_CHUNK)?,
+            estop: t.subscriber(topics::ESTOP)?,
+            commands: t.publisher(topics::JOINT_COMMAND)?,
+            executed: t.publisher(topics::EXECUTED_INTENT)?,
+            peers: match hot_standby {
+                true => Some(t.subscriber(topics::JOINT_COMMAND)?),
+                false => None,
+            },
+        })
+    }
+}
+
 /// Takes the inputs other than states: e-stop first, then chunks. True when the e-stop was
 /// engaged now.
-pub(super) fn drain_inputs(
+pub fn drain_inputs(
     ctl: &mut ActController,
     estop: &Subscriber<EStop>,
     chunks: &Subscriber<IntentChunk>,
@@ -40,7 +69,7 @@ pub(super) fn drain_inputs(
 }
 
 /// The node's health after a tick whose latent came from `source`.
-pub(super) fn tick_health(ctl: &ActController, source: IntentSource) -> (NodeHealth, &'static str) {
+pub fn tick_health(ctl: &ActController, source: IntentSource) -> (NodeHealth, &'static str) {
     match source {
         _ if ctl.estopped() => (NodeHealth::Error, "E-STOP"),
         IntentSource::Chunk => (NodeHealth::Ok, "executing intents"),
@@ -51,7 +80,7 @@ pub(super) fn tick_health(ctl: &ActController, source: IntentSource) -> (NodeHea
     }
 }
 
-pub(super) fn log_stop(ctl: &ActController) {
+pub fn log_stop(ctl: &ActController) {
     log::info!(
         "stopped: {} chunks refused, {} non-finite network outputs, {} safety interventions",
         ctl.rejected_chunks,

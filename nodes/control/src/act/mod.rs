@@ -22,7 +22,7 @@
 
 pub mod controller;
 pub mod hot_standby;
-mod inputs;
+pub mod inputs;
 pub mod manifest;
 pub mod net;
 mod node;
