@@ -9,11 +9,11 @@ use daji_msgs::IntentChunk;
 use daji_runtime::node::NodeContext;
 use daji_runtime::runner::{run, Node, Step, Trigger};
 use daji_runtime::transport::Subscriber;
+use daji_runtime::wiring::Port;
 
 #[derive(serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 struct Params {
-    topic: String,
     /// Stop after this many chunks (0: run until Ctrl-C).
     #[serde(default)]
     exit_after: u64,
@@ -28,8 +28,13 @@ impl Node for LatentMonitor {
     type Params = Params;
     type Ports = Subscriber<IntentChunk>;
 
+    /// One input; a graph file may read it from another topic: `inputs = { chunks = "…" }`.
+    fn ports(_: &Params) -> Vec<Port> {
+        vec![Port::input::<IntentChunk>("chunks", "intent_chunk")]
+    }
+
     fn setup(p: Params, ctx: &mut NodeContext) -> anyhow::Result<(Self, Self::Ports)> {
-        let chunks = ctx.transport.subscriber::<IntentChunk>(&p.topic)?;
+        let chunks = ctx.input::<IntentChunk>("chunks")?;
         Ok((
             LatentMonitor {
                 seen: 0,

@@ -5,9 +5,10 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
-use daji_runtime::config::Graph;
+use daji_runtime::config::{ConfigError, Graph};
 use daji_runtime::node::NodeContext;
 use daji_runtime::supervisor::{exit, LaunchOptions, Supervisor};
+use daji_runtime::wiring::Edge;
 
 #[derive(clap::Args)]
 pub struct LaunchArgs {
@@ -41,13 +42,16 @@ pub struct NodeArgs {
     pub name: String,
 }
 
-/// Loads and checks a graph file; a bad one is reported and ends the command with the
-/// supervisor's configuration exit status.
-pub fn load_graph(path: &Path) -> Result<Graph, ExitCode> {
-    Graph::load(path, &daji_nodes::check_node).map_err(|e| {
+/// Loads and checks a graph file (its nodes' params and how they connect); a bad one is
+/// reported and ends the command with the supervisor's configuration exit status.
+pub fn load_graph(path: &Path) -> Result<(Graph, Vec<Edge>), ExitCode> {
+    let refuse = |e: ConfigError| {
         eprintln!("daji: error: {e}");
         ExitCode::from(exit::CONFIG as u8)
-    })
+    };
+    let graph = Graph::load(path, &daji_nodes::check_node).map_err(refuse)?;
+    let edges = daji_nodes::wire_graph(&graph).map_err(refuse)?;
+    Ok((graph, edges))
 }
 
 pub fn launch(a: LaunchArgs) -> ExitCode {
@@ -59,7 +63,7 @@ pub fn launch(a: LaunchArgs) -> ExitCode {
         d => d.map(Duration::from_secs_f64),
     };
     let graph = match load_graph(&a.graph) {
-        Ok(g) => g,
+        Ok((g, _)) => g,
         Err(c) => return c,
     };
     let exe = match std::env::current_exe() {
@@ -80,7 +84,7 @@ pub fn launch(a: LaunchArgs) -> ExitCode {
 
 pub fn check(a: CheckArgs) -> ExitCode {
     match load_graph(&a.graph) {
-        Ok(g) => {
+        Ok((g, edges)) => {
             let order: Vec<&str> = g
                 .start_order
                 .iter()
@@ -92,6 +96,9 @@ pub fn check(a: CheckArgs) -> ExitCode {
                 g.name(),
                 order.join(" → ")
             );
+            for e in &edges {
+                println!("  {e}");
+            }
             ExitCode::SUCCESS
         }
         Err(c) => c,
@@ -101,7 +108,7 @@ pub fn check(a: CheckArgs) -> ExitCode {
 pub fn status(a: StatusArgs) -> ExitCode {
     let name = if a.graph.ends_with(".toml") || Path::new(&a.graph).exists() {
         match load_graph(Path::new(&a.graph)) {
-            Ok(g) => g.name().to_string(),
+            Ok((g, _)) => g.name().to_string(),
             Err(c) => return c,
         }
     } else {

@@ -394,3 +394,58 @@ fn reference_intents_with_bad_params() {
     );
     assert!(e.contains("arch.d_ref is 778"), "{e}");
 }
+
+#[test]
+fn check_prints_how_the_nodes_connect() {
+    let graph = unique_graph("edges");
+    let path = write_graph(&graph, &GOOD.replace("GRAPH", &graph));
+    let out = daji().arg("check").arg(&path).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    assert!(
+        text.contains("talker.chunks → listener.chunks (intent_chunk)"),
+        "{text}"
+    );
+}
+
+#[test]
+fn an_input_no_node_writes_is_refused() {
+    // The listener reads a topic the talker does not write.
+    let text = GOOD.replace(
+        "depends_on = [\"talker\"]",
+        "depends_on = [\"talker\"]\ninputs = { chunks = \"chunks_b\" }",
+    );
+    let e = launch_fails("noprod", Some(&text));
+    assert!(e.contains("key `node[1].inputs.chunks`"), "{e}");
+    assert!(
+        e.contains("no node of the graph writes topic \"chunks_b\""),
+        "{e}"
+    );
+}
+
+#[test]
+fn two_writers_of_one_topic_are_refused() {
+    let text = format!(
+        "{GOOD}[[node]]\nname = \"talker2\"\nkind = \"demo-talker\"\nparams = {{ rate_hz = 10.0 }}\n"
+    );
+    let e = launch_fails("twowriters", Some(&text));
+    assert!(e.contains("key `node[2].outputs.chunks`"), "{e}");
+    assert!(
+        e.contains("node \"talker\" also writes topic \"intent_chunk\""),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_rename_of_a_port_the_kind_lacks_is_refused() {
+    let text = GOOD.replace(
+        "params = { rate_hz = 50.0 }",
+        "params = { rate_hz = 50.0 }\noutputs = { chunkz = \"x\" }",
+    );
+    let e = launch_fails("noport", Some(&text));
+    assert!(e.contains("key `node[0].outputs.chunkz`"), "{e}");
+    assert!(
+        e.contains("kind \"demo-talker\" has no output port \"chunkz\"; its outputs: chunks"),
+        "{e}"
+    );
+}

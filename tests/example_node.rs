@@ -1,5 +1,6 @@
 //! The example node (`examples/latent_monitor.rs`) runs as a real process beside a real talker:
-//! it joins the graph, receives chunks over iceoryx2, prints what it saw and finishes.
+//! it joins the graph, receives chunks over iceoryx2 on the topic the graph file wires both
+//! ports to (not their default), prints what it saw and finishes.
 
 mod common;
 
@@ -22,10 +23,12 @@ name = "{graph}"
 name = "talker"
 kind = "demo-talker"
 params = {{ rate_hz = 100.0 }}
+outputs = {{ chunks = "latents_b" }}
 [[node]]
 name = "monitor"
 kind = "latent-monitor"
-params = {{ topic = "intent_chunk", exit_after = 20 }}
+params = {{ exit_after = 20 }}
+inputs = {{ chunks = "latents_b" }}
 "#
         ),
     );

@@ -160,6 +160,12 @@ pub struct NodeConfig {
     pub rt: RtConfig,
     #[serde(default)]
     pub params: toml::Table,
+    /// Input ports read from another topic than their default (port → topic).
+    #[serde(default)]
+    pub inputs: BTreeMap<String, String>,
+    /// Output ports written to another topic than their default (port → topic).
+    #[serde(default)]
+    pub outputs: BTreeMap<String, String>,
     /// Extra environment variables for the node's process.
     #[serde(default)]
     pub env: BTreeMap<String, String>,

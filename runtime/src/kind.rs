@@ -7,6 +7,7 @@ use std::path::Path;
 
 use crate::config::{parse_params, ConfigError};
 use crate::node::NodeContext;
+use crate::wiring::Port;
 
 /// One kind of node.
 pub struct NodeKind {
@@ -14,6 +15,8 @@ pub struct NodeKind {
     pub about: &'static str,
     /// Validates the node's `params` (key paths `node[i].params.…`).
     pub check: fn(&Path, usize, &toml::Table) -> Result<(), ConfigError>,
+    /// The node's ports for these `params`, with their default topics.
+    pub ports: fn(&Path, usize, &toml::Table) -> Result<Vec<Port>, ConfigError>,
     /// Runs the node until shutdown is requested.
     pub run: fn(NodeContext) -> anyhow::Result<()>,
 }

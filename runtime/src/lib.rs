@@ -8,6 +8,7 @@
 //! - [`node`]: a node process's context and readiness report.
 //! - [`kind`]: a node kind (name, parameter check, run function) and typed parameter errors.
 //! - [`runner`]: the [`runner::Node`] contract every node kind implements, and its runner.
+//! - [`wiring`]: node ports, topic renames in graph files, and the graph's connection check.
 //! - [`supervisor`]: `daji launch` — start in dependency order, respawn, orderly shutdown.
 //! - [`signal`]: SIGINT/SIGTERM as a shutdown flag.
 //!
@@ -25,3 +26,4 @@ pub mod signal;
 pub mod supervisor;
 pub mod telemetry;
 pub mod transport;
+pub mod wiring;

@@ -9,14 +9,15 @@ use std::io::Write;
 use std::os::fd::FromRawFd;
 use std::path::Path;
 
-use daji_msgs::NodeHealth;
+use daji_msgs::{Message, NodeHealth};
 use serde::de::DeserializeOwned;
 
 use crate::config::{parse_params, ConfigError, Graph, NodeConfig};
 
 use crate::executor::{apply_rt, RtApplied};
 use crate::telemetry::Telemetry;
-use crate::transport::{Transport, TransportError};
+use crate::transport::{Publisher, Subscriber, Transport, TransportError};
+use crate::wiring::{Direction, Port};
 
 /// Environment variable holding the readiness pipe's file descriptor.
 pub const READY_FD_ENV: &str = "DAJI_READY_FD";
@@ -48,6 +49,8 @@ pub struct NodeContext {
     pub restarts: u32,
     /// When the graph was launched ([`GRAPH_STARTED_ENV`]; `None` when started by hand).
     pub graph_started_s: Option<u64>,
+    /// The node's ports with the graph file's renames (set by the runner before `setup`).
+    pub ports: Vec<Port>,
 }
 
 impl NodeContext {
@@ -86,7 +89,50 @@ impl NodeContext {
             graph_started_s: std::env::var(GRAPH_STARTED_ENV)
                 .ok()
                 .and_then(|v| v.parse().ok()),
+            ports: Vec::new(),
         })
+    }
+
+    /// The topic of this node's port `name` (its declared direction and message type).
+    fn port_topic<M: Message>(&self, name: &str, direction: Direction) -> anyhow::Result<String> {
+        let p = self
+            .ports
+            .iter()
+            .find(|p| p.name == name && p.direction == direction)
+            .ok_or_else(|| {
+                anyhow::anyhow!(
+                    "node {}: kind {:?} declares no {direction:?} port {name:?}",
+                    self.config.name,
+                    self.config.kind
+                )
+            })?;
+        anyhow::ensure!(
+            p.message == M::TYPE_NAME,
+            "node {}: port {name:?} carries {}, not {}",
+            self.config.name,
+            p.message,
+            M::TYPE_NAME
+        );
+        Ok(p.topic.clone())
+    }
+
+    /// This node's port `name` in `direction`, as resolved for the graph.
+    pub fn port(&self, name: &str, direction: Direction) -> Option<&Port> {
+        self.ports
+            .iter()
+            .find(|p| p.name == name && p.direction == direction)
+    }
+
+    /// Subscribes to the topic of input port `name`.
+    pub fn input<M: Message>(&self, name: &str) -> anyhow::Result<Subscriber<M>> {
+        let topic = self.port_topic::<M>(name, Direction::In)?;
+        Ok(self.transport.subscriber::<M>(&topic)?)
+    }
+
+    /// Publishes on the topic of output port `name`.
+    pub fn output<M: Message>(&self, name: &str) -> anyhow::Result<Publisher<M>> {
+        let topic = self.port_topic::<M>(name, Direction::Out)?;
+        Ok(self.transport.publisher::<M>(&topic)?)
     }
 
     /// This node's `params`, as the node kind's parameter struct.

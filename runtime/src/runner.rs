@@ -41,6 +41,7 @@ use crate::kind::{graph_dir, NodeKind, ParamError};
 use crate::node::NodeContext;
 use crate::telemetry::Telemetry;
 use crate::transport::event_loop_until;
+use crate::wiring::{resolve, Port};
 
 /// What every node kind implements; [`run`] drives it.
 pub trait Node: Sized {
@@ -57,6 +58,10 @@ pub trait Node: Sized {
     fn check(_params: &Self::Params, _graph_dir: &Path) -> Result<(), ParamError> {
         Ok(())
     }
+
+    /// What the node reads and writes, with default topics (a graph file may rename them).
+    /// `setup` opens them with [`NodeContext::input`] and [`NodeContext::output`].
+    fn ports(params: &Self::Params) -> Vec<Port>;
 
     /// Loads what the node needs and opens its ports; the node reports ready after it.
     fn setup(params: Self::Params, ctx: &mut NodeContext) -> anyhow::Result<(Self, Self::Ports)>;
@@ -139,8 +144,18 @@ pub const fn node_kind<N: Node>(name: &'static str, about: &'static str) -> Node
         name,
         about,
         check: check::<N>,
+        ports: ports::<N>,
         run: run::<N>,
     }
+}
+
+fn ports<N: Node>(
+    file: &Path,
+    index: usize,
+    params: &toml::Table,
+) -> Result<Vec<Port>, ConfigError> {
+    let p: N::Params = parse_params(file, index, params)?;
+    Ok(N::ports(&p))
 }
 
 fn check<N: Node>(file: &Path, index: usize, params: &toml::Table) -> Result<(), ConfigError> {
@@ -151,6 +166,7 @@ fn check<N: Node>(file: &Path, index: usize, params: &toml::Table) -> Result<(),
 /// Runs node `N` until shutdown, its step fails or it finishes.
 pub fn run<N: Node>(mut ctx: NodeContext) -> anyhow::Result<()> {
     let params: N::Params = ctx.params()?;
+    ctx.ports = resolve(&ctx.graph.file, ctx.index, &ctx.config, N::ports(&params))?;
     let (mut node, ports) = N::setup(params, &mut ctx)?;
     ctx.ready();
     let result = match node.trigger(&ports) {

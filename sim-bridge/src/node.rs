@@ -20,6 +20,7 @@ use daji_runtime::transport::{topics, Publisher, Subscriber};
 use daji_runtime::kind::{NodeKind, ParamError};
 use daji_runtime::runner::{node_kind, Node, Step, Trigger};
 use daji_runtime::telemetry::Telemetry;
+use daji_runtime::wiring::Port;
 
 pub const SIM: NodeKind = node_kind::<SimNode>(
     "sim",
@@ -169,6 +170,13 @@ impl Node for SimNode {
     type Params = SimConfig;
     type Ports = SimPorts;
 
+    fn ports(_: &SimConfig) -> Vec<Port> {
+        vec![
+            Port::input::<JointCommand>("command", topics::JOINT_COMMAND),
+            Port::output::<RobotState>("state", topics::ROBOT_STATE),
+        ]
+    }
+
     /// Loads the model, so a bad model path or joint fails `daji launch` before anything
     /// starts.
     fn check(cfg: &SimConfig, graph_dir: &Path) -> Result<(), ParamError> {
@@ -180,8 +188,8 @@ impl Node for SimNode {
     fn setup(cfg: SimConfig, ctx: &mut NodeContext) -> anyhow::Result<(Self, SimPorts)> {
         let sim = G1Sim::new(&cfg, daji_runtime::kind::graph_dir(&ctx.graph.file))?;
         let ports = SimPorts {
-            states: ctx.transport.publisher(topics::ROBOT_STATE)?,
-            commands: ctx.transport.subscriber(topics::JOINT_COMMAND)?,
+            states: ctx.output("state")?,
+            commands: ctx.input("command")?,
         };
         log::info!(
             "{} loaded, {} mode, {} Hz control, physics dt {} s × {}",

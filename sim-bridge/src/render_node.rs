@@ -15,6 +15,7 @@ use serde::Deserialize;
 
 use daji_runtime::kind::{NodeKind, ParamError};
 use daji_runtime::runner::{node_kind, Node, Step, Trigger};
+use daji_runtime::wiring::Port;
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -76,6 +77,10 @@ impl Node for RenderNode {
     type Params = RendererParams;
     type Ports = Subscriber<RobotState>;
 
+    fn ports(_: &RendererParams) -> Vec<Port> {
+        vec![Port::input::<RobotState>("state", topics::ROBOT_STATE)]
+    }
+
     fn check(p: &RendererParams, _: &Path) -> Result<(), ParamError> {
         if !(p.fps.is_finite() && p.fps > 0.0 && p.fps <= 50.0) {
             let found = format!("expected 0 < fps ≤ 50, found {}", p.fps);
@@ -105,9 +110,7 @@ impl Node for RenderNode {
             .map_err(|e| anyhow::anyhow!("{}: {e}", p.out_dir.display()))?;
         let gif_path = p.out_dir.join("run.gif");
         let gif = GifWriter::create(&gif_path, p.width, p.height, p.fps)?;
-        let sub = ctx
-            .transport
-            .subscriber::<RobotState>(topics::ROBOT_STATE)?;
+        let sub = ctx.input::<RobotState>("state")?;
         let node = RenderNode {
             frame_ns: (1e9 / p.fps) as u64,
             p,

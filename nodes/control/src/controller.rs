@@ -5,7 +5,8 @@
 use daji_msgs::{JointCommand, NodeHealth, RobotState, VelocityCommand};
 use daji_runtime::node::NodeContext;
 use daji_runtime::runner::{Step, Trigger};
-use daji_runtime::transport::{topics, Publisher, Subscriber, TransportError};
+use daji_runtime::transport::{topics, Publisher, Subscriber};
+use daji_runtime::wiring::Port;
 
 pub trait Controller {
     fn name(&self) -> String;
@@ -38,11 +39,21 @@ pub struct StatePorts {
 }
 
 impl StatePorts {
-    pub fn open(ctx: &mut NodeContext) -> Result<Self, TransportError> {
+    /// States and velocity commands (from outside the graph, `daji send velocity` or ROS 2
+    /// `/cmd_vel`) in, joint commands out.
+    pub fn declared() -> Vec<Port> {
+        vec![
+            Port::input::<RobotState>("state", topics::ROBOT_STATE),
+            Port::input::<VelocityCommand>("velocity", topics::VELOCITY_COMMAND).external(),
+            Port::output::<JointCommand>("command", topics::JOINT_COMMAND),
+        ]
+    }
+
+    pub fn open(ctx: &mut NodeContext) -> anyhow::Result<Self> {
         Ok(Self {
-            states: ctx.transport.subscriber(topics::ROBOT_STATE)?,
-            velocity: ctx.transport.subscriber(topics::VELOCITY_COMMAND)?,
-            out: ctx.transport.publisher(topics::JOINT_COMMAND)?,
+            states: ctx.input("state")?,
+            velocity: ctx.input("velocity")?,
+            out: ctx.output("command")?,
         })
     }
 

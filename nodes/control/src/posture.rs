@@ -16,6 +16,7 @@ use daji_runtime::kind::{NodeKind, ParamError};
 use daji_runtime::runner::{node_kind, Node, Step, Trigger};
 
 use crate::controller::{ControllerNode, StatePorts};
+use daji_runtime::wiring::Port;
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -109,6 +110,10 @@ pub const POSTURE: NodeKind = node_kind::<ControllerNode<Posture>>(
 impl Node for ControllerNode<Posture> {
     type Params = PostureParams;
     type Ports = StatePorts;
+
+    fn ports(_: &Self::Params) -> Vec<Port> {
+        StatePorts::declared()
+    }
 
     fn check(p: &PostureParams, _: &Path) -> Result<(), ParamError> {
         p.check().map_err(ParamError::from)

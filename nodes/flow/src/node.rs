@@ -14,6 +14,7 @@ use daji_runtime::node::NodeContext;
 use daji_runtime::runner::{node_kind, Node, Step, Trigger};
 use daji_runtime::telemetry::Telemetry;
 use daji_runtime::transport::{topics, Publisher, PublisherId, Subscriber};
+use daji_runtime::wiring::Port;
 
 use crate::model::{self, FlowModel};
 use crate::resume::InstructionKeeper;
@@ -60,6 +61,15 @@ impl Node for FlowNode {
     /// Compute is the time to generate and publish one chunk.
     const TIMES_ITSELF: bool = true;
 
+    /// Instructions come from outside the graph (`daji say`, ROS 2 through the bridge).
+    fn ports(_: &FlowParams) -> Vec<Port> {
+        vec![
+            Port::input::<Instruction>("instruction", topics::INSTRUCTION).external(),
+            Port::input::<ExecutedIntent>("executed", topics::EXECUTED_INTENT),
+            Port::output::<IntentChunk>("chunks", topics::INTENT_CHUNK),
+        ]
+    }
+
     fn check(p: &FlowParams, graph_dir: &Path) -> Result<(), ParamError> {
         if let Err(e) = Instruction::new(0, &p.default_instruction, 0, 0) {
             return Err(ParamError::new("default_instruction", e.to_string()));
@@ -96,9 +106,9 @@ impl Node for FlowNode {
             gen.guidance()
         );
         let ports = FlowPorts {
-            instructions: ctx.transport.subscriber(topics::INSTRUCTION)?,
-            executed: ctx.transport.subscriber(topics::EXECUTED_INTENT)?,
-            out: ctx.transport.publisher(topics::INTENT_CHUNK)?,
+            instructions: ctx.input("instruction")?,
+            executed: ctx.input("executed")?,
+            out: ctx.output("chunks")?,
         };
         let keeper = InstructionKeeper::new(ctx.graph.name(), &ctx.config.name);
         let mut resumed_id = 0u64;

@@ -20,6 +20,7 @@ use serde::Deserialize;
 use daji_control::intent::{ChunkDue, ChunkSchedule};
 use daji_runtime::kind::{NodeKind, ParamError};
 use daji_runtime::runner::{node_kind, Node, Step, Trigger};
+use daji_runtime::wiring::Port;
 
 pub const INTENT_SCRIPT: NodeKind = node_kind::<ScriptNode>(
     "intent-script",
@@ -279,6 +280,13 @@ impl Node for ScriptNode {
     type Params = ScriptParams;
     type Ports = ScriptPorts;
 
+    fn ports(_: &ScriptParams) -> Vec<Port> {
+        vec![
+            Port::input::<ExecutedIntent>("executed", topics::EXECUTED_INTENT),
+            Port::output::<IntentChunk>("chunks", topics::INTENT_CHUNK),
+        ]
+    }
+
     fn check(p: &ScriptParams, graph_dir: &Path) -> Result<(), ParamError> {
         check(p, graph_dir)
     }
@@ -289,8 +297,8 @@ impl Node for ScriptNode {
         let reference = reference_latents(&p, daji_runtime::kind::graph_dir(&ctx.graph.file))?;
         let script = Script::new(p).with_reference(reference);
         let ports = ScriptPorts {
-            executed: ctx.transport.subscriber(topics::EXECUTED_INTENT)?,
-            out: ctx.transport.publisher(topics::INTENT_CHUNK)?,
+            executed: ctx.input("executed")?,
+            out: ctx.output("chunks")?,
         };
         let node = ScriptNode {
             script,

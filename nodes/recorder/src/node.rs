@@ -23,6 +23,7 @@ use crate::recorder::Recorder;
 use crate::sources::Sources;
 use daji_runtime::kind::{NodeKind, ParamError};
 use daji_runtime::runner::{node_kind, Node, Step, Trigger};
+use daji_runtime::wiring::Port;
 
 pub const RECORDER: NodeKind = node_kind::<RecorderNode>(
     "recorder",
@@ -43,6 +44,12 @@ pub struct RecorderPorts {
 impl Node for RecorderNode {
     type Params = RecorderParams;
     type Ports = RecorderPorts;
+
+    /// An observer: it records the topics its `params.topics` name, whoever writes them, and
+    /// is nobody's producer.
+    fn ports(_: &RecorderParams) -> Vec<Port> {
+        Vec::new()
+    }
 
     fn check(p: &RecorderParams, base: &Path) -> Result<(), ParamError> {
         let urdf = base.join(&p.urdf);

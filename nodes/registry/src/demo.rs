@@ -10,6 +10,7 @@ use daji_runtime::kind::{NodeKind, ParamError};
 use daji_runtime::node::NodeContext;
 use daji_runtime::runner::{node_kind, Node, Step, Trigger};
 use daji_runtime::transport::{topics, Publisher, Subscriber};
+use daji_runtime::wiring::Port;
 use daji_runtime::{executor, signal};
 use serde::Deserialize;
 
@@ -110,6 +111,10 @@ impl Node for Talker {
     type Params = TalkerParams;
     type Ports = Publisher<IntentChunk>;
 
+    fn ports(p: &TalkerParams) -> Vec<Port> {
+        vec![Port::output::<IntentChunk>("chunks", &p.topic)]
+    }
+
     fn check(p: &TalkerParams, _: &Path) -> Result<(), ParamError> {
         if p.rate_hz.is_finite() && p.rate_hz > 0.0 && p.rate_hz <= 10_000.0 {
             Ok(())
@@ -123,7 +128,7 @@ impl Node for Talker {
         let t0 = executor::monotonic_ns();
         let crash_at =
             (p.fault_crash_after_s >= 0.0).then(|| t0 + (p.fault_crash_after_s * 1e9) as u64);
-        let publisher = ctx.transport.publisher::<IntentChunk>(&p.topic)?;
+        let publisher = ctx.output::<IntentChunk>("chunks")?;
         let ready_at = t0 + (p.fault_start_delay_s * 1e9) as u64;
         let period_ns = (1e9 / p.rate_hz) as u64;
         let talker = Talker {
@@ -189,8 +194,12 @@ impl Node for Listener {
     type Params = ListenerParams;
     type Ports = Subscriber<IntentChunk>;
 
+    fn ports(p: &ListenerParams) -> Vec<Port> {
+        vec![Port::input::<IntentChunk>("chunks", &p.topic)]
+    }
+
     fn setup(p: ListenerParams, ctx: &mut NodeContext) -> anyhow::Result<(Self, Self::Ports)> {
-        let sub = ctx.transport.subscriber::<IntentChunk>(&p.topic)?;
+        let sub = ctx.input::<IntentChunk>("chunks")?;
         let listener = Listener {
             report_ns: (p.report_every_s * 1e9) as u64,
             received: 0,

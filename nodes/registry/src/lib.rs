@@ -10,8 +10,9 @@
 
 use std::path::Path;
 
-use daji_runtime::config::{ConfigError, NodeConfig};
+use daji_runtime::config::{ConfigError, Graph, NodeConfig};
 use daji_runtime::kind::NodeKind;
+use daji_runtime::wiring::{self, Edge};
 
 pub mod demo;
 
@@ -49,6 +50,25 @@ pub fn check_node(file: &Path, index: usize, node: &NodeConfig) -> Result<(), Co
             ),
         }),
     }
+}
+
+/// The graph's connections: every node's ports (its kind's, for its params, with the graph
+/// file's renames), each input joined to the outputs on its topic. Refuses an input no node
+/// writes (unless it may come from outside the graph) and a topic two nodes write.
+pub fn wire_graph(graph: &Graph) -> Result<Vec<Edge>, ConfigError> {
+    let file = &graph.file;
+    let mut nodes = Vec::new();
+    for (i, n) in graph.config.nodes.iter().enumerate() {
+        let kind = find(&n.kind).ok_or_else(|| ConfigError {
+            file: file.clone(),
+            key: format!("node[{i}].kind"),
+            position: None,
+            message: format!("unknown node kind {:?}", n.kind),
+        })?;
+        let ports = wiring::resolve(file, i, n, (kind.ports)(file, i, &n.params)?)?;
+        nodes.push((i, n, ports));
+    }
+    wiring::wire(file, &nodes)
 }
 
 #[cfg(test)]

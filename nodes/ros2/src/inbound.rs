@@ -11,7 +11,7 @@ use daji_msgs::ros::{BoolMsg, ExecutedIntentMsg, IntentChunkMsg, StringMsg, Twis
 use daji_msgs::unitree::LowState;
 use daji_msgs::{EStop, ExecutedIntent, Instruction, IntentChunk, RobotState, VelocityCommand};
 use daji_runtime::executor::monotonic_ns;
-use daji_runtime::transport::{topics, Transport};
+use daji_runtime::transport::Transport;
 use futures::StreamExt;
 
 use crate::counters::{wall_ns, Counters};
@@ -55,9 +55,21 @@ async fn serve<M: 'static + serde::de::DeserializeOwned>(
     }
 }
 
+/// The iceoryx2 topics the inbound thread writes.
+pub(crate) struct InboundTopics {
+    pub(crate) instruction: String,
+    pub(crate) estop: String,
+    pub(crate) velocity: String,
+    pub(crate) chunks: String,
+    pub(crate) executed: String,
+    pub(crate) state: String,
+}
+
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn run_inbound(
     graph: &str,
     name: &str,
+    topics: &InboundTopics,
     subs: Inbound,
     spinner: ros2_client::Spinner,
     stats: Arc<BTreeMap<&'static str, Counters>>,
@@ -80,14 +92,14 @@ pub(crate) fn run_inbound(
     };
     let ports = (|| -> anyhow::Result<_> {
         Ok((
-            t.publisher::<Instruction>(topics::INSTRUCTION)?,
-            t.publisher::<EStop>(topics::ESTOP)?,
-            t.publisher::<VelocityCommand>(topics::VELOCITY_COMMAND)?,
-            t.publisher::<IntentChunk>(topics::INTENT_CHUNK)?,
-            t.publisher::<ExecutedIntent>(topics::EXECUTED_INTENT)?,
+            t.publisher::<Instruction>(&topics.instruction)?,
+            t.publisher::<EStop>(&topics.estop)?,
+            t.publisher::<VelocityCommand>(&topics.velocity)?,
+            t.publisher::<IntentChunk>(&topics.chunks)?,
+            t.publisher::<ExecutedIntent>(&topics.executed)?,
             subs.lowstate
                 .is_some()
-                .then(|| t.publisher::<RobotState>(topics::ROBOT_STATE))
+                .then(|| t.publisher::<RobotState>(&topics.state))
                 .transpose()?,
         ))
     })();

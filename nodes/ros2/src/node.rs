@@ -12,8 +12,8 @@ use daji_msgs::ros::{
 };
 use daji_msgs::unitree::{lowcmd_from_targets, LowState};
 use daji_msgs::{
-    CommandLatch, EStop, ExecutedIntent, IntentChunk, JointCommand, NodeHealth, NodeStatus,
-    RobotState,
+    CommandLatch, EStop, ExecutedIntent, Instruction, IntentChunk, JointCommand, NodeHealth,
+    NodeStatus, RobotState, VelocityCommand,
 };
 use daji_runtime::executor::monotonic_ns;
 use daji_runtime::node::NodeContext;
@@ -22,10 +22,11 @@ use daji_runtime::transport::{topics, Subscriber};
 use crate::counters::{wall_ns, Counters};
 use crate::dds::{self, Network};
 use crate::hardware::Hardware;
-use crate::inbound::{run_inbound, Inbound};
+use crate::inbound::{run_inbound, Inbound, InboundTopics};
 use crate::params::{IntentBridge, Ros2Params};
 use daji_runtime::kind::{NodeKind, ParamError};
 use daji_runtime::runner::{node_kind, Node, Step, Trigger};
+use daji_runtime::wiring::{Direction, Port};
 
 pub const ROS2: NodeKind = node_kind::<Ros2Node>(
     "ros2",
@@ -95,6 +96,51 @@ pub struct Ros2Node {
 impl Node for Ros2Node {
     type Params = Ros2Params;
     type Ports = Ros2Ports;
+
+    /// What the bridge forwards to ROS 2 may come from anywhere (diagnostics from every node,
+    /// intents only across hosts): those inputs are external. Its outputs are what arrives
+    /// from ROS 2: instructions, e-stop, velocity commands, intents or executed intents across
+    /// hosts, and in hardware mode the robot state.
+    fn ports(p: &Ros2Params) -> Vec<Port> {
+        let t = &p.topics;
+        let mut ports = vec![
+            Port::input::<RobotState>("state", topics::ROBOT_STATE).external(),
+            Port::input::<JointCommand>("command", topics::JOINT_COMMAND).external(),
+            Port::input::<NodeStatus>("diagnostics", topics::DIAGNOSTICS).external(),
+            Port::input::<EStop>("estop", topics::ESTOP).external(),
+            Port::input::<IntentChunk>("chunks", topics::INTENT_CHUNK).external(),
+            Port::input::<ExecutedIntent>("executed", topics::EXECUTED_INTENT).external(),
+        ];
+        let on = |s: &str| !s.is_empty();
+        if on(&t.instruction) {
+            ports.push(Port::output::<Instruction>(
+                "instruction",
+                topics::INSTRUCTION,
+            ));
+        }
+        if on(&t.estop) {
+            ports.push(Port::output::<EStop>("estop", topics::ESTOP));
+        }
+        if on(&t.cmd_vel) {
+            ports.push(Port::output::<VelocityCommand>(
+                "velocity",
+                topics::VELOCITY_COMMAND,
+            ));
+        }
+        if p.intent == IntentBridge::Receive && on(&t.intent) {
+            ports.push(Port::output::<IntentChunk>("chunks", topics::INTENT_CHUNK));
+        }
+        if p.intent == IntentBridge::Send && on(&t.executed_intent) {
+            ports.push(Port::output::<ExecutedIntent>(
+                "executed",
+                topics::EXECUTED_INTENT,
+            ));
+        }
+        if p.hardware.is_some() {
+            ports.push(Port::output::<RobotState>("state", topics::ROBOT_STATE));
+        }
+        ports
+    }
 
     fn check(p: &Ros2Params, _: &Path) -> Result<(), ParamError> {
         p.check().map_err(ParamError::from)
@@ -182,13 +228,28 @@ impl Node for Ros2Node {
         let mode_machine = Arc::new(AtomicU8::new(p.mode_machine));
         let graph = ctx.graph.name().to_string();
         let in_name = format!("{}-in", ctx.name());
+        // The inbound thread's outputs, on the topics the graph gives them.
+        let out_topic = |name: &str, default: &str| {
+            ctx.port(name, Direction::Out)
+                .map_or(default.to_string(), |p| p.topic.clone())
+        };
+        let out_topics = InboundTopics {
+            instruction: out_topic("instruction", topics::INSTRUCTION),
+            estop: out_topic("estop", topics::ESTOP),
+            velocity: out_topic("velocity", topics::VELOCITY_COMMAND),
+            chunks: out_topic("chunks", topics::INTENT_CHUNK),
+            executed: out_topic("executed", topics::EXECUTED_INTENT),
+            state: out_topic("state", topics::ROBOT_STATE),
+        };
         let inbound = {
             let stats = stats.clone();
             let mm = mode_machine.clone();
             let (tx, rx) = std::sync::mpsc::channel::<anyhow::Result<()>>();
             let h = std::thread::Builder::new()
                 .name("ros2-in".into())
-                .spawn(move || run_inbound(&graph, &in_name, subs, spinner, stats, mm, tx))?;
+                .spawn(move || {
+                    run_inbound(&graph, &in_name, &out_topics, subs, spinner, stats, mm, tx)
+                })?;
             // The inbound thread reports once its iceoryx2 ports are open.
             rx.recv_timeout(Duration::from_secs(10))
                 .map_err(|_| anyhow::anyhow!("ROS 2 inbound thread did not start"))??;
@@ -196,12 +257,12 @@ impl Node for Ros2Node {
         };
 
         let ports = Ros2Ports {
-            states: ctx.transport.subscriber(topics::ROBOT_STATE)?,
-            commands: ctx.transport.subscriber(topics::JOINT_COMMAND)?,
-            diags: ctx.transport.subscriber(topics::DIAGNOSTICS)?,
-            estops: ctx.transport.subscriber(topics::ESTOP)?,
-            chunks: ctx.transport.subscriber(topics::INTENT_CHUNK)?,
-            executed: ctx.transport.subscriber(topics::EXECUTED_INTENT)?,
+            states: ctx.input("state")?,
+            commands: ctx.input("command")?,
+            diags: ctx.input("diagnostics")?,
+            estops: ctx.input("estop")?,
+            chunks: ctx.input("chunks")?,
+            executed: ctx.input("executed")?,
             pub_joint_states,
             pub_imu,
             pub_command,

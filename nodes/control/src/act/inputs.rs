@@ -3,7 +3,8 @@
 
 use daji_msgs::{EStop, ExecutedIntent, IntentChunk, JointCommand, NodeHealth, RobotState};
 use daji_runtime::node::NodeContext;
-use daji_runtime::transport::{topics, Publisher, Subscriber, TransportError};
+use daji_runtime::transport::{topics, Publisher, Subscriber};
+use daji_runtime::wiring::{Direction, Port};
 
 use super::controller::ActController;
 use crate::intent::IntentSource;
@@ -20,18 +21,43 @@ pub struct ActPorts {
 }
 
 impl ActPorts {
-    pub fn open(ctx: &mut NodeContext, hot_standby: bool) -> Result<Self, TransportError> {
-        let t = &ctx.transport;
+    /// The e-stop comes from outside the graph too (`daji send estop`, ROS 2 `/daji/estop`);
+    /// the members of a hot-standby pair both write the command and executed-intent topics.
+    pub fn declared(hot_standby: bool) -> Vec<Port> {
+        let out = |p: Port| if hot_standby { p.shared() } else { p };
+        vec![
+            Port::input::<RobotState>("state", topics::ROBOT_STATE),
+            Port::input::<IntentChunk>("chunks", topics::INTENT_CHUNK),
+            Port::input::<EStop>("estop", topics::ESTOP).external(),
+            out(Port::output::<JointCommand>(
+                "command",
+                topics::JOINT_COMMAND,
+            )),
+            out(Port::output::<ExecutedIntent>(
+                "executed",
+                topics::EXECUTED_INTENT,
+            )),
+        ]
+    }
+
+    /// A pair member also reads its own command topic, to see the peer's commands.
+    pub fn open(ctx: &mut NodeContext, hot_standby: bool) -> anyhow::Result<Self> {
+        let states = ctx.input("state")?;
+        let chunks = ctx.input("chunks")?;
+        let estop = ctx.input("estop")?;
+        let commands = ctx.output("command")?;
+        let executed = ctx.output("executed")?;
+        let peers = match (hot_standby, ctx.port("command", Direction::Out)) {
+            (true, Some(p)) => Some(ctx.transport.subscriber(&p.topic)?),
+            _ => None,
+        };
         Ok(Self {
-            states: t.subscriber(topics::ROBOT_STATE)?,
-            chunks: t.subscriber(topics::INTENT_CHUNK)?,
-            estop: t.subscriber(topics::ESTOP)?,
-            commands: t.publisher(topics::JOINT_COMMAND)?,
-            executed: t.publisher(topics::EXECUTED_INTENT)?,
-            peers: match hot_standby {
-                true => Some(t.subscriber(topics::JOINT_COMMAND)?),
-                false => None,
-            },
+            states,
+            chunks,
+            estop,
+            commands,
+            executed,
+            peers,
         })
     }
 }

@@ -59,6 +59,10 @@ impl Node for ActNode {
     /// Compute is one tick's (or, in a pair, one state's) work.
     const TIMES_ITSELF: bool = true;
 
+    fn ports(p: &ActParams) -> Vec<daji_runtime::wiring::Port> {
+        ActPorts::declared(p.hot_standby)
+    }
+
     /// Loads the model (shape checks) and the URDF limits, so a bad model fails `daji launch`
     /// before anything starts.
     fn check(p: &ActParams, base: &Path) -> Result<(), ParamError> {

@@ -18,6 +18,7 @@ use daji_runtime::kind::{NodeKind, ParamError};
 use daji_runtime::runner::{node_kind, Node, Step, Trigger};
 
 use crate::controller::{ControllerNode, StatePorts};
+use daji_runtime::wiring::Port;
 pub use onnx::{ModelFileError, OnnxPolicy};
 pub use spec::{PolicySpec, SpecError, Term};
 
@@ -428,6 +429,10 @@ pub const POLICY: NodeKind = node_kind::<ControllerNode<PolicyController>>(
 impl Node for ControllerNode<PolicyController> {
     type Params = PolicyParams;
     type Ports = StatePorts;
+
+    fn ports(_: &Self::Params) -> Vec<Port> {
+        StatePorts::declared()
+    }
 
     /// Loads the policy (config, ONNX model, shapes), so a bad one fails `daji launch`.
     fn check(p: &PolicyParams, graph_dir: &Path) -> Result<(), ParamError> {
