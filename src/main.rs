@@ -12,6 +12,7 @@ mod echo_ros;
 mod eval_cmd;
 mod flow_cmd;
 mod graph_cmd;
+mod probe_cmd;
 mod render_cmd;
 mod say_cmd;
 mod send_cmd;

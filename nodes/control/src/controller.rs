@@ -2,6 +2,8 @@
 //! (the posture and onnx-policy nodes). The evaluation drives the same controllers in-process through
 //! `daji_offline::evaluated::Evaluated`, which extends this trait.
 
+use std::time::Duration;
+
 use daji_msgs::{JointCommand, NodeHealth, RobotState, VelocityCommand};
 use daji_runtime::node::NodeContext;
 use daji_runtime::runner::{Step, Trigger};
@@ -57,9 +59,13 @@ impl StatePorts {
         })
     }
 
-    /// Wakes on states and velocity commands.
+    /// Wakes on states and velocity commands; `Warn` health while no state comes for 1 s.
     pub fn trigger(&self) -> Trigger<'_> {
-        Trigger::on(vec![self.states.listener(), self.velocity.listener()])
+        Trigger::Ports {
+            listeners: vec![self.states.listener(), self.velocity.listener()],
+            idle: Duration::from_millis(100),
+            stale_after: Some(Duration::from_secs(1)),
+        }
     }
 }
 
