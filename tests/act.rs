@@ -35,7 +35,7 @@ impl Rig {
         let graph = unique_graph(tag);
         let clean = CleanGraph(graph.clone());
         let text = format!(
-            "[graph]\nname = \"{graph}\"\n[[node]]\nname = \"act\"\nkind = \"act\"\nrespawn = \"never\"\nparams = {{ model = \"{}\", urdf = \"{}\", trigger = \"state\"{params} }}\n{extra}",
+            "[graph]\nname = \"{graph}\"\nexternal = [\"robot_state\", \"intent_chunk\"]\n[[node]]\nname = \"act\"\nkind = \"act\"\nrespawn = \"never\"\nparams = {{ model = \"{}\", urdf = \"{}\", trigger = \"state\"{params} }}\n{extra}",
             model.display(),
             g1_urdf().display()
         );

@@ -152,7 +152,10 @@ fn lone_flow(tag: &str) -> LoneFlow {
     let clean = CleanGraph(graph.clone());
     let file = write_graph(
         &graph,
-        &format!("[graph]\nname = \"{graph}\"\n{}", flow_node(&flow)),
+        &format!(
+            "[graph]\nname = \"{graph}\"\nexternal = [\"executed_intent\"]\n{}",
+            flow_node(&flow)
+        ),
     );
     let t = Transport::new(&graph, "test-act").unwrap();
     let executed = t

@@ -386,7 +386,7 @@ fn hardware_mode_ramps_then_runs_the_policy_against_a_lowstate_board() {
     let graph = unique_graph("hw");
     let _clean = CleanGraph(graph.clone());
     let text = format!(
-        "[graph]\nname = \"{graph}\"\n{}{}",
+        "[graph]\nname = \"{graph}\"\nexternal = [\"intent_chunk\"]\n{}{}",
         bridge_node("hardware = { ramp_s = 1.0, settle_s = 0.5 }"),
         act_node(&act, "\"ros2\"")
     );

@@ -47,6 +47,10 @@ pub struct GraphSection {
     pub name: String,
     #[serde(default)]
     pub description: String,
+    /// Topics written outside this graph (a driver or test rig of your own, another graph):
+    /// inputs on them need no producer among the graph's nodes.
+    #[serde(default)]
+    pub external: Vec<String>,
 }
 
 #[derive(Debug, Clone, Deserialize)]

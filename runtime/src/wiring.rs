@@ -131,12 +131,14 @@ pub fn resolve(
 }
 
 /// Connects the resolved ports of every node (`(index, config, ports)`): each input to the
-/// outputs on its topic. Refused: an input (not `external`) that no node writes; a topic that
+/// outputs on its topic. Refused: an input that no node writes (unless the port or the graph,
+/// `[graph] external = [topics]`, says it comes from outside); a topic that
 /// two nodes write (unless both ports are `shared`); ports on one topic with different message
 /// types.
 pub fn wire(
     file: &Path,
     nodes: &[(usize, &NodeConfig, Vec<Port>)],
+    external: &[String],
 ) -> Result<Vec<Edge>, ConfigError> {
     let err = |index: usize, key: String, message: String| ConfigError {
         file: file.to_path_buf(),
@@ -197,13 +199,14 @@ pub fn wire(
                         });
                     }
                 }
-                None if p.external => {}
+                None if p.external || external.contains(&p.topic) => {}
                 None => {
                     return Err(err(
                         *i,
                         format!("inputs.{}", p.name),
                         format!(
-                            "no node of the graph writes topic {:?} ({}) that node {:?} reads",
+                            "no node of the graph writes topic {:?} ({}) that node {:?} reads \
+                             (one written outside the graph goes in `[graph] external`)",
                             p.topic, p.message, n.name
                         ),
                     ))

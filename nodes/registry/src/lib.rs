@@ -68,7 +68,7 @@ pub fn wire_graph(graph: &Graph) -> Result<Vec<Edge>, ConfigError> {
         let ports = wiring::resolve(file, i, n, (kind.ports)(file, i, &n.params)?)?;
         nodes.push((i, n, ports));
     }
-    wiring::wire(file, &nodes)
+    wiring::wire(file, &nodes, &graph.config.graph.external)
 }
 
 #[cfg(test)]
