@@ -35,6 +35,7 @@ pub fn silu_fast(x: f32) -> f32 {
 }
 
 /// In-place softmax of each row of length `n`.
+#[inline]
 pub fn softmax_rows(x: &mut [f32], n: usize) {
     for row in x.chunks_exact_mut(n) {
         let m = row.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
@@ -49,6 +50,7 @@ pub fn softmax_rows(x: &mut [f32], n: usize) {
 }
 
 /// LayerNorm without affine parameters (AdaLN supplies scale and shift), in place.
+#[inline]
 pub fn layer_norm(x: &mut [f32], eps: f32) {
     let n = x.len() as f32;
     let mean = lane_sum(x.iter().copied()) / n;
@@ -68,6 +70,7 @@ fn lane_sum(v: impl Iterator<Item = f32>) -> f32 {
     lanes.iter().sum()
 }
 
+#[inline]
 pub fn elu(x: &mut [f32]) {
     x.iter_mut()
         .for_each(|v| *v = if *v > 0.0 { *v } else { v.exp_m1() });
@@ -75,6 +78,7 @@ pub fn elu(x: &mut [f32]) {
 
 /// SiLU in place, on [`exp_fast`] so the loop vectorises (libm's exp is a call per element:
 /// a tenth of DAJI-Act's tick).
+#[inline]
 pub fn silu(x: &mut [f32]) {
     x.iter_mut().for_each(|v| *v = silu_fast(*v));
 }
