@@ -347,15 +347,19 @@ fn replay_act(path: &Path, graph_file: &Path) -> anyhow::Result<ExitCode> {
     let (mut compared, mut equal, mut first_diff, mut primed) = (0u64, 0u64, None, 0u64);
     let mut started = false;
     // The state each command answered: the last one with its tick logged before the command
-    // (a robot may publish the same tick again while it waits for its first command).
+    // (a robot may publish the same tick again while it waits for its first command), else the
+    // first with its tick (a recorder that stalled, rotating a file, logs a burst of states and
+    // commands in whatever order it drains them).
     let mut answered: std::collections::BTreeMap<u64, RobotState> =
         std::collections::BTreeMap::new();
     for m in msgs.iter().filter(|m| m.topic == ts) {
         let s = RobotState::from_ros(&bag::from_cdr::<RobotStateMsg>(&m.data)?)?;
-        if recorded
-            .get(&s.tick)
-            .is_some_and(|(cmd_log, _)| m.log_ns <= *cmd_log)
-        {
+        let Some((cmd_log, _)) = recorded.get(&s.tick) else {
+            continue;
+        };
+        // Messages come in log order: every state logged before the command precedes those
+        // logged after it.
+        if m.log_ns <= *cmd_log || !answered.contains_key(&s.tick) {
             answered.insert(s.tick, s);
         }
     }
