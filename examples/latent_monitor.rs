@@ -1,10 +1,8 @@
-//! A node of your own, in one file: it watches DAJI-Flow's intent chunks and prints the size of
-//! the first latent of each. Copy it, change `Params`, `Ports` and `step`.
-//!
-//! Run it beside a graph: `cargo run --release --example latent_monitor -- GRAPH.toml NAME`,
-//! where NAME is a `[[node]]` of the graph whose `params` this node reads. To make it a kind
-//! `daji launch` starts, add `node_kind::<LatentMonitor>("latent-monitor", "…")` to
-//! `daji_nodes::KINDS`.
+//! A node of your own: prints the size of the first latent of each intent chunk. Copy it and
+//! change `Params`, `ports`, `setup` and `step`. Beside a graph:
+//! `cargo run --release --example latent_monitor -- GRAPH.toml NAME` (NAME: its `[[node]]`);
+//! as a kind `daji launch` starts: add `node_kind::<LatentMonitor>("latent-monitor", "…")`
+//! to `daji_nodes::KINDS`.
 use daji_msgs::IntentChunk;
 use daji_runtime::node::NodeContext;
 use daji_runtime::runner::{run, Node, Step, Trigger};
@@ -28,7 +26,7 @@ impl Node for LatentMonitor {
     type Params = Params;
     type Ports = Subscriber<IntentChunk>;
 
-    /// One input; a graph file may read it from another topic: `inputs = { chunks = "…" }`.
+    /// A graph file may read it from another topic: `inputs = { chunks = "…" }`.
     fn ports(_: &Params) -> Vec<Port> {
         vec![Port::input::<IntentChunk>("chunks", "intent_chunk")]
     }

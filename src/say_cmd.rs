@@ -39,26 +39,16 @@ pub fn run(a: SayArgs) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    if a.ros {
-        return match say_ros(&text, &a.topic, &a.interface, a.domain_id, a.wait_s) {
-            Ok(d) => {
-                println!("instruction sent on {} (ROS 2 domain {d})", a.topic);
-                ExitCode::SUCCESS
-            }
-            Err(SayError::Refused(e)) => {
-                eprintln!("daji say: error: {e}");
-                ExitCode::from(2)
-            }
-            Err(SayError::Failed(e)) => {
-                eprintln!("daji say: error: {e:#}");
-                ExitCode::FAILURE
-            }
-        };
-    }
-    let graph = a.graph.unwrap_or_default();
-    match say(&text, &graph, a.repeat_for) {
-        Ok(id) => {
-            println!("instruction {id} sent to graph {graph}");
+    let sent = if a.ros {
+        say_ros(&text, &a.topic, &a.interface, a.domain_id, a.wait_s)
+            .map(|d| format!("instruction sent on {} (ROS 2 domain {d})", a.topic))
+    } else {
+        let graph = a.graph.unwrap_or_default();
+        say(&text, &graph, a.repeat_for).map(|id| format!("instruction {id} sent to graph {graph}"))
+    };
+    match sent {
+        Ok(line) => {
+            println!("{line}");
             ExitCode::SUCCESS
         }
         Err(SayError::Refused(e)) => {
