@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use crate::config::{parse_params, ConfigError};
+use crate::config::ConfigError;
 use crate::node::NodeContext;
 use crate::wiring::Port;
 
@@ -26,15 +26,6 @@ pub fn graph_dir(graph_file: &Path) -> &Path {
     graph_file.parent().unwrap_or(Path::new("."))
 }
 
-/// Checks `params` against a parameter struct.
-pub fn check_params<T: serde::de::DeserializeOwned>(
-    file: &Path,
-    index: usize,
-    params: &toml::Table,
-) -> Result<(), ConfigError> {
-    parse_params::<T>(file, index, params).map(|_| ())
-}
-
 /// A parameter value its type cannot rule out: the key within `params` and what was expected
 /// and found. [`ParamError::in_node`] places it in a graph file.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -49,14 +40,6 @@ impl ParamError {
         Self {
             key: key.into(),
             reason: reason.into(),
-        }
-    }
-
-    /// The same error for a parameter table nested under `prefix` (`hardware`).
-    pub fn within(self, prefix: &str) -> Self {
-        Self {
-            key: format!("{prefix}.{}", self.key),
-            reason: self.reason,
         }
     }
 

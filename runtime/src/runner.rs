@@ -118,8 +118,6 @@ impl<'p> Trigger<'p> {
 pub struct Step<'a> {
     /// The periodic cycle (periodic nodes).
     pub tick: Option<&'a Tick>,
-    /// Bit i set: listener i of the trigger fired (0: the idle timeout).
-    pub fired: u64,
     pub telemetry: &'a mut Telemetry,
     stop: bool,
     next_idle: Option<Duration>,
@@ -179,7 +177,6 @@ pub fn run<N: Node>(mut ctx: NodeContext) -> anyhow::Result<()> {
             run_periodic(opts, &mut ctx.telemetry, |tick, telemetry| {
                 let mut s = Step {
                     tick: Some(tick),
-                    fired: 0,
                     telemetry,
                     stop: false,
                     next_idle: None,
@@ -207,7 +204,6 @@ pub fn run<N: Node>(mut ctx: NodeContext) -> anyhow::Result<()> {
                 let t0 = monotonic_ns();
                 let mut s = Step {
                     tick: None,
-                    fired,
                     telemetry: &mut ctx.telemetry,
                     stop: false,
                     next_idle: None,
