@@ -7,7 +7,8 @@ use std::sync::Arc;
 use daji_control::policy::{PolicyController, PolicyParams};
 use daji_control::posture::Posture;
 use daji_control::posture::PostureParams;
-use daji_offline::eval::{rollout, summarize, RolloutOptions, RolloutResult, Scenario, Summary};
+use daji_flow::plan::Switch;
+use daji_offline::eval::{rollout, RolloutOptions, RolloutResult, Scenario};
 use daji_offline::evaluated::Evaluated;
 use daji_runtime::config::{parse_params, Graph};
 use daji_sim::{G1Sim, GifWriter, PushConfig, Renderer};
@@ -78,6 +79,17 @@ pub struct EvalArgs {
     /// DAJI-Flow's classifier-free guidance weight (1: unguided) instead of the model's.
     #[arg(long)]
     pub guidance: Option<f64>,
+    /// How DAJI-Flow switches instructions (immediate or boundary) instead of the graph's.
+    #[arg(long, value_parser = Switch::parse)]
+    pub switch: Option<Switch>,
+    /// An immediate switch hands over this long (robot time) after the instruction: the
+    /// deployed generator's latency on the target CPU (the flow node measures its own).
+    #[arg(long, default_value_t = 100.0)]
+    pub switch_reach_ms: f64,
+    /// Evaluates DAJI-Flow + DAJI-Act with immediate and with boundary switching and the
+    /// composite teacher on the same rollouts, and compares their switches.
+    #[arg(long, requires = "behaviours", conflicts_with_all = ["teacher", "switch"])]
+    pub compare_switch: bool,
 }
 
 impl EvalArgs {
@@ -180,14 +192,12 @@ fn constant_command(name: &str, parts: &str) -> anyhow::Result<Scenario> {
     Ok(Scenario::constant(name, [v[0], v[1], v[2]]))
 }
 
-/// Behaviour references (built with the composite teacher's gait clock) and the controller
-/// that follows them: the composite teacher, or the graph's act node with E_ref latents.
+/// Behaviour references, built with the composite teacher's gait clock, and that teacher.
 fn behaviour_scenarios(
     a: &EvalArgs,
-    graph: &Graph,
     cfg: &daji_sim::SimConfig,
     list: &str,
-) -> anyhow::Result<(Vec<Scenario>, Box<dyn Evaluated>)> {
+) -> anyhow::Result<(Vec<Scenario>, daji_offline::teacher::CompositeTeacher)> {
     use daji_offline::teacher::{behaviour, CompositeTeacher, Script, BEHAVIOURS};
     let probe = G1Sim::new(cfg, Path::new("."))?;
     let teacher = CompositeTeacher::load_with(&a.walker, a.sidestep().as_ref(), &probe)?;
@@ -206,7 +216,7 @@ fn behaviour_scenarios(
         anyhow::ensure!(!segments.is_empty(), "seq: names no behaviour");
         let script = Script { segments };
         let sc = Scenario::from_reference("sequence", Arc::new(teacher.reference(script, ticks)));
-        return Ok((vec![sc], behaviour_controller(a, graph, teacher)?));
+        return Ok((vec![sc], teacher));
     }
     if let Some(n) = list.strip_prefix("random:") {
         // Random switch sequences, as in training (a behaviour every 3–8 s), seeded by index.
@@ -226,7 +236,7 @@ fn behaviour_scenarios(
                 )
             })
             .collect();
-        return Ok((scenarios, behaviour_controller(a, graph, teacher)?));
+        return Ok((scenarios, teacher));
     }
     let names: Vec<&str> = if list == "all" {
         BEHAVIOURS.iter().map(|b| b.name).collect()
@@ -252,14 +262,16 @@ fn behaviour_scenarios(
             ))
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
-    Ok((scenarios, behaviour_controller(a, graph, teacher)?))
+    Ok((scenarios, teacher))
 }
 
-/// The composite teacher (--teacher), or the graph's act node fed E_ref latents.
+/// The composite teacher (--teacher), or the graph's act node fed DAJI-Flow's latents (a flow
+/// node in the graph; `switch` overrides its switch rule) or E_ref latents.
 fn behaviour_controller(
     a: &EvalArgs,
     graph: &Graph,
     teacher: daji_offline::teacher::CompositeTeacher,
+    switch: Option<Switch>,
 ) -> anyhow::Result<Box<dyn Evaluated>> {
     use daji_offline::teacher::ReferenceAct;
     let ctl: Box<dyn Evaluated> = if a.teacher {
@@ -311,6 +323,8 @@ fn behaviour_controller(
                 gen,
                 a.phrasings,
                 fp.seed,
+                switch.or(a.switch).unwrap_or(fp.switch),
+                (a.switch_reach_ms * 1e6).round() as u64,
             ))
         } else {
             anyhow::ensure!(
@@ -333,6 +347,15 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
             "--switch-every must be > 0 s, found {p}"
         );
     }
+    anyhow::ensure!(
+        a.switch_reach_ms.is_finite() && a.switch_reach_ms > 0.0,
+        "--switch-reach-ms must be > 0, found {}",
+        a.switch_reach_ms
+    );
+    anyhow::ensure!(
+        a.seeds > 0 && a.seconds > 0.0,
+        "--seeds > 0 and --seconds > 0"
+    );
     let graph = Graph::load(&a.graph, &daji_nodes::check_node)?;
     let mut cfg = daji_sim::node::graph_sim_config(&graph, None)?;
     cfg.initial_q_noise = a.noise;
@@ -345,21 +368,86 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
             max_velocity: v.parse()?,
         });
     }
+    let opts = RolloutOptions {
+        seconds: a.seconds,
+        ..Default::default()
+    };
+    if a.compare_switch {
+        return compare_switch(a, &graph, &cfg, &opts);
+    }
     let (scenarios, mut ctl): (Vec<Scenario>, Box<dyn Evaluated>) = match &a.behaviours {
-        Some(list) => behaviour_scenarios(a, &graph, &cfg, list)?,
+        Some(list) => {
+            let (sc, teacher) = behaviour_scenarios(a, &cfg, list)?;
+            (sc, behaviour_controller(a, &graph, teacher, None)?)
+        }
         None => (
             velocity_scenarios(a)?,
             controller(&graph, a.node.as_deref())?,
         ),
     };
+    let results = evaluate(a, &cfg, &opts, &scenarios, ctl.as_mut(), a.video.as_deref())?;
+    crate::eval_report::print(&results);
+    crate::eval_report::write(
+        a.json.as_deref(),
+        a.csv.as_deref(),
+        &ctl.name(),
+        &a.graph,
+        &results,
+    )
+}
+
+/// DAJI with immediate switching, with boundary switching, and the composite teacher, on the
+/// same behaviour scripts and seeds.
+fn compare_switch(
+    a: &EvalArgs,
+    graph: &Graph,
+    cfg: &daji_sim::SimConfig,
+    opts: &RolloutOptions,
+) -> anyhow::Result<()> {
+    let list = a.behaviours.as_deref().unwrap_or("random:10");
+    let (scenarios, teacher) = behaviour_scenarios(a, cfg, list)?;
     anyhow::ensure!(
-        a.seeds > 0 && a.seconds > 0.0,
-        "--seeds > 0 and --seconds > 0"
+        graph.config.nodes.iter().any(|n| n.kind == "flow"),
+        "{}: --compare-switch needs a flow node in the graph",
+        graph.file.display()
     );
-    let opts = RolloutOptions {
-        seconds: a.seconds,
-        ..Default::default()
-    };
+    let mut ctls = vec![
+        behaviour_controller(a, graph, teacher, Some(Switch::Immediate))?,
+        behaviour_controller(a, graph, behaviour_scenarios(a, cfg, list)?.1, Some(Switch::Boundary))?,
+        Box::new(behaviour_scenarios(a, cfg, list)?.1) as Box<dyn Evaluated>,
+    ];
+    let mut rows = Vec::new();
+    let mut all = Vec::new();
+    for (i, ctl) in ctls.iter_mut().enumerate() {
+        let video = if i == 0 { a.video.as_deref() } else { None };
+        let results = evaluate(a, cfg, opts, &scenarios, ctl.as_mut(), video)?;
+        crate::eval_report::print(&results);
+        all.extend(results.iter().cloned().map(|mut r| {
+            r.scenario = format!("{i}:{}", r.scenario);
+            r
+        }));
+        rows.push((ctl.name(), results));
+    }
+    crate::eval_report::print_switch_comparison(&rows);
+    let names: Vec<String> = rows.iter().map(|r| r.0.clone()).collect();
+    crate::eval_report::write(
+        a.json.as_deref(),
+        a.csv.as_deref(),
+        &names.join(" | "),
+        &a.graph,
+        &all,
+    )
+}
+
+/// Every scenario × seed with `ctl`; a GIF of the first rollout to `video`.
+fn evaluate(
+    a: &EvalArgs,
+    cfg: &daji_sim::SimConfig,
+    opts: &RolloutOptions,
+    scenarios: &[Scenario],
+    ctl: &mut dyn Evaluated,
+    video: Option<&Path>,
+) -> anyhow::Result<Vec<RolloutResult>> {
     println!(
         "eval: {} on {}, {} scenario(s) × {} seed(s) × {} s, lockstep, initial joint noise ±{} rad{}",
         ctl.name(),
@@ -375,8 +463,8 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
         for seed in 0..a.seeds {
             let mut frames: Option<(Renderer, GifWriter, u64)> = None;
             if si == 0 && seed == 0 {
-                if let Some(v) = &a.video {
-                    let s = G1Sim::new(&cfg, Path::new("."))?;
+                if let Some(v) = video {
+                    let s = G1Sim::new(cfg, Path::new("."))?;
                     let r = Renderer::new(
                         Arc::clone(s.model()),
                         s.map().clone(),
@@ -389,12 +477,12 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
             }
             let mut video_err = None;
             let r = rollout(
-                &cfg,
+                cfg,
                 Path::new("."),
-                ctl.as_mut(),
+                ctl,
                 sc,
                 seed,
-                &opts,
+                opts,
                 &mut |s| {
                     if let Some((r, g, n)) = frames.as_mut() {
                         if *n % 5 == 0 && video_err.is_none() {
@@ -413,7 +501,7 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
             if let Some(e) = video_err {
                 return Err(e.into());
             }
-            if let (Some(v), Some((_, g, _))) = (&a.video, &frames) {
+            if let (Some(v), Some((_, g, _))) = (video, &frames) {
                 println!(
                     "video of {} seed 0: {} ({} frames)",
                     sc.name,
@@ -424,135 +512,5 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
             results.push(r);
         }
     }
-    let table = summarize(&results);
-    println!(
-        "{:<9} {:>4} {:>6} {:>6} {:>20} {:>20} {:>8} {:>8} {:>15} {:>15}",
-        "scenario",
-        "n",
-        "succ%",
-        "fall%",
-        "cmd vx/vy/yaw",
-        "got vx/vy/yaw",
-        "PJ",
-        "MJ",
-        "switch PJ/MJ",
-        "lat p50/p99 µs"
-    );
-    for s in &table {
-        let v3 = |v: [f64; 3]| format!("{:+.2}/{:+.2}/{:+.2}", v[0], v[1], v[2]);
-        let sw = match (s.switch_peak_jerk, s.switch_mean_jerk) {
-            (Some(p), Some(m)) => format!("{p:.4}/{m:.4}"),
-            _ => "—".into(),
-        };
-        println!(
-            "{:<9} {:>4} {:>6.0} {:>6.0} {:>20} {:>20} {:>8.4} {:>8.4} {:>15} {:>15}",
-            s.scenario,
-            s.rollouts,
-            s.success_pct,
-            s.fall_pct,
-            v3(s.commanded),
-            s.achieved.map_or("—".to_string(), v3),
-            s.peak_jerk,
-            s.mean_jerk,
-            sw,
-            format!("{:.1}/{:.1}", s.latency_p50_us, s.latency_p99_us)
-        );
-    }
-    for s in &table {
-        if let (Some(j), Some(m)) = (s.joint_error_rad, s.local_mpjpe_m) {
-            println!(
-                "{:<9} tracking: mean joint error {j:.3} rad, local MPJPE {:.1} mm",
-                s.scenario,
-                m * 1e3
-            );
-        }
-    }
-    let behaviours = table
-        .iter()
-        .any(|s| s.arm_error_rad.is_some() || s.velocity_error.is_some());
-    if behaviours {
-        println!(
-            "{:<15} {:>6} {:>6} {:>10} {:>10} {:>7}",
-            "behaviour", "succ%", "acc%", "vel err", "arm err", "hand r"
-        );
-        for s in &table {
-            let o =
-                |v: Option<f64>, u: &str| v.map_or("—".to_string(), |x| format!("{x:.3} {u}"));
-            println!(
-                "{:<15} {:>6.0} {:>6} {:>10} {:>10} {:>7}",
-                s.scenario,
-                s.success_pct,
-                s.accuracy_pct
-                    .map_or("—".to_string(), |x| format!("{x:.0}")),
-                o(s.velocity_error, ""),
-                o(s.arm_error_rad, "rad"),
-                s.hand_correlation
-                    .map_or("—".to_string(), |x| format!("{x:.2}"))
-            );
-        }
-        let all = summarize_all(&results);
-        println!(
-            "all behaviours: {} rollouts, success {:.1}%, fall {:.1}%, accuracy {}, velocity error {:.3}, arm error {:.3} rad, PJ {:.4} MJ {:.4}, switch PJ {} MJ {}, latency p50 {:.1} µs p99 {:.1} µs",
-            all.rollouts, all.success_pct, all.fall_pct,
-            all.accuracy_pct.map_or("—".to_string(), |x| format!("{x:.1}%")),
-            all.velocity_error.unwrap_or(f64::NAN),
-            all.arm_error_rad.unwrap_or(f64::NAN), all.peak_jerk, all.mean_jerk,
-            all.switch_peak_jerk.map_or("—".to_string(), |x| format!("{x:.4}")),
-            all.switch_mean_jerk.map_or("—".to_string(), |x| format!("{x:.4}")),
-            all.latency_p50_us, all.latency_p99_us
-        );
-        if let Some(acc) = all.accuracy_pct {
-            println!(
-                "(accuracy: no fall; walking within ±{:.0} % of each nominal velocity component with its sign, zero components within ±{} m/s or rad/s; gestures: hand-trajectory correlation ≥ {} at the best lag within ±1 s) → {acc:.1}%",
-                daji_offline::eval::VELOCITY_TOLERANCE * 100.0,
-                daji_offline::eval::ZERO_TOLERANCE,
-                daji_offline::eval::HAND_CORRELATION_MIN
-            );
-        }
-    }
-    println!("(velocities from t ≥ 3 s after each command change, heading frame; jerk in rad/tick³ on joint positions after t = 3 s, switch jerk within ±0.5 s of command changes; fall: pelvis < 0.5 m or gravity z > −0.8)");
-    if let Some(p) = &a.json {
-        let doc = serde_json::json!({ "controller": ctl.name(), "graph": a.graph, "summary": table, "all": summarize_all(&results), "rollouts": results });
-        std::fs::write(p, serde_json::to_string_pretty(&doc)?)?;
-        println!("wrote {}", p.display());
-    }
-    if let Some(p) = &a.csv {
-        let mut out = String::from("scenario,seed,fell,fall_time_s,cmd_vx,cmd_vy,cmd_yaw,vx,vy,yaw,peak_jerk,mean_jerk,switch_peak_jerk,switch_mean_jerk,joint_error_rad,local_mpjpe_m,latency_p50_us,latency_p99_us\n");
-        for r in &results {
-            let o = |v: Option<f64>| v.map_or(String::new(), |x| x.to_string());
-            out += &format!(
-                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
-                r.scenario,
-                r.seed,
-                r.fell,
-                o(r.fall_time_s),
-                r.commanded[0],
-                r.commanded[1],
-                r.commanded[2],
-                o(r.achieved.map(|a| a[0])),
-                o(r.achieved.map(|a| a[1])),
-                o(r.achieved.map(|a| a[2])),
-                r.peak_jerk,
-                r.mean_jerk,
-                o(r.switch_peak_jerk),
-                o(r.switch_mean_jerk),
-                o(r.joint_error_rad),
-                o(r.local_mpjpe_m),
-                r.latency_p50_us,
-                r.latency_p99_us
-            );
-        }
-        std::fs::write(p, out)?;
-        println!("wrote {}", p.display());
-    }
-    Ok(())
-}
-
-/// One summary over every rollout (the Table 1 row).
-fn summarize_all(results: &[RolloutResult]) -> Summary {
-    let mut all: Vec<RolloutResult> = results.to_vec();
-    for r in &mut all {
-        r.scenario = "all".into();
-    }
-    summarize(&all).remove(0)
+    Ok(results)
 }

@@ -10,6 +10,7 @@ mod bench;
 mod echo;
 mod echo_ros;
 mod eval_cmd;
+mod eval_report;
 mod flow_cmd;
 mod graph_cmd;
 mod probe_cmd;

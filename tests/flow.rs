@@ -95,13 +95,22 @@ fn lockstep_60_s_sim_act_flow_with_two_instruction_switches() {
             w[0].robot_time_ns + DT,
             "one report per tick"
         );
-        // Contiguous chunks: frames run 0..14 and the next chunk starts where one ends.
-        assert_eq!(
+        // Contiguous chunks: the next frame of the same chunk, or frame 0 of a newer one (at
+        // its end, or where an immediate switch handed over), never a frame twice or skipped.
+        let same = w[1].chunk_index == w[0].chunk_index && w[1].frame == w[0].frame + 1;
+        let next = w[1].chunk_index > w[0].chunk_index && w[1].frame == 0;
+        assert!(
+            same || next,
+            "at {} ns: chunk {} frame {} after chunk {} frame {}",
+            w[1].robot_time_ns,
+            w[1].chunk_index,
             w[1].frame,
-            (w[0].frame + 1) % CHUNK_LEN as u32,
-            "at {} ns",
-            w[1].robot_time_ns
+            w[0].chunk_index,
+            w[0].frame
         );
+        if next && w[0].frame + 1 < CHUNK_LEN as u32 {
+            assert_ne!(w[1].instruction_id, w[0].instruction_id, "a mid-chunk hand-over");
+        }
     }
     // The instructions took effect within two chunks of being sent, and in order.
     let first_with = |id: u64| {
@@ -111,8 +120,8 @@ fn lockstep_60_s_sim_act_flow_with_two_instruction_switches() {
     };
     let t1 = first_with(1).expect("instruction 1 executed");
     let t2 = first_with(2).expect("instruction 2 executed");
-    // (1 s: the test reacts to the robot clock with some lag; Flow itself switches at the
-    // next chunk that has not started.)
+    // (1 s: the test reacts to the robot clock with some lag; Flow hands over at the earliest
+    // frame it can reach, in lockstep at the latest where the published chunks end.)
     assert!(
         (20_000_000_000..=21_000_000_000).contains(&t1),
         "switch 1 at {t1}"
@@ -130,7 +139,7 @@ fn lockstep_60_s_sim_act_flow_with_two_instruction_switches() {
         .filter(|e| e.robot_time_ns > t2)
         .all(|e| e.instruction_id == 2));
     assert!(
-        out.contains("UNTRAINED") && out.contains("switched: first chunk"),
+        out.contains("UNTRAINED") && out.contains("switched (immediate): first chunk"),
         "{out}"
     );
 }

@@ -480,6 +480,11 @@ impl<T: Message> Subscriber<T> {
         Ok(last)
     }
 
+    /// Whether a message is queued (without taking it).
+    pub fn pending(&self) -> bool {
+        self.port.has_samples().unwrap_or(false)
+    }
+
     /// Consumes pending wake-up notifications (call after waking, before receiving).
     pub fn clear_wakeups(&self) {
         let _ = self.listener.try_wait(|_| {});

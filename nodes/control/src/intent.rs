@@ -179,6 +179,22 @@ impl ChunkSchedule {
         }
     }
 
+    /// Continues the timeline with the next chunk at `first_frame_ns` (an instruction switch
+    /// that takes over mid-chunk); chunk indices keep counting.
+    pub fn restart_at(&mut self, first_frame_ns: u64) {
+        let chunk_index = self.next.map_or(0, |n| n.chunk_index);
+        self.next = Some(ChunkDue {
+            chunk_index,
+            first_frame_ns,
+        });
+    }
+
+    /// The chunk after the last one handed out (its first frame is where the published
+    /// timeline ends); None before the first.
+    pub fn next(&self) -> Option<ChunkDue> {
+        self.next
+    }
+
     /// Records a reported robot time. True when the clock went back (a reset robot): the
     /// timeline then starts over, and the caller drops what it planned on the old one.
     pub fn observe(&mut self, t_ns: u64) -> bool {

@@ -12,6 +12,7 @@ pub mod bert;
 pub mod model;
 pub mod net;
 mod node;
+pub mod plan;
 pub mod resume;
 pub mod text;
 
@@ -52,6 +53,10 @@ pub struct FlowParams {
     /// text, trained with token dropout).
     #[serde(default)]
     pub sentence_only: bool,
+    /// How a new instruction takes over: `immediate` (at the earliest frame Flow can still
+    /// reach) or `boundary` (at the next chunk boundary).
+    #[serde(default)]
+    pub switch: plan::Switch,
 }
 
 fn stand_still() -> String {
@@ -197,6 +202,17 @@ impl FlowGenerator {
 
     /// Generates the chunk `due` with the current instruction and the history before it.
     pub fn generate(&mut self, due: ChunkDue) -> anyhow::Result<IntentChunk> {
+        let c = self.generate_unless(due, &|| false)?;
+        Ok(c.expect("never stopped"))
+    }
+
+    /// [`Self::generate`] that gives up (None, nothing changed) when `stop` says so between
+    /// Euler steps.
+    pub fn generate_unless(
+        &mut self,
+        due: ChunkDue,
+        stop: &dyn Fn() -> bool,
+    ) -> anyhow::Result<Option<IntentChunk>> {
         let a = &self.model.manifest.arch;
         let first = due.first_frame_ns / self.dt_ns;
         let lo = first.saturating_sub(a.max_obs as u64);
@@ -226,9 +242,12 @@ impl FlowGenerator {
             .map(|_| rng.gaussian() as f32)
             .collect();
         let noise = Tensor::from_vec(noise, (a.chunk_len, a.d_z), &dev)?;
-        let x0 = net
-            .sample_guided(&noise, &prep, null.as_ref().map(|(u, w)| (u, *w)))?
-            .to_vec2::<f32>()?;
+        let Some(x0) =
+            net.sample_guided_unless(&noise, &prep, null.as_ref().map(|(u, w)| (u, *w)), stop)?
+        else {
+            return Ok(None);
+        };
+        let x0 = x0.to_vec2::<f32>()?;
         let mut c = IntentChunk::zeroed();
         c.chunk_index = due.chunk_index;
         c.first_frame_ns = due.first_frame_ns;
@@ -242,7 +261,7 @@ impl FlowGenerator {
         // Keep what a future history can use.
         let keep_from = first.saturating_sub(2 * a.max_obs as u64);
         self.frames = self.frames.split_off(&keep_from);
-        Ok(c)
+        Ok(Some(c))
     }
 
     /// Drops planned frames from `first` on (a chunk about to be regenerated).

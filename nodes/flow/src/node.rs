@@ -1,6 +1,7 @@
 //! The `flow` node: drains instructions (the newest valid one wins, a flood coalesces), follows
-//! the robot clock in `ExecutedIntent`, keeps `lead_chunks` chunks ahead, regenerates the
-//! chunks not started yet on a switch, and resumes the instruction after a restart.
+//! the robot clock in `ExecutedIntent`, keeps `lead_chunks` chunks ahead, hands a new
+//! instruction over at the earliest frame it can reach (or the next boundary, [`Switch`]), and
+//! resumes the instruction after a restart.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -19,7 +20,11 @@ use daji_runtime::wiring::Port;
 use crate::model::{self, FlowModel};
 use crate::resume::InstructionKeeper;
 use crate::{accept_instruction, FlowGenerator, FlowParams};
-use daji_control::intent::{ChunkDue, ChunkSchedule};
+use crate::plan::{ChunkPlan, GenerationLatency, Switch};
+
+/// Added to the measured generation latency where an immediate switch hands over: the
+/// transport and Act's wake-up.
+const SWITCH_MARGIN_NS: u64 = 10_000_000;
 
 pub const FLOW: NodeKind = node_kind::<FlowNode>(
     "flow",
@@ -28,13 +33,17 @@ pub const FLOW: NodeKind = node_kind::<FlowNode>(
 
 pub struct FlowNode {
     gen: FlowGenerator,
-    schedule: ChunkSchedule,
     keeper: InstructionKeeper,
     /// Instructions with this id or older are replays (publishers' history) of what was
     /// resumed or replaced before this process started.
     resumed_id: u64,
-    /// Published chunks that have not started yet (regenerated on an instruction switch).
-    unstarted: Vec<ChunkDue>,
+    /// When the chunks are made and how a new instruction takes over.
+    plan: ChunkPlan,
+    /// Robot time one chunk takes to reach Act (where an immediate switch hands over).
+    latency: GenerationLatency,
+    /// A new instruction that the plan has not switched to yet.
+    switch_pending: bool,
+    /// When the instruction that the next chunk is the first for was encoded (for the log).
     switch_at: Option<u64>,
     /// Instructions that a newer one replaced before they were encoded (a flood coalesces),
     /// counting those the full queue overwrote (gaps in each publisher's sequence numbers).
@@ -121,13 +130,15 @@ impl Node for FlowNode {
                 Err(e) => log::error!("restarted: cannot resume instruction {id}: {e}"),
             }
         }
-        let schedule = ChunkSchedule::new(gen.dt_ns(), p.lead_chunks);
+        let plan = ChunkPlan::new(gen.dt_ns(), p.lead_chunks, p.switch);
+        let latency = GenerationLatency::new(SWITCH_MARGIN_NS);
         let node = FlowNode {
             gen,
-            schedule,
             keeper,
             resumed_id,
-            unstarted: Vec::new(),
+            plan,
+            latency,
+            switch_pending: false,
             switch_at: None,
             superseded: 0,
             last_seq: HashMap::new(),
@@ -166,52 +177,65 @@ impl Node for FlowNode {
 impl FlowNode {
     fn generate(&mut self, ports: &FlowPorts, tel: &mut Telemetry) -> anyhow::Result<()> {
         self.take_instructions(ports);
-        while let Ok(Some(e)) = ports.executed.receive() {
-            if self.schedule.observe(e.robot_time_ns) {
-                log::info!("robot clock went back: new timeline");
-                self.gen.clear_history();
-                self.unstarted.clear();
-            }
-            self.gen.observe(&e);
-        }
-        let Some(t) = self.schedule.now() else {
+        self.follow_clock(ports);
+        let Some(t) = self.plan.now() else {
             return Ok(());
         };
-        self.unstarted.retain(|d| d.first_frame_ns > t);
-        if let Some(at) = self.switch_at.take() {
-            // The new text goes into every chunk that has not started, at once.
-            if let Some(first) = self.unstarted.first().map(|d| d.first_frame_ns) {
-                self.gen.forget_planned_from(first);
-            }
-            for d in self.unstarted.clone() {
-                self.publish(ports, d, tel)?;
-            }
-            if !self.unstarted.is_empty() {
-                log::info!(
-                    "switched: first chunk with the new instruction {:.1} ms after it arrived",
-                    (monotonic_ns() - at) as f64 / 1e6
-                );
-            } else {
-                self.switch_at = Some(at);
+        if self.switch_pending {
+            self.switch_pending = false;
+            let reach = t + self.latency.estimate_ns();
+            if let Some(from) = self.plan.switch(t, reach) {
+                self.gen.forget_planned_from(from);
             }
         }
-        while let Some(due) = self.schedule.due(t) {
-            self.publish(ports, due, tel)?;
-            if due.first_frame_ns > t {
-                self.unstarted.push(due);
+        let immediate = self.plan.switch_mode() == Switch::Immediate;
+        while let Some(due) = self.plan.due(t) {
+            // A chunk that a switch would replace anyway gives way to a new instruction.
+            let t_now = self.plan.now().unwrap_or(t);
+            let may_yield = immediate && due.first_frame_ns > t_now + self.latency.estimate_ns();
+            let t0 = monotonic_ns();
+            let made = if may_yield {
+                self.gen
+                    .generate_unless(due, &|| ports.instructions.pending())?
             } else {
+                Some(self.gen.generate(due)?)
+            };
+            let Some(chunk) = made else {
+                self.plan.not_made(due);
+                log::debug!("chunk {} gave way to a new instruction", due.chunk_index);
+                break;
+            };
+            ports.out.publish(&chunk)?;
+            tel.record_compute(monotonic_ns() - t0);
+            self.follow_clock(ports);
+            let t1 = self.plan.now().unwrap_or(t_now);
+            self.latency.record(t1.saturating_sub(t_now));
+            let ahead_ms = (due.first_frame_ns as f64 - t1 as f64) / 1e6;
+            if ahead_ms < -(self.gen.dt_ns() as f64 / 2e6) {
                 self.late += 1;
-                self.last_late_ns = Some(t);
+                self.last_late_ns = Some(t1);
             }
             if let Some(at) = self.switch_at.take() {
                 log::info!(
-                    "switched: first chunk with the new instruction {:.1} ms after it arrived",
+                    "switched ({}): first chunk with the new instruction {:.1} ms after it arrived, its first frame {ahead_ms:.0} ms ahead of the robot",
+                    self.plan.switch_mode().label(),
                     (monotonic_ns() - at) as f64 / 1e6
                 );
             }
         }
         self.report(t, tel);
         Ok(())
+    }
+
+    /// Follows the robot clock and the executed history in Act's reports.
+    fn follow_clock(&mut self, ports: &FlowPorts) {
+        while let Ok(Some(e)) = ports.executed.receive() {
+            if self.plan.observe(e.robot_time_ns) {
+                log::info!("robot clock went back: new timeline");
+                self.gen.clear_history();
+            }
+            self.gen.observe(&e);
+        }
     }
 
     /// Drains the queue first: the newest valid instruction wins and is encoded once, so no
@@ -257,25 +281,13 @@ impl FlowNode {
                     (monotonic_ns() - t0) as f64 / 1e6
                 );
                 self.switch_at = Some(t0);
+                self.switch_pending = true;
                 if let Err(e) = self.keeper.keep(id, &text) {
                     log::warn!("cannot keep the instruction for a restart: {e}");
                 }
             }
             Err(e) => log::error!("instruction {id}: cannot encode: {e}"),
         }
-    }
-
-    fn publish(
-        &mut self,
-        ports: &FlowPorts,
-        due: ChunkDue,
-        tel: &mut Telemetry,
-    ) -> anyhow::Result<()> {
-        let t0 = monotonic_ns();
-        let c = self.gen.generate(due)?;
-        ports.out.publish(&c)?;
-        tel.record_compute(monotonic_ns() - t0);
-        Ok(())
     }
 
     /// Degraded while chunks arrive late (within the last second of robot time).

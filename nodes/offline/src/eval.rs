@@ -147,6 +147,9 @@ pub struct RolloutResult {
     /// report can tell which phrasing a rollout was told.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub instructions: Vec<(f64, String)>,
+    /// Behaviour sequences: each segment scored on its own (streaming rollouts).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub segments: Vec<crate::segments::SegmentResult>,
 }
 
 /// Walking accuracy: each nonzero command component within this fraction of its nominal
@@ -162,11 +165,21 @@ pub const HAND_CORRELATION_MIN: f64 = 0.7;
 /// at the commanded velocity ([`VELOCITY_TOLERANCE`], [`ZERO_TOLERANCE`]); gestures with
 /// the hand trajectory correlated ≥ [`HAND_CORRELATION_MIN`] with the script.
 pub fn behaviour_accuracy(b: &crate::teacher::Behaviour, r: &RolloutResult) -> bool {
-    if r.fell {
+    did_behaviour(b, r.fell, r.achieved, r.hand_correlation)
+}
+
+/// [`behaviour_accuracy`] from its parts (a rollout, or one segment of a streaming one).
+pub(crate) fn did_behaviour(
+    b: &crate::teacher::Behaviour,
+    fell: bool,
+    achieved: Option<[f64; 3]>,
+    hand_correlation: Option<f64>,
+) -> bool {
+    if fell {
         return false;
     }
     let walking = b.gesture.is_none() || b.command != [0.0; 3];
-    let vel_ok = r.achieved.is_some_and(|a| {
+    let vel_ok = achieved.is_some_and(|a| {
         (0..3).all(|i| {
             let c = b.command[i];
             if c.abs() < 1e-9 {
@@ -176,14 +189,12 @@ pub fn behaviour_accuracy(b: &crate::teacher::Behaviour, r: &RolloutResult) -> b
             }
         })
     });
-    let gesture_ok = b.gesture.is_none()
-        || r.hand_correlation
-            .is_some_and(|c| c >= HAND_CORRELATION_MIN);
+    let gesture_ok = b.gesture.is_none() || hand_correlation.is_some_and(|c| c >= HAND_CORRELATION_MIN);
     (!walking || vel_ok) && gesture_ok
 }
 
 /// Cosine similarity of two trajectories at the best lag of `a` within ±`max_lag` ticks.
-fn best_lag_similarity(a: &[[f64; 6]], b: &[[f64; 6]], max_lag: usize) -> Option<f64> {
+pub(crate) fn best_lag_similarity(a: &[[f64; 6]], b: &[[f64; 6]], max_lag: usize) -> Option<f64> {
     let n = a.len().min(b.len());
     let dot = |x: &[f64; 6], y: &[f64; 6]| (0..6).map(|i| x[i] * y[i]).sum::<f64>();
     let mut best: Option<f64> = None;
@@ -223,7 +234,7 @@ pub fn jerks(q: &[[f32; daji_msgs::NUM_JOINTS]]) -> Vec<f64> {
         .collect()
 }
 
-fn peak_mean(v: &[f64]) -> (f64, f64) {
+pub(crate) fn peak_mean(v: &[f64]) -> (f64, f64) {
     let peak = v.iter().copied().fold(0.0, f64::max);
     let mean = if v.is_empty() {
         0.0
@@ -309,6 +320,8 @@ pub fn rollout(
     let mut qs = Vec::with_capacity(ticks + 1);
     let mut latency = Vec::with_capacity(ticks);
     let mut fall_time = None;
+    let mut fall_tick = None;
+    let mut body_velocity = Vec::with_capacity(ticks);
     // Tracking accumulators per segment window: Σ body-frame velocity, Σ yaw rate, samples.
     let (mut acc, mut cmd_acc, mut n_acc) = ([0.0f64; 3], [0.0f64; 3], 0usize);
     let mut prev_yaw = yaw(state.privileged.base_quat_wxyz);
@@ -369,13 +382,14 @@ pub fn rollout(
         dy = (dy + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
             - std::f64::consts::PI;
         prev_yaw = y;
+        let (vx, vy) = (p.base_lin_vel[0] as f64, p.base_lin_vel[1] as f64);
+        let (s, c) = y.sin_cos();
+        let b = [c * vx + s * vy, -s * vx + c * vy, dy / dt];
+        body_velocity.push(b);
         if t - seg_start >= opts.settle_s {
-            let (vx, vy) = (p.base_lin_vel[0] as f64, p.base_lin_vel[1] as f64);
-            let (s, c) = y.sin_cos();
-            acc[0] += c * vx + s * vy;
-            acc[1] += -s * vx + c * vy;
-            acc[2] += dy / dt;
-            let b = [c * vx + s * vy, -s * vx + c * vy, dy / dt];
+            for i in 0..3 {
+                acc[i] += b[i];
+            }
             vel_err += (0..3)
                 .map(|i| (b[i] - current[i]).powi(2))
                 .sum::<f64>()
@@ -388,6 +402,7 @@ pub fn rollout(
         }
         if opts.fall.fallen(&state) && fall_time.is_none() {
             fall_time = Some((k + 1) as f64 * dt);
+            fall_tick = Some(k);
             if opts.stop_on_fall {
                 break;
             }
@@ -437,10 +452,21 @@ pub fn rollout(
         latency_p50_us: pct(0.5),
         latency_p99_us: pct(0.99),
         instructions: controller.instructions(),
+        segments: Vec::new(),
     };
     if let Some(r) = &scenario.reference {
         if let [(_, b)] = r.script.segments.as_slice() {
             result.accurate = Some(behaviour_accuracy(b, &result));
+        } else {
+            let trace = crate::segments::Trace {
+                dt,
+                settle_s: opts.settle_s,
+                fall_tick,
+                body_velocity: &body_velocity,
+                jerk: &j,
+                hands: gesture.then_some((&hands_got[..], &hands_ref[..])),
+            };
+            result.segments = crate::segments::score(&r.script, &trace);
         }
     }
     Ok(result)
@@ -464,7 +490,8 @@ pub struct Summary {
     pub arm_error_rad: Option<f64>,
     pub velocity_error: Option<f64>,
     pub hand_correlation: Option<f64>,
-    /// Share of rollouts that did their behaviour (single-behaviour references).
+    /// Share of rollouts that did their behaviour (single-behaviour references), or of
+    /// segments (behaviour sequences).
     pub accuracy_pct: Option<f64>,
     pub latency_p50_us: f64,
     pub latency_p99_us: f64,
@@ -511,7 +538,13 @@ pub fn summarize(results: &[RolloutResult]) -> Vec<Summary> {
                 arm_error_rad: mean_opt(&|r| r.arm_error_rad),
                 velocity_error: mean_opt(&|r| r.velocity_error),
                 hand_correlation: mean_opt(&|r| r.hand_correlation),
-                accuracy_pct: mean_opt(&|r| r.accurate.map(|a| if a { 100.0 } else { 0.0 })),
+                accuracy_pct: mean_opt(&|r| match r.accurate {
+                    Some(a) => Some(if a { 100.0 } else { 0.0 }),
+                    None if !r.segments.is_empty() => {
+                        Some(crate::segments::switch_jerk(&r.segments).accuracy_pct)
+                    }
+                    None => None,
+                }),
                 latency_p50_us: mean(&|r| r.latency_p50_us),
                 latency_p99_us: rs.iter().map(|r| r.latency_p99_us).fold(0.0, f64::max),
             }

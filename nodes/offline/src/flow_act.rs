@@ -1,50 +1,74 @@
 //! DAJI-Flow driving DAJI-Act in one process, for lockstep evaluation: the same generator,
-//! chunk schedule and Act controller the two nodes run, with instructions given at scripted
-//! robot times (the paper's streaming protocol: each segment is generated for its duration
-//! from the history of what was executed, then the next instruction follows).
+//! chunk plan (schedule and switch rule) and Act controller the two nodes run, with
+//! instructions given at scripted robot times (the paper's streaming protocol: each segment is
+//! generated from the history of what was executed, then the next instruction follows). An
+//! immediate switch hands over a fixed robot time after the instruction (`reach`: the
+//! deployed generator's latency), so a run is reproducible.
 
 use std::sync::Arc;
 
-use daji_msgs::{JointCommand, RobotState};
+use daji_msgs::{ExecutedIntent, JointCommand, RobotState};
 
 use crate::phrases::{phrasings, Split};
 use crate::teacher::Reference;
 use daji_control::act::ActController;
 use daji_control::controller::Controller;
-use daji_control::intent::{ChunkDue, ChunkSchedule};
+use daji_control::intent::ChunkDue;
+use daji_flow::plan::{ChunkPlan, Switch};
 use daji_flow::FlowGenerator;
 
 pub struct FlowAct {
     pub act: ActController,
     pub gen: FlowGenerator,
     pub split: Split,
-    schedule: ChunkSchedule,
+    chunks: ChunkPlan,
+    /// Robot time from an instruction to the frame an immediate switch hands over at.
+    reach_ns: u64,
     /// (robot time s, instruction) still to give, in time order.
     plan: Vec<(f64, String)>,
     next: usize,
-    /// Chunks pushed that have not started (regenerated when the instruction changes).
-    unstarted: Vec<ChunkDue>,
     episodes: u64,
     base_seed: u64,
     /// Every instruction given in this episode: (robot time s, text).
     pub given: Vec<(f64, String)>,
+    /// What Act executed at the last tick.
+    pub executed: ExecutedIntent,
 }
 
 impl FlowAct {
-    pub fn new(act: ActController, gen: FlowGenerator, split: Split, seed: u64) -> Self {
+    /// Robot time from an instruction to an immediate switch's hand-over unless told
+    /// otherwise: a guided chunk's generation on a 2-core CPU (≈ 65 ms) plus the margin,
+    /// rounded up to the tick grid.
+    pub const DEFAULT_REACH_NS: u64 = 100_000_000;
+
+    pub fn new(
+        act: ActController,
+        gen: FlowGenerator,
+        split: Split,
+        seed: u64,
+        switch: Switch,
+        reach_ns: u64,
+    ) -> Self {
         let dt = act.dt_ns();
         Self {
             act,
             gen,
             split,
-            schedule: ChunkSchedule::new(dt, 1),
+            chunks: ChunkPlan::new(dt, 1, switch),
+            reach_ns,
             plan: Vec::new(),
             next: 0,
-            unstarted: Vec::new(),
             episodes: 0,
             base_seed: seed,
             given: Vec::new(),
+            executed: daji_msgs::Message::zeroed(),
         }
+    }
+
+    /// Instructions to give at robot times (s, in order) in this episode (after `reset`).
+    pub fn script(&mut self, plan: Vec<(f64, String)>) {
+        self.plan = plan;
+        self.next = 0;
     }
 
     /// Instructions for a behaviour script: one phrasing of `split` per segment, rotating
@@ -73,8 +97,12 @@ impl FlowAct {
 
 impl Controller for FlowAct {
     fn name(&self) -> String {
+        let switch = match self.chunks.switch_mode() {
+            Switch::Immediate => format!("immediate switch, {} ms", self.reach_ns / 1_000_000),
+            Switch::Boundary => "boundary switch".into(),
+        };
         format!(
-            "DAJI-Flow {} (guidance {}) + DAJI-Act {} ({} phrasings)",
+            "DAJI-Flow {} (guidance {}, {switch}) + DAJI-Act {} ({} phrasings)",
             self.gen.model.manifest.name,
             self.gen.guidance(),
             self.act.model.manifest.name,
@@ -83,18 +111,16 @@ impl Controller for FlowAct {
     }
     fn reset(&mut self) {
         self.act.reset_episode();
-        self.schedule.reset();
+        self.chunks.reset();
         self.gen.clear_history();
-        self.unstarted.clear();
         self.plan.clear();
         self.next = 0;
         self.given.clear();
     }
     fn step(&mut self, state: &RobotState) -> Result<JointCommand, String> {
         let t = state.robot_time_ns;
-        if self.schedule.observe(t) {
+        if self.chunks.observe(t) {
             self.gen.clear_history();
-            self.unstarted.clear();
         }
         let mut switched = false;
         while let Some((at, text)) = self.plan.get(self.next).cloned() {
@@ -109,23 +135,17 @@ impl Controller for FlowAct {
             self.next += 1;
             switched = true;
         }
-        self.unstarted.retain(|d| d.first_frame_ns > t);
-        if switched && !self.unstarted.is_empty() {
-            // As the Flow node does: the new text goes into every chunk not started yet.
-            self.gen
-                .forget_planned_from(self.unstarted[0].first_frame_ns);
-            for d in self.unstarted.clone() {
-                self.generate_and_push(d)?;
+        if switched {
+            if let Some(from) = self.chunks.switch(t, t + self.reach_ns) {
+                self.gen.forget_planned_from(from);
             }
         }
-        while let Some(due) = self.schedule.due(t) {
+        while let Some(due) = self.chunks.due(t) {
             self.generate_and_push(due)?;
-            if due.first_frame_ns > t {
-                self.unstarted.push(due);
-            }
         }
         let tick = self.act.tick(state);
-        self.gen.observe(&tick.executed(state));
+        self.executed = tick.executed(state);
+        self.gen.observe(&self.executed);
         Ok(tick.command)
     }
 }
@@ -135,8 +155,7 @@ impl crate::evaluated::Evaluated for FlowAct {
         self.given.clone()
     }
     fn follow(&mut self, r: &Arc<Reference>) -> Result<(), String> {
-        self.plan = self.plan_for(r);
-        self.next = 0;
+        self.script(self.plan_for(r));
         self.episodes += 1;
         self.gen
             .set_seed(self.base_seed ^ self.episodes.wrapping_mul(0x9E37_79B9));

@@ -16,5 +16,6 @@ pub mod evaluated;
 pub mod flow_act;
 pub mod intent_script;
 pub mod phrases;
+pub mod segments;
 pub mod teacher;
 pub mod train;

@@ -504,9 +504,25 @@ impl FlowNet {
         c: &Prepared,
         guide: Option<(&Prepared, f64)>,
     ) -> Result<Tensor> {
+        let x = self.sample_guided_unless(noise, c, guide, &|| false)?;
+        Ok(x.expect("never stopped"))
+    }
+
+    /// [`Self::sample_guided`] that gives up (None) when `stop` says so between Euler steps
+    /// (a new instruction replaces the chunk being made).
+    pub fn sample_guided_unless(
+        &self,
+        noise: &Tensor,
+        c: &Prepared,
+        guide: Option<(&Prepared, f64)>,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<Option<Tensor>> {
         let m = self.arch.euler_steps;
         let mut x = noise.clone();
         for k in 0..m {
+            if k > 0 && stop() {
+                return Ok(None);
+            }
             let s = k as f64 / m as f64;
             let v = match guide {
                 Some((u, w)) if w != 1.0 => {
@@ -518,7 +534,7 @@ impl FlowNet {
             };
             x = (x + (v * (1.0 / m as f64))?)?;
         }
-        Ok(x)
+        Ok(Some(x))
     }
 }
 

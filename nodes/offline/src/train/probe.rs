@@ -131,6 +131,7 @@ pub fn probe(
         control_hz: 50.0,
         guidance,
         sentence_only,
+        switch: Default::default(),
     };
     let mut gen = FlowGenerator::load(&p, Path::new("."))?;
     let a = gen.model.manifest.arch.clone();
