@@ -192,15 +192,23 @@ fn constant_command(name: &str, parts: &str) -> anyhow::Result<Scenario> {
     Ok(Scenario::constant(name, [v[0], v[1], v[2]]))
 }
 
+/// The composite teacher of --walker (and --sidestep-walker).
+fn composite_teacher(
+    a: &EvalArgs,
+    cfg: &daji_sim::SimConfig,
+) -> anyhow::Result<daji_offline::teacher::CompositeTeacher> {
+    let probe = G1Sim::new(cfg, Path::new("."))?;
+    daji_offline::teacher::CompositeTeacher::load_with(&a.walker, a.sidestep().as_ref(), &probe)
+}
+
 /// Behaviour references, built with the composite teacher's gait clock, and that teacher.
 fn behaviour_scenarios(
     a: &EvalArgs,
     cfg: &daji_sim::SimConfig,
     list: &str,
 ) -> anyhow::Result<(Vec<Scenario>, daji_offline::teacher::CompositeTeacher)> {
-    use daji_offline::teacher::{behaviour, CompositeTeacher, Script, BEHAVIOURS};
-    let probe = G1Sim::new(cfg, Path::new("."))?;
-    let teacher = CompositeTeacher::load_with(&a.walker, a.sidestep().as_ref(), &probe)?;
+    use daji_offline::teacher::{behaviour, Script, BEHAVIOURS};
+    let teacher = composite_teacher(a, cfg)?;
     let dt = 1.0 / teacher.walker.spec.control_hz;
     let ticks = (a.seconds / dt).round() as usize;
     if let Some(seq) = list.strip_prefix("seq:") {
@@ -411,14 +419,24 @@ fn compare_switch(
         "{}: --compare-switch needs a flow node in the graph",
         graph.file.display()
     );
-    let mut ctls = vec![
-        behaviour_controller(a, graph, teacher, Some(Switch::Immediate))?,
-        behaviour_controller(a, graph, behaviour_scenarios(a, cfg, list)?.1, Some(Switch::Boundary))?,
-        Box::new(behaviour_scenarios(a, cfg, list)?.1) as Box<dyn Evaluated>,
+    let reach = format!("DAJI, immediate switch ({} ms)", a.switch_reach_ms);
+    let mut ctls: [(String, Box<dyn Evaluated>); 3] = [
+        (
+            reach,
+            behaviour_controller(a, graph, teacher, Some(Switch::Immediate))?,
+        ),
+        (
+            "DAJI, boundary switch".into(),
+            behaviour_controller(a, graph, composite_teacher(a, cfg)?, Some(Switch::Boundary))?,
+        ),
+        (
+            "composite teacher".into(),
+            Box::new(composite_teacher(a, cfg)?),
+        ),
     ];
     let mut rows = Vec::new();
     let mut all = Vec::new();
-    for (i, ctl) in ctls.iter_mut().enumerate() {
+    for (i, (label, ctl)) in ctls.iter_mut().enumerate() {
         let video = if i == 0 { a.video.as_deref() } else { None };
         let results = evaluate(a, cfg, opts, &scenarios, ctl.as_mut(), video)?;
         crate::eval_report::print(&results);
@@ -426,10 +444,10 @@ fn compare_switch(
             r.scenario = format!("{i}:{}", r.scenario);
             r
         }));
-        rows.push((ctl.name(), results));
+        rows.push((label.clone(), results));
     }
     crate::eval_report::print_switch_comparison(&rows);
-    let names: Vec<String> = rows.iter().map(|r| r.0.clone()).collect();
+    let names: Vec<String> = ctls.iter().map(|(_, c)| c.name()).collect();
     crate::eval_report::write(
         a.json.as_deref(),
         a.csv.as_deref(),
@@ -476,28 +494,20 @@ fn evaluate(
                 }
             }
             let mut video_err = None;
-            let r = rollout(
-                cfg,
-                Path::new("."),
-                ctl,
-                sc,
-                seed,
-                opts,
-                &mut |s| {
-                    if let Some((r, g, n)) = frames.as_mut() {
-                        if *n % 5 == 0 && video_err.is_none() {
-                            if let Err(e) = r
-                                .render(s)
-                                .map(|rgb| rgb.to_vec())
-                                .and_then(|rgb| g.add(&rgb))
-                            {
-                                video_err = Some(e);
-                            }
+            let r = rollout(cfg, Path::new("."), ctl, sc, seed, opts, &mut |s| {
+                if let Some((r, g, n)) = frames.as_mut() {
+                    if *n % 5 == 0 && video_err.is_none() {
+                        if let Err(e) = r
+                            .render(s)
+                            .map(|rgb| rgb.to_vec())
+                            .and_then(|rgb| g.add(&rgb))
+                        {
+                            video_err = Some(e);
                         }
-                        *n += 1;
                     }
-                },
-            )?;
+                    *n += 1;
+                }
+            })?;
             if let Some(e) = video_err {
                 return Err(e.into());
             }

@@ -142,7 +142,6 @@ pub fn write(
     Ok(())
 }
 
-
 /// One summary over every rollout (the Table 1 row).
 pub fn summarize_all(results: &[RolloutResult]) -> Summary {
     let mut all: Vec<RolloutResult> = results.to_vec();
@@ -156,15 +155,21 @@ pub fn summarize_all(results: &[RolloutResult]) -> Summary {
 /// every switch and around the switches into `stand`.
 pub fn print_switch_comparison(rows: &[(String, Vec<RolloutResult>)]) {
     println!(
-        "{:<58} {:>6} {:>6} {:>9} {:>16} {:>6} {:>16}",
-        "instruction switching (streaming)", "up", "acc%", "switches", "switch PJ/MJ", "stops", "stop PJ/MJ"
+        "{:<36} {:>6} {:>6} {:>9} {:>16} {:>6} {:>16}",
+        "instruction switching (streaming)",
+        "up",
+        "acc%",
+        "switches",
+        "switch PJ/MJ",
+        "stops",
+        "stop PJ/MJ"
     );
     let mut stats: Vec<SwitchJerk> = Vec::new();
     for (name, results) in rows {
         let j = switch_jerk(results.iter().flat_map(|r| &r.segments));
         let up = results.iter().filter(|r| !r.fell).count();
         println!(
-            "{:<58} {:>6} {:>6.1} {:>9} {:>16} {:>6} {:>16}",
+            "{:<36} {:>6} {:>6.1} {:>9} {:>16} {:>6} {:>16}",
             name,
             format!("{up}/{}", results.len()),
             j.accuracy_pct,

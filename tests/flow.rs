@@ -83,10 +83,14 @@ fn lockstep_60_s_sim_act_flow_with_two_instruction_switches() {
 
     // Every tick executed a latent from a chunk (the buffer never ran dry), tick after tick.
     assert!(seen.len() >= 3000, "{} ticks", seen.len());
-    if let Some(e) = seen.iter().find(|e| e.source != 0) {
+    if let Some(i) = seen.iter().position(|e| e.source != 0) {
+        let around: Vec<_> = seen[i.saturating_sub(20)..(i + 3).min(seen.len())]
+            .iter()
+            .map(|e| (e.tick, e.chunk_index, e.frame, e.instruction_id, e.source))
+            .collect();
         panic!(
-            "tick {} (t = {} ns) had no due latent (source {}):\n{out}",
-            e.tick, e.robot_time_ns, e.source
+            "tick {} (t = {} ns) had no due latent (source {}); (tick, chunk, frame, instruction, source) before it: {around:?}\n{out}",
+            seen[i].tick, seen[i].robot_time_ns, seen[i].source
         );
     }
     for w in seen.windows(2) {
@@ -109,7 +113,10 @@ fn lockstep_60_s_sim_act_flow_with_two_instruction_switches() {
             w[0].frame
         );
         if next && w[0].frame + 1 < CHUNK_LEN as u32 {
-            assert_ne!(w[1].instruction_id, w[0].instruction_id, "a mid-chunk hand-over");
+            assert_ne!(
+                w[1].instruction_id, w[0].instruction_id,
+                "a mid-chunk hand-over"
+            );
         }
     }
     // The instructions took effect within two chunks of being sent, and in order.
@@ -139,7 +146,7 @@ fn lockstep_60_s_sim_act_flow_with_two_instruction_switches() {
         .filter(|e| e.robot_time_ns > t2)
         .all(|e| e.instruction_id == 2));
     assert!(
-        out.contains("UNTRAINED") && out.contains("switched (immediate): first chunk"),
+        out.contains("UNTRAINED") && out.contains("switched (immediate): first chunk with the new instruction"),
         "{out}"
     );
 }

@@ -57,7 +57,12 @@ pub fn run(graph: &Path, switches: usize, gap_s: f64) -> anyhow::Result<()> {
     }
     println!(
         "{:<50} {:>20} {:>20} {:>6} {:>7} {:>5}",
-        "switch, instruction path", "→ command p50/95/99", "→ moved p50/95/99", "n", "exact", "lost"
+        "switch, instruction path",
+        "→ command p50/95/99",
+        "→ moved p50/95/99",
+        "n",
+        "exact",
+        "lost"
     );
     let mut p95 = [[0.0; 2]; 2];
     for (m, (mode, measured)) in rows.iter().enumerate() {
@@ -75,8 +80,18 @@ pub fn run(graph: &Path, switches: usize, gap_s: f64) -> anyhow::Result<()> {
             println!(
                 "{:<50} {:>20} {:>20} {:>6} {:>7} {:>5}",
                 format!("{mode}, {path}"),
-                format!("{:.0}/{:.0}/{:.0} ms", ms(&mut cmd, 0.5), ms(&mut cmd, 0.95), ms(&mut cmd, 0.99)),
-                format!("{:.0}/{:.0}/{:.0} ms", ms(&mut moved, 0.5), ms(&mut moved, 0.95), ms(&mut moved, 0.99)),
+                format!(
+                    "{:.0}/{:.0}/{:.0} ms",
+                    ms(&mut cmd, 0.5),
+                    ms(&mut cmd, 0.95),
+                    ms(&mut cmd, 0.99)
+                ),
+                format!(
+                    "{:.0}/{:.0}/{:.0} ms",
+                    ms(&mut moved, 0.5),
+                    ms(&mut moved, 0.95),
+                    ms(&mut moved, 0.99)
+                ),
                 got.len(),
                 got.iter().filter(|s| s.exact).count(),
                 lost
@@ -114,7 +129,7 @@ fn measure(
     // No recorder: the benchmark should not leave bags.
     let g = LaunchedGraph::launch_edited(
         graph,
-        "benche2e",
+        &format!("benche2e{}", &mode[..3]),
         &["recorder"],
         &["sim", "act", "flow", "ros2"],
         |n| {

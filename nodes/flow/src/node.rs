@@ -18,9 +18,9 @@ use daji_runtime::transport::{topics, Publisher, PublisherId, Subscriber};
 use daji_runtime::wiring::Port;
 
 use crate::model::{self, FlowModel};
+use crate::plan::{ChunkPlan, GenerationLatency, Switch};
 use crate::resume::InstructionKeeper;
 use crate::{accept_instruction, FlowGenerator, FlowParams};
-use crate::plan::{ChunkPlan, GenerationLatency, Switch};
 
 /// Added to the measured generation latency where an immediate switch hands over: the
 /// transport and Act's wake-up.
@@ -41,6 +41,8 @@ pub struct FlowNode {
     plan: ChunkPlan,
     /// Robot time one chunk takes to reach Act (where an immediate switch hands over).
     latency: GenerationLatency,
+    /// The newest report: (robot time, when Act sent it).
+    heard: Option<(u64, u64)>,
     /// A new instruction that the plan has not switched to yet.
     switch_pending: bool,
     /// When the instruction that the next chunk is the first for was encoded (for the log).
@@ -138,6 +140,7 @@ impl Node for FlowNode {
             resumed_id,
             plan,
             latency,
+            heard: None,
             switch_pending: false,
             switch_at: None,
             superseded: 0,
@@ -181,18 +184,23 @@ impl FlowNode {
         let Some(t) = self.plan.now() else {
             return Ok(());
         };
+        let mut handover = None;
         if self.switch_pending {
             self.switch_pending = false;
-            let reach = t + self.latency.estimate_ns();
-            if let Some(from) = self.plan.switch(t, reach) {
+            let reach = self.robot_now(t) + self.latency.estimate_ns();
+            handover = self.plan.switch(t, reach);
+            if let Some(from) = handover {
                 self.gen.forget_planned_from(from);
             }
         }
         let immediate = self.plan.switch_mode() == Switch::Immediate;
         while let Some(due) = self.plan.due(t) {
-            // A chunk that a switch would replace anyway gives way to a new instruction.
-            let t_now = self.plan.now().unwrap_or(t);
-            let may_yield = immediate && due.first_frame_ns > t_now + self.latency.estimate_ns();
+            // A chunk that a switch would replace anyway gives way to a new instruction; a
+            // switch's own first chunk never does (a flood of instructions still gets chunks).
+            let t_now = self.robot_now(t);
+            let may_yield = immediate
+                && handover != Some(due.first_frame_ns)
+                && due.first_frame_ns > t_now + self.latency.estimate_ns();
             let t0 = monotonic_ns();
             let made = if may_yield {
                 self.gen
@@ -206,9 +214,10 @@ impl FlowNode {
                 break;
             };
             ports.out.publish(&chunk)?;
+            self.plan.made(due);
             tel.record_compute(monotonic_ns() - t0);
             self.follow_clock(ports);
-            let t1 = self.plan.now().unwrap_or(t_now);
+            let t1 = self.robot_now(t_now);
             self.latency.record(t1.saturating_sub(t_now));
             let ahead_ms = (due.first_frame_ns as f64 - t1 as f64) / 1e6;
             if ahead_ms < -(self.gen.dt_ns() as f64 / 2e6) {
@@ -217,8 +226,10 @@ impl FlowNode {
             }
             if let Some(at) = self.switch_at.take() {
                 log::info!(
-                    "switched ({}): first chunk with the new instruction {:.1} ms after it arrived, its first frame {ahead_ms:.0} ms ahead of the robot",
+                    "switched ({}): first chunk with the new instruction (chunk {} from robot time {:.2} s) {:.1} ms after it arrived, its first frame {ahead_ms:.0} ms ahead of the robot",
                     self.plan.switch_mode().label(),
+                    due.chunk_index,
+                    due.first_frame_ns as f64 / 1e9,
                     (monotonic_ns() - at) as f64 / 1e6
                 );
             }
@@ -227,9 +238,19 @@ impl FlowNode {
         Ok(())
     }
 
+    /// The robot's clock now: the newest report's robot time plus the time since Act sent it
+    /// (at most one tick: a robot that stopped, or a clock on another host, is not run ahead);
+    /// `t` before any report.
+    fn robot_now(&self, t: u64) -> u64 {
+        self.heard.map_or(t, |(robot, stamp)| {
+            robot + daji_msgs::now_ns().saturating_sub(stamp).min(self.gen.dt_ns())
+        })
+    }
+
     /// Follows the robot clock and the executed history in Act's reports.
     fn follow_clock(&mut self, ports: &FlowPorts) {
         while let Ok(Some(e)) = ports.executed.receive() {
+            self.heard = Some((e.robot_time_ns, e.header.stamp_ns));
             if self.plan.observe(e.robot_time_ns) {
                 log::info!("robot clock went back: new timeline");
                 self.gen.clear_history();

@@ -48,6 +48,8 @@ pub struct ChunkPlan {
     /// Chunks to (re)make before the schedule's next one: a boundary switch's, or one whose
     /// generation was interrupted.
     redo: VecDeque<ChunkDue>,
+    /// Where the frames of the chunks made so far end (robot time).
+    made_until: Option<u64>,
 }
 
 impl ChunkPlan {
@@ -58,6 +60,7 @@ impl ChunkPlan {
             switch,
             unstarted: Vec::new(),
             redo: VecDeque::new(),
+            made_until: None,
         }
     }
 
@@ -72,6 +75,7 @@ impl ChunkPlan {
         if back {
             self.unstarted.clear();
             self.redo.clear();
+            self.made_until = None;
         }
         back
     }
@@ -86,6 +90,7 @@ impl ChunkPlan {
         self.schedule.reset();
         self.unstarted.clear();
         self.redo.clear();
+        self.made_until = None;
     }
 
     /// A new instruction at robot time `t_ns`, whose first chunk can reach Act by robot time
@@ -94,7 +99,7 @@ impl ChunkPlan {
     /// waiting to be replaced (the next one carries the new instruction anyway).
     pub fn switch(&mut self, t_ns: u64, reach_ns: u64) -> Option<u64> {
         self.unstarted.retain(|d| d.first_frame_ns > t_ns);
-        let published_until = self.schedule.next()?.first_frame_ns;
+        let published_until = self.made_until?;
         match self.switch {
             Switch::Boundary => {
                 let first = self.unstarted.first()?.first_frame_ns;
@@ -103,10 +108,18 @@ impl ChunkPlan {
             }
             Switch::Immediate => {
                 // On the tick grid of the reported clock, at least one tick ahead, and no later
-                // than the published frames reach (Act never runs out of latents; a lockstep
-                // Act waits there for the new chunk).
+                // than the frames made reach (Act never runs out of latents; a lockstep Act
+                // waits there for the new chunk). Frames made up to `t` at most: Act waits at
+                // (lockstep) or is past the end of the plan, and the new chunk starts there.
+                // Within a chunk of now, so that the chunk is due at once (a flood of switches
+                // never pushes the hand-over ahead of the generator).
+                let reach_ns = reach_ns.min(t_ns + self.schedule.chunk_ns());
                 let ticks = reach_ns.saturating_sub(t_ns).div_ceil(self.dt_ns).max(1);
-                let first = (t_ns + ticks * self.dt_ns).min(published_until.max(t_ns + self.dt_ns));
+                let first = if published_until > t_ns {
+                    (t_ns + ticks * self.dt_ns).min(published_until)
+                } else {
+                    t_ns
+                };
                 self.unstarted.clear();
                 self.redo.clear();
                 self.schedule.restart_at(first);
@@ -128,15 +141,23 @@ impl ChunkPlan {
         Some(due)
     }
 
+    /// A chunk from [`Self::due`] was made and sent.
+    pub fn made(&mut self, due: ChunkDue) {
+        let end = due.first_frame_ns + self.schedule.chunk_ns();
+        self.made_until = Some(self.made_until.map_or(end, |u| u.max(end)));
+    }
+
     /// A chunk from [`Self::due`] that was not made (its generation gave way to a new
     /// instruction): it is due again unless a switch replaces it.
     pub fn not_made(&mut self, due: ChunkDue) {
+        self.unstarted.retain(|d| *d != due);
         self.redo.push_front(due);
     }
 }
 
-/// The robot time one chunk takes to make, from the recent ones: the slowest of the last
-/// [`Self::WINDOW`] plus one control tick (a best-effort generator is preempted at times).
+/// The robot time one chunk takes to make, from the recent ones: the second slowest of the
+/// last [`Self::WINDOW`] (one outlier, such as the first chunk's warm-up, does not count) plus
+/// a margin (a best-effort generator is preempted at times).
 #[derive(Debug, Clone)]
 pub struct GenerationLatency {
     recent: VecDeque<u64>,
@@ -164,12 +185,14 @@ impl GenerationLatency {
 
     /// Time from now until a chunk started now is at Act.
     pub fn estimate_ns(&self) -> u64 {
-        self.recent
-            .iter()
-            .copied()
-            .max()
-            .unwrap_or(Self::FIRST_GUESS_NS)
-            + self.margin_ns
+        let mut v: Vec<u64> = self.recent.iter().copied().collect();
+        v.sort_unstable();
+        let slow = match v.len() {
+            0 => Self::FIRST_GUESS_NS,
+            1 => v[0],
+            n => v[n - 2],
+        };
+        slow + self.margin_ns
     }
 }
 
@@ -181,9 +204,12 @@ mod tests {
     const CHUNK: u64 = 15 * DT;
 
     fn all_due(p: &mut ChunkPlan, t: u64) -> Vec<u64> {
-        std::iter::from_fn(|| p.due(t))
-            .map(|d| d.first_frame_ns)
-            .collect()
+        let mut made = Vec::new();
+        while let Some(d) = p.due(t) {
+            p.made(d);
+            made.push(d.first_frame_ns);
+        }
+        made
     }
 
     #[test]
@@ -218,9 +244,10 @@ mod tests {
         assert_eq!(all_due(&mut p, at - DT), Vec::<u64>::new());
         p.observe(at);
         assert_eq!(all_due(&mut p, at), [at + CHUNK]);
-        // Never past the published frames: at their end at the latest.
+        // Never past the published frames, nor more than a chunk ahead (due at once).
         let late = p.switch(at, at + 5 * CHUNK).unwrap();
-        assert_eq!(late, at + 2 * CHUNK);
+        assert_eq!(late, at + CHUNK);
+        assert_eq!(all_due(&mut p, at), [at + CHUNK]);
         // Nothing scheduled yet: the first chunk carries the instruction.
         let mut fresh = ChunkPlan::new(DT, 1, Switch::Immediate);
         assert_eq!(fresh.switch(t, t + DT), None);
@@ -231,6 +258,7 @@ mod tests {
         let mut p = ChunkPlan::new(DT, 1, Switch::Immediate);
         p.observe(0);
         let first = p.due(0).unwrap();
+        p.made(first);
         let second = p.due(0).unwrap();
         p.not_made(second);
         assert_eq!(p.due(0), Some(second));
@@ -238,13 +266,30 @@ mod tests {
         let at = p.switch(3 * DT, 6 * DT).unwrap();
         assert_eq!(all_due(&mut p, 3 * DT), [at]);
         assert!(at > first.first_frame_ns && at < second.first_frame_ns);
+        // The hand-over never lands past the frames made: the second chunk was not.
+        let mut p = ChunkPlan::new(DT, 1, Switch::Immediate);
+        p.observe(0);
+        let first = p.due(0).unwrap();
+        p.made(first);
+        let second = p.due(0).unwrap();
+        p.not_made(second);
+        let t = 13 * DT;
+        p.observe(t);
+        assert_eq!(p.switch(t, t + 5 * DT), Some(CHUNK));
+        // A lockstep Act that waits at the end of the frames made: the new chunk starts there.
+        let d = p.due(t).unwrap();
+        p.made(d);
+        p.observe(2 * CHUNK);
+        assert_eq!(p.switch(2 * CHUNK, 2 * CHUNK + 5 * DT), Some(2 * CHUNK));
     }
 
     #[test]
-    fn latency_is_the_slowest_recent_chunk_plus_the_margin() {
+    fn latency_is_the_second_slowest_recent_chunk_plus_the_margin() {
         let mut l = GenerationLatency::new(DT);
         assert_eq!(l.estimate_ns(), 150_000_000 + DT);
         l.record(60_000_000);
+        assert_eq!(l.estimate_ns(), 60_000_000 + DT);
+        l.record(400_000_000);
         l.record(80_000_000);
         assert_eq!(l.estimate_ns(), 80_000_000 + DT);
         for _ in 0..GenerationLatency::WINDOW {

@@ -189,7 +189,8 @@ pub(crate) fn did_behaviour(
             }
         })
     });
-    let gesture_ok = b.gesture.is_none() || hand_correlation.is_some_and(|c| c >= HAND_CORRELATION_MIN);
+    let gesture_ok =
+        b.gesture.is_none() || hand_correlation.is_some_and(|c| c >= HAND_CORRELATION_MIN);
     (!walking || vel_ok) && gesture_ok
 }
 

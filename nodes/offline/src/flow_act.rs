@@ -142,6 +142,7 @@ impl Controller for FlowAct {
         }
         while let Some(due) = self.chunks.due(t) {
             self.generate_and_push(due)?;
+            self.chunks.made(due);
         }
         let tick = self.act.tick(state);
         self.executed = tick.executed(state);

@@ -26,6 +26,9 @@ pub struct SegmentResult {
     pub switch_mean_jerk: Option<f64>,
 }
 
+/// Hand positions (both hands, pelvis frame) per tick.
+pub type HandTrack<'a> = &'a [[f64; 6]];
+
 /// What a rollout recorded per tick, for [`score`].
 pub struct Trace<'a> {
     pub dt: f64,
@@ -37,7 +40,7 @@ pub struct Trace<'a> {
     /// Joint jerk per tick (`jerks` of the positions).
     pub jerk: &'a [f64],
     /// Achieved and scripted hand positions per tick (scripts with a gesture).
-    pub hands: Option<(&'a [[f64; 6]], &'a [[f64; 6]])>,
+    pub hands: Option<(HandTrack<'a>, HandTrack<'a>)>,
 }
 
 /// The segments of `script` (a script of one segment gives one, with no switch).
