@@ -265,6 +265,17 @@ fn flow_node_with_a_bad_guidance() {
             && e.contains("lacks the pooled-text branch (text_pool) and a null text"),
         "{e}"
     );
+    // A switch rule that does not exist.
+    let file = format!(
+        "[graph]\nname = \"GRAPH\"\n[[node]]\nname = \"flow\"\nkind = \"flow\"\nparams = {{ model = \"{}\", switch = \"later\" }}\n",
+        shipped.display()
+    );
+    let e = launch_fails("flowsw", Some(&file));
+    assert!(
+        e.contains("node[0].params.switch")
+            && e.contains("unknown variant `later`, expected `immediate` or `boundary`"),
+        "{e}"
+    );
 }
 
 #[test]

@@ -21,6 +21,9 @@ use daji_runtime::transport::{topics, Transport};
 
 const WARMUP: usize = 2;
 
+/// The stop among [`PHRASES`].
+const STOP: &str = "stand still";
+
 /// Distinct instructions, cycled (each switch changes the text).
 const PHRASES: [&str; 6] = [
     "walk forward",
@@ -37,6 +40,8 @@ struct Switched {
     command_ns: u64,
     moved_ns: Option<u64>,
     exact: bool,
+    /// To "stand still" (a stop, the critical case).
+    stop: bool,
 }
 
 /// A joint velocity change Δq̇ (RMS over the joints, from the hand-over state) at least this,
@@ -66,17 +71,23 @@ pub fn run(graph: &Path, switches: usize, gap_s: f64) -> anyhow::Result<()> {
     );
     let mut p95 = [[0.0; 2]; 2];
     for (m, (mode, measured)) in rows.iter().enumerate() {
-        for (k, path) in ["ROS 2 /daji/instruction", "iceoryx2 (daji say)"]
+        let stops: Vec<&Switched> = measured.iter().flat_map(|(g, _)| g).filter(|s| s.stop).collect();
+        for (k, path) in ["ROS 2 /daji/instruction", "iceoryx2 (daji say)", "stops only (both paths)"]
             .iter()
             .enumerate()
         {
-            let (got, lost) = &measured[k];
+            let (got, lost): (Vec<&Switched>, usize) = match measured.get(k) {
+                Some((g, l)) => (g.iter().collect(), *l),
+                None => (stops.clone(), 0),
+            };
             let ms = |v: &mut Vec<u64>, q: f64| percentile(v, q) as f64 / 1e6;
             let mut cmd: Vec<u64> = got.iter().map(|s| s.command_ns).collect();
             let mut moved: Vec<u64> = got.iter().filter_map(|s| s.moved_ns).collect();
             cmd.sort_unstable();
             moved.sort_unstable();
-            p95[m][k] = ms(&mut cmd, 0.95);
+            if k < 2 {
+                p95[m][k] = ms(&mut cmd, 0.95);
+            }
             println!(
                 "{:<50} {:>20} {:>20} {:>6} {:>7} {:>5}",
                 format!("{mode}, {path}"),
@@ -104,7 +115,7 @@ pub fn run(graph: &Path, switches: usize, gap_s: f64) -> anyhow::Result<()> {
         percentile(&v, 0.5) as f64 / 1e6
     };
     println!(
-        "(→ command: publish → the first control tick whose latent comes from the new instruction; → moved: → the first state whose joint velocities differ from the hand-over state's by ≥ {VISIBLE_RAD_S} rad/s RMS; exact: the hand-over was frame 0 of a chunk, nothing skipped)"
+        "(→ command: publish → the first control tick whose latent comes from the new instruction; → moved: → the first state whose joint velocities differ from the hand-over state's by ≥ {VISIBLE_RAD_S} rad/s RMS; exact: the hand-over was frame 0 of a chunk, nothing skipped; stops: the switches to {STOP:?})"
     );
     println!(
         "immediate over ROS 2: p50 {imm_p50:.0} ms, p95 {:.0} ms (goal p50 ≤ 100, p95 ≤ 150: {}); boundary p95 {:.0} ms; ROS 2 adds {:+.1} ms at p95 over iceoryx2 (immediate).",
@@ -245,6 +256,7 @@ fn measure(
                     command_ns: ns,
                     moved_ns: moved,
                     exact,
+                    stop: text == STOP,
                 }),
                 None => lost[path] += 1,
             }

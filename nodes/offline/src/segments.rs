@@ -68,12 +68,11 @@ pub fn score(script: &Script, t: &Trace) -> Vec<SegmentResult> {
                 _ => None,
             };
             let fell = t.fall_tick.is_some_and(|f| f < e);
-            let (switch_peak_jerk, switch_mean_jerk) = if i == 0 {
+            // Only switches whose whole window was recorded (none after a fall).
+            let (switch_peak_jerk, switch_mean_jerk) = if i == 0 || s + w + 1 > t.jerk.len() {
                 (None, None)
             } else {
-                let lo = s.saturating_sub(w).min(t.jerk.len());
-                let hi = (s + w + 1).min(t.jerk.len());
-                let (p, m) = peak_mean(&t.jerk[lo..hi]);
+                let (p, m) = peak_mean(&t.jerk[s.saturating_sub(w)..s + w + 1]);
                 (Some(p), Some(m))
             };
             SegmentResult {
@@ -177,5 +176,16 @@ mod tests {
             },
         );
         assert!(fell[0].accurate && !fell[1].accurate);
+        // A rollout that stopped at a fall has no jerk for the switches after it.
+        let stopped = score(
+            &script,
+            &Trace {
+                fall_tick: Some(40),
+                jerk: &jerk[..40],
+                ..t
+            },
+        );
+        assert_eq!(stopped[1].switch_peak_jerk, None);
+        assert_eq!(switch_jerk(&stopped).switches, 0);
     }
 }
