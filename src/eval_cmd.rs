@@ -86,8 +86,13 @@ pub struct EvalArgs {
     /// deployed generator's latency on the target CPU (the flow node measures its own).
     #[arg(long, default_value_t = 100.0)]
     pub switch_reach_ms: f64,
-    /// Evaluates DAJI-Flow + DAJI-Act with immediate and with boundary switching and the
-    /// composite teacher on the same rollouts, and compares their switches.
+    /// An immediate switch fades the new chunk in over this many latents of the plan it
+    /// replaces instead of the graph's `switch_blend`.
+    #[arg(long)]
+    pub switch_blend: Option<usize>,
+    /// Evaluates DAJI-Flow + DAJI-Act with immediate switching (unblended, and blended over
+    /// --switch-blend latents when given) and with boundary switching, and the composite
+    /// teacher, on the same rollouts, and compares their switches.
     #[arg(long, requires = "behaviours", conflicts_with_all = ["teacher", "switch"])]
     pub compare_switch: bool,
 }
@@ -280,6 +285,7 @@ fn behaviour_controller(
     graph: &Graph,
     teacher: daji_offline::teacher::CompositeTeacher,
     switch: Option<Switch>,
+    blend: Option<usize>,
 ) -> anyhow::Result<Box<dyn Evaluated>> {
     use daji_offline::teacher::ReferenceAct;
     let ctl: Box<dyn Evaluated> = if a.teacher {
@@ -333,6 +339,7 @@ fn behaviour_controller(
                 fp.seed,
                 switch.or(a.switch).unwrap_or(fp.switch),
                 (a.switch_reach_ms * 1e6).round() as u64,
+                blend.unwrap_or(a.switch_blend.unwrap_or(fp.switch_blend)),
             ))
         } else {
             anyhow::ensure!(
@@ -386,7 +393,7 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
     let (scenarios, mut ctl): (Vec<Scenario>, Box<dyn Evaluated>) = match &a.behaviours {
         Some(list) => {
             let (sc, teacher) = behaviour_scenarios(a, &cfg, list)?;
-            (sc, behaviour_controller(a, &graph, teacher, None)?)
+            (sc, behaviour_controller(a, &graph, teacher, None, None)?)
         }
         None => (
             velocity_scenarios(a)?,
@@ -419,21 +426,37 @@ fn compare_switch(
         "{}: --compare-switch needs a flow node in the graph",
         graph.file.display()
     );
-    let reach = format!("DAJI, immediate switch ({} ms)", a.switch_reach_ms);
-    let mut ctls: [(String, Box<dyn Evaluated>); 3] = [
-        (
-            reach,
-            behaviour_controller(a, graph, teacher, Some(Switch::Immediate))?,
-        ),
-        (
-            "DAJI, boundary switch".into(),
-            behaviour_controller(a, graph, composite_teacher(a, cfg)?, Some(Switch::Boundary))?,
-        ),
-        (
-            "composite teacher".into(),
-            Box::new(composite_teacher(a, cfg)?),
-        ),
-    ];
+    let reach = a.switch_reach_ms;
+    let mut ctls: Vec<(String, Box<dyn Evaluated>)> = vec![(
+        format!("DAJI, immediate switch ({reach} ms)"),
+        behaviour_controller(a, graph, teacher, Some(Switch::Immediate), Some(0))?,
+    )];
+    if let Some(n) = a.switch_blend.filter(|n| *n > 0) {
+        ctls.push((
+            format!("DAJI, immediate ({reach} ms), blend {n}"),
+            behaviour_controller(
+                a,
+                graph,
+                composite_teacher(a, cfg)?,
+                Some(Switch::Immediate),
+                Some(n),
+            )?,
+        ));
+    }
+    ctls.push((
+        "DAJI, boundary switch".into(),
+        behaviour_controller(
+            a,
+            graph,
+            composite_teacher(a, cfg)?,
+            Some(Switch::Boundary),
+            Some(0),
+        )?,
+    ));
+    ctls.push((
+        "composite teacher".into(),
+        Box::new(composite_teacher(a, cfg)?),
+    ));
     let mut rows = Vec::new();
     let mut all = Vec::new();
     for (i, (label, ctl)) in ctls.iter_mut().enumerate() {

@@ -180,9 +180,14 @@ pub fn print_switch_comparison(rows: &[(String, Vec<RolloutResult>)]) {
         );
         stats.push(j);
     }
-    if let [imm, bnd, ..] = stats.as_slice() {
+    let base = rows.iter().position(|(name, _)| name.contains("boundary"));
+    for (i, (name, _)) in rows.iter().enumerate() {
+        let Some(b) = base.filter(|b| *b != i && name.starts_with("DAJI")) else {
+            continue;
+        };
+        let (imm, bnd) = (&stats[i], &stats[b]);
         println!(
-            "immediate vs boundary: switch PJ {:+.1} %, MJ {:+.1} %; stop PJ {:+.1} %, MJ {:+.1} %; accuracy {:+.1} points",
+            "{name} vs boundary: switch PJ {:+.1} %, MJ {:+.1} %; stop PJ {:+.1} %, MJ {:+.1} %; accuracy {:+.1} points",
             100.0 * (imm.peak / bnd.peak - 1.0),
             100.0 * (imm.mean / bnd.mean - 1.0),
             100.0 * (imm.stop_peak / bnd.stop_peak - 1.0),

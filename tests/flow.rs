@@ -146,7 +146,8 @@ fn lockstep_60_s_sim_act_flow_with_two_instruction_switches() {
         .filter(|e| e.robot_time_ns > t2)
         .all(|e| e.instruction_id == 2));
     assert!(
-        out.contains("UNTRAINED") && out.contains("switched (immediate): first chunk with the new instruction"),
+        out.contains("UNTRAINED")
+            && out.contains("switched (immediate): first chunk with the new instruction"),
         "{out}"
     );
 }

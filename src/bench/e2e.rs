@@ -71,10 +71,18 @@ pub fn run(graph: &Path, switches: usize, gap_s: f64) -> anyhow::Result<()> {
     );
     let mut p95 = [[0.0; 2]; 2];
     for (m, (mode, measured)) in rows.iter().enumerate() {
-        let stops: Vec<&Switched> = measured.iter().flat_map(|(g, _)| g).filter(|s| s.stop).collect();
-        for (k, path) in ["ROS 2 /daji/instruction", "iceoryx2 (daji say)", "stops only (both paths)"]
+        let stops: Vec<&Switched> = measured
             .iter()
-            .enumerate()
+            .flat_map(|(g, _)| g)
+            .filter(|s| s.stop)
+            .collect();
+        for (k, path) in [
+            "ROS 2 /daji/instruction",
+            "iceoryx2 (daji say)",
+            "stops only (both paths)",
+        ]
+        .iter()
+        .enumerate()
         {
             let (got, lost): (Vec<&Switched>, usize) = match measured.get(k) {
                 Some((g, l)) => (g.iter().collect(), *l),

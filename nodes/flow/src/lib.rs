@@ -57,6 +57,10 @@ pub struct FlowParams {
     /// reach) or `boundary` (at the next chunk boundary).
     #[serde(default)]
     pub switch: plan::Switch,
+    /// An immediate switch fades the new chunk in over this many latents of the plan it
+    /// replaces (0: none).
+    #[serde(default)]
+    pub switch_blend: usize,
 }
 
 fn stand_still() -> String {
@@ -91,6 +95,9 @@ pub struct FlowGenerator {
     sentence_only: Option<Tensor>,
     /// Frame index (robot time / dt) → latent; executed latents overwrite planned ones.
     frames: BTreeMap<u64, [f32; LATENT_DIM]>,
+    /// The chunk that starts at this frame fades in over these latents of the plan it
+    /// replaces ([`Self::blend_next`]).
+    blend: Option<(u64, Vec<[f32; LATENT_DIM]>)>,
 }
 
 impl FlowGenerator {
@@ -118,6 +125,7 @@ impl FlowGenerator {
             guide: None,
             sentence_only: None,
             frames: BTreeMap::new(),
+            blend: None,
         };
         g.set_guidance(g.model.manifest.guidance)?;
         Ok(g)
@@ -198,6 +206,7 @@ impl FlowGenerator {
     /// Forgets the timeline (the robot was reset).
     pub fn clear_history(&mut self) {
         self.frames.clear();
+        self.blend = None;
     }
 
     /// Generates the chunk `due` with the current instruction and the history before it.
@@ -252,8 +261,21 @@ impl FlowGenerator {
         c.chunk_index = due.chunk_index;
         c.first_frame_ns = due.first_frame_ns;
         c.instruction_id = self.instruction.0;
+        let blend = match self.blend.take() {
+            Some((f, old)) if f == first => old,
+            other => {
+                self.blend = other;
+                Vec::new()
+            }
+        };
         for (k, row) in x0.iter().enumerate().take(CHUNK_LEN) {
             c.latents[k].copy_from_slice(&row[..LATENT_DIM]);
+            if let Some(old) = blend.get(k) {
+                let a = (k + 1) as f32 / (blend.len() + 1) as f32;
+                for (z, o) in c.latents[k].iter_mut().zip(old) {
+                    *z = (1.0 - a) * o + a * *z;
+                }
+            }
             // Planned until Act reports them executed.
             self.frames.entry(first + k as u64).or_insert(c.latents[k]);
         }
@@ -262,6 +284,18 @@ impl FlowGenerator {
         let keep_from = first.saturating_sub(2 * a.max_obs as u64);
         self.frames = self.frames.split_off(&keep_from);
         Ok(Some(c))
+    }
+
+    /// The chunk generated next from `first_frame_ns` fades in over the `frames` planned
+    /// latents it replaces: latent k is (1 − a)·planned + a·new with a = (k + 1)/(frames + 1),
+    /// so an instruction switch mid-chunk does not jump in latent space. Call before
+    /// [`Self::forget_planned_from`].
+    pub fn blend_next(&mut self, first_frame_ns: u64, frames: usize) {
+        let first = first_frame_ns / self.dt_ns;
+        let old: Vec<_> = (first..first + frames as u64)
+            .map_while(|k| self.frames.get(&k).copied())
+            .collect();
+        self.blend = (!old.is_empty()).then_some((first, old));
     }
 
     /// Drops planned frames from `first` on (a chunk about to be regenerated).

@@ -41,6 +41,8 @@ pub struct FlowNode {
     plan: ChunkPlan,
     /// Robot time one chunk takes to reach Act (where an immediate switch hands over).
     latency: GenerationLatency,
+    /// Latents an immediate switch fades in over (`switch_blend`).
+    blend: usize,
     /// The newest report: (robot time, when Act sent it).
     heard: Option<(u64, u64)>,
     /// A new instruction that the plan has not switched to yet.
@@ -140,6 +142,7 @@ impl Node for FlowNode {
             resumed_id,
             plan,
             latency,
+            blend: p.switch_blend,
             heard: None,
             switch_pending: false,
             switch_at: None,
@@ -190,6 +193,9 @@ impl FlowNode {
             let reach = self.robot_now(t) + self.latency.estimate_ns();
             handover = self.plan.switch(t, reach);
             if let Some(from) = handover {
+                if self.plan.switch_mode() == Switch::Immediate && self.blend > 0 {
+                    self.gen.blend_next(from, self.blend);
+                }
                 self.gen.forget_planned_from(from);
             }
         }
@@ -243,7 +249,10 @@ impl FlowNode {
     /// `t` before any report.
     fn robot_now(&self, t: u64) -> u64 {
         self.heard.map_or(t, |(robot, stamp)| {
-            robot + daji_msgs::now_ns().saturating_sub(stamp).min(self.gen.dt_ns())
+            robot
+                + daji_msgs::now_ns()
+                    .saturating_sub(stamp)
+                    .min(self.gen.dt_ns())
         })
     }
 

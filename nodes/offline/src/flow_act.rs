@@ -24,6 +24,8 @@ pub struct FlowAct {
     chunks: ChunkPlan,
     /// Robot time from an instruction to the frame an immediate switch hands over at.
     reach_ns: u64,
+    /// Latents an immediate switch fades in over.
+    blend: usize,
     /// (robot time s, instruction) still to give, in time order.
     plan: Vec<(f64, String)>,
     next: usize,
@@ -48,6 +50,7 @@ impl FlowAct {
         seed: u64,
         switch: Switch,
         reach_ns: u64,
+        blend: usize,
     ) -> Self {
         let dt = act.dt_ns();
         Self {
@@ -56,6 +59,7 @@ impl FlowAct {
             split,
             chunks: ChunkPlan::new(dt, 1, switch),
             reach_ns,
+            blend,
             plan: Vec::new(),
             next: 0,
             episodes: 0,
@@ -98,6 +102,11 @@ impl FlowAct {
 impl Controller for FlowAct {
     fn name(&self) -> String {
         let switch = match self.chunks.switch_mode() {
+            Switch::Immediate if self.blend > 0 => format!(
+                "immediate switch, {} ms, blended over {}",
+                self.reach_ns / 1_000_000,
+                self.blend
+            ),
             Switch::Immediate => format!("immediate switch, {} ms", self.reach_ns / 1_000_000),
             Switch::Boundary => "boundary switch".into(),
         };
@@ -137,6 +146,9 @@ impl Controller for FlowAct {
         }
         if switched {
             if let Some(from) = self.chunks.switch(t, t + self.reach_ns) {
+                if self.chunks.switch_mode() == Switch::Immediate && self.blend > 0 {
+                    self.gen.blend_next(from, self.blend);
+                }
                 self.gen.forget_planned_from(from);
             }
         }

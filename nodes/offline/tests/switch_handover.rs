@@ -22,6 +22,10 @@ fn root() -> PathBuf {
 }
 
 fn flow_act(switch: Switch, reach_ns: u64) -> FlowAct {
+    flow_act_blended(switch, reach_ns, 0)
+}
+
+fn flow_act_blended(switch: Switch, reach_ns: u64, blend: usize) -> FlowAct {
     let params = ActParams {
         urdf: daji_msgs::assets::g1_urdf(),
         trigger: Trigger::State,
@@ -37,9 +41,10 @@ fn flow_act(switch: Switch, reach_ns: u64) -> FlowAct {
         guidance: None,
         sentence_only: false,
         switch,
+        switch_blend: blend,
     };
     let gen = FlowGenerator::load(&p, &root()).unwrap();
-    FlowAct::new(act, gen, Split::Development, 7, switch, reach_ns)
+    FlowAct::new(act, gen, Split::Development, 7, switch, reach_ns, blend)
 }
 
 /// Runs `seconds` of lockstep with `script`; every tick's executed intent.
@@ -126,4 +131,27 @@ fn a_boundary_switch_waits_for_the_next_chunk() {
     assert_eq!(seen[first].frame, 0);
     assert_eq!(seen[first - 1].frame, CHUNK_LEN as u32 - 1);
     assert_eq!(seen[first].robot_time_ns, 1_500_000_000);
+}
+
+#[test]
+fn a_blended_hand_over_fades_in_over_its_first_latents_only() {
+    let script = [(1.46, "walk forward")];
+    let plain = run(&mut flow_act(Switch::Immediate, 100_000_000), &script, 2.5);
+    let blended = run(
+        &mut flow_act_blended(Switch::Immediate, 100_000_000, 5),
+        &script,
+        2.5,
+    );
+    let f = plain.iter().position(|e| e.instruction_id == 1).unwrap();
+    assert_eq!(
+        blended.iter().position(|e| e.instruction_id == 1),
+        Some(f),
+        "the same hand-over frame"
+    );
+    // The same latents before the hand-over and from its sixth frame to the chunk's end (the
+    // same chunk, generated from the same history and noise); the first five are faded in.
+    for k in 0..f + CHUNK_LEN {
+        let same = plain[k].latent == blended[k].latent;
+        assert_eq!(same, !(f..f + 5).contains(&k), "tick {k}");
+    }
 }

@@ -132,6 +132,7 @@ pub fn probe(
         guidance,
         sentence_only,
         switch: Default::default(),
+        switch_blend: 0,
     };
     let mut gen = FlowGenerator::load(&p, Path::new("."))?;
     let a = gen.model.manifest.arch.clone();
