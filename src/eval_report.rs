@@ -88,9 +88,9 @@ pub fn print(results: &[RolloutResult]) {
         if let Some(acc) = all.accuracy_pct {
             println!(
                 "(accuracy: no fall; walking within ±{:.0} % of each nominal velocity component with its sign, zero components within ±{} m/s or rad/s; gestures: hand-trajectory correlation ≥ {} at the best lag within ±1 s) → {acc:.1}%",
-                daji_offline::eval::VELOCITY_TOLERANCE * 100.0,
-                daji_offline::eval::ZERO_TOLERANCE,
-                daji_offline::eval::HAND_CORRELATION_MIN
+                daji_offline::scoring::VELOCITY_TOLERANCE * 100.0,
+                daji_offline::scoring::ZERO_TOLERANCE,
+                daji_offline::scoring::HAND_CORRELATION_MIN
             );
         }
     }

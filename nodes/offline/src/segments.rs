@@ -4,7 +4,7 @@
 
 use serde::Serialize;
 
-use crate::eval::{best_lag_similarity, did_behaviour, peak_mean};
+use crate::scoring::{best_lag_similarity, did_behaviour, peak_mean};
 use crate::teacher::Script;
 
 /// Jerk is measured within this of a switch (s), as the paper's switch PJ/MJ.
