@@ -38,11 +38,6 @@ pub struct FlowAct {
 }
 
 impl FlowAct {
-    /// Robot time from an instruction to an immediate switch's hand-over unless told
-    /// otherwise: a guided chunk's generation on a 2-core CPU (≈ 65 ms) plus the margin,
-    /// rounded up to the tick grid.
-    pub const DEFAULT_REACH_NS: u64 = 100_000_000;
-
     pub fn new(
         act: ActController,
         gen: FlowGenerator,
