@@ -12,25 +12,6 @@ use common::*;
 use daji_msgs::RobotState;
 use daji_runtime::transport::{topics, Transport};
 
-fn readers(args: &[&str]) -> serde_json::Value {
-    let root = env!("CARGO_MANIFEST_DIR");
-    let out = Command::new("python3")
-        .arg(format!("{root}/tests/bag/read_bag.py"))
-        .args(args)
-        .env(
-            "PYTHONPATH",
-            format!("{root}/.deps/bagreaders/wheel:{root}/.deps/numpy/wheel"),
-        )
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
-}
-
 fn bag_dir(tag: &str) -> PathBuf {
     let d = std::env::temp_dir()
         .join("daji-tests")
@@ -81,7 +62,7 @@ fn a_60_s_recording_is_read_back_by_two_independent_readers_and_replays_bit_for_
         .unwrap_or_else(|| panic!("recorder did not close its bag:\n{out}"));
     assert!(closed.contains(", 0 dropped"), "{closed}");
 
-    let r = readers(&["read", dir.to_str().unwrap()]);
+    let r = bag_readers(&["read", dir.to_str().unwrap()]);
     let (m, b) = (&r["mcap"], &r["rosbags"]);
     assert_eq!(m, b, "both readers decode the same messages: {r}");
     let n = |t: &str| m[t].as_u64().unwrap_or(0);
@@ -102,7 +83,7 @@ fn a_60_s_recording_is_read_back_by_two_independent_readers_and_replays_bit_for_
         assert!(n(t) >= 2500, "{t}: {r}");
     }
     assert!(n("/daji/iox/intent_chunk") >= 180, "{r}");
-    assert!(n("/diagnostics") >= 100, "{r}");
+    assert!(n("/daji/iox/diagnostics") >= 100, "{r}");
     assert_eq!(n("/robot_description"), 1);
     assert!(r["robot_description_bytes"].as_u64().unwrap() > 10_000);
     assert_eq!(
@@ -229,7 +210,7 @@ fn kill_9_leaves_a_bag_readable_up_to_its_last_chunk() {
         .map(|e| e.path())
         .find(|p| p.extension().is_some_and(|x| x == "mcap"))
         .unwrap();
-    let s = readers(&["stream", mcap.to_str().unwrap()]);
+    let s = bag_readers(&["stream", mcap.to_str().unwrap()]);
     let streamed = s["messages"].as_u64().unwrap();
     assert!(streamed >= 300, "≥ 3 s of 50 Hz states and commands: {s}");
 
@@ -242,7 +223,7 @@ fn kill_9_leaves_a_bag_readable_up_to_its_last_chunk() {
         .output()
         .unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let back = readers(&["read", out.to_str().unwrap()]);
+    let back = bag_readers(&["read", out.to_str().unwrap()]);
     let total: u64 = back["rosbags"]
         .as_object()
         .unwrap()
@@ -448,7 +429,7 @@ fn a_respawned_recorder_continues_the_same_bag() {
         2,
         "the killed recorder's file and the respawned one's"
     );
-    let back = readers(&["read", dir.to_str().unwrap()]);
+    let back = bag_readers(&["read", dir.to_str().unwrap()]);
     let states = |r: &str| back[r]["/daji/iox/robot_state"].as_u64().unwrap_or(0);
     assert_eq!(states("mcap"), states("rosbags"), "{back}");
     assert!(

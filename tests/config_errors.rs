@@ -305,6 +305,11 @@ fn ros2_bridge_with_bad_params() {
         Some(&node("topics = { lowstate = \"\" }, hardware = {}")),
     );
     assert!(e.contains("hardware mode needs topics.lowstate"), "{e}");
+    let e = launch_fails("rosurdf", Some(&node("urdf = \"no/such.urdf\"")));
+    assert!(
+        e.contains("node[0].params.urdf") && e.contains("no/such.urdf: file not found"),
+        "{e}"
+    );
 }
 
 /// Every graph the project ships passes `daji check` (kinds, params, model files, cycles).
@@ -341,6 +346,12 @@ fn recorder_with_bad_params() {
     let e = launch_fails("recr", Some(&node("ros_topics = [\"/mystery\"]")));
     assert!(
         e.contains("node[0].params.ros_topics[0]") && e.contains("/mystery:pkg/msg/Type"),
+        "{e}"
+    );
+    // /tf is derived from the states unless tf = false; recording it from ROS 2 too is refused.
+    let e = launch_fails("rectf", Some(&node("ros_topics = [\"/tf\"]")));
+    assert!(
+        e.contains("node[0].params.ros_topics[0]") && e.contains("set tf = false"),
         "{e}"
     );
     let e = launch_fails("recc", Some(&node("compression = \"gzip\"")));

@@ -106,6 +106,49 @@ fn an_independent_cyclone_dds_peer_drives_and_reads_the_graph() {
     }
     let modes = seen["lowcmd_sample"]["modes"].as_array().unwrap();
     assert!(modes[..29].iter().all(|m| m == 1) && modes[29..].iter().all(|m| m == 0));
+    // The robot model, as robot_state_publisher gives it: the peer joined after the bridge sent
+    // /robot_description and /tf_static once (transient local), and still gets both; /tf at
+    // the state rate, every joint of the URDF posed.
+    assert!(n("imu") >= 100, "{seen}");
+    assert!(n("tf") >= 100, "{seen}");
+    assert_eq!(n("tf_finite"), n("tf"), "{seen}");
+    assert_eq!(
+        n("robot_description"),
+        1,
+        "late joiner gets the URDF: {seen}"
+    );
+    let meshes = n("robot_description_meshes");
+    assert!(meshes >= 30, "{seen}");
+    assert_eq!(
+        n("robot_description_mesh_files"),
+        meshes,
+        "every mesh a file:// URI that exists: {seen}"
+    );
+    assert_eq!(n("tf_static"), 1, "{seen}");
+    let frames = |k: &str| -> Vec<String> {
+        seen[k]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_str().unwrap().to_string())
+            .collect()
+    };
+    let moving = frames("tf_frames");
+    assert_eq!(
+        moving.len(),
+        1 + 29,
+        "world → pelvis and 29 joints: {moving:?}"
+    );
+    assert!(moving.contains(&"world>pelvis".to_string()), "{moving:?}");
+    assert!(
+        moving.contains(&"left_hip_pitch_link>left_hip_roll_link".to_string()),
+        "{moving:?}"
+    );
+    let fixed = frames("tf_static_frames");
+    assert!(
+        !fixed.is_empty() && fixed.iter().all(|f| !moving.contains(f)),
+        "{fixed:?}"
+    );
 
     // Inbound: a std_msgs/String from Cyclone reaches DAJI-Flow.
     peer(&ns, &["say", "walk in a circle", "--repeat", "2"]);
@@ -230,6 +273,108 @@ fn an_independent_cyclone_dds_peer_drives_and_reads_the_graph() {
         "{}",
         run.output()
     );
+}
+
+/// `configs/g1_daji.toml` as graph `name`, its bag in `bag` (the copy lives beside the original
+/// so its relative paths hold).
+fn main_graph_copy(name: &str, bag: &std::path::Path) -> std::path::PathBuf {
+    let original = repo().join("configs/g1_daji.toml");
+    let mut doc: toml::Table =
+        toml::from_str(&std::fs::read_to_string(&original).unwrap()).unwrap();
+    doc["graph"]["name"] = name.into();
+    for n in doc["node"].as_array_mut().unwrap() {
+        if n["kind"].as_str() == Some("recorder") {
+            n["params"]["out"] = bag.display().to_string().into();
+        }
+    }
+    let file = repo().join(format!("configs/.{name}.toml"));
+    std::fs::write(&file, toml::to_string(&doc).unwrap()).unwrap();
+    file
+}
+
+#[test]
+fn the_main_graphs_bag_holds_what_the_bridge_put_on_the_wire() {
+    let graph = unique_graph("wire");
+    let _clean = CleanGraph(graph.clone());
+    let bag = tmp("wire-bag");
+    let _ = std::fs::remove_dir_all(&bag);
+    let file = main_graph_copy(&graph, &bag);
+    let ns = Netns::loopback("w");
+    let mut cmd = ns.daji();
+    cmd.arg("launch").arg(&file);
+    let mut run = Launched::spawn(cmd);
+    let started = run.wait_for("rec is ready", Duration::from_secs(120));
+    assert!(started.is_some(), "graph did not start:\n{}", run.output());
+    std::thread::sleep(Duration::from_secs(2));
+    let seen = peer(&ns, &["listen", "5", "--keys"]);
+    std::thread::sleep(Duration::from_secs(1));
+    run.signal(libc::SIGINT);
+    assert_eq!(
+        run.wait_exit(Duration::from_secs(30)),
+        Some(0),
+        "{}",
+        run.output()
+    );
+
+    let r = bag_readers(&["keys", bag.to_str().unwrap()]);
+    assert_eq!(
+        r["mcap"], r["rosbags"],
+        "both readers decode the same messages"
+    );
+    for topic in [
+        "/joint_states",
+        "/imu",
+        "/tf",
+        "/daji/joint_command",
+        "/lowcmd",
+        "/diagnostics",
+    ] {
+        let got: Vec<u64> = serde_json::from_value(seen["keys"][topic].clone()).unwrap();
+        let bagged: Vec<u64> = serde_json::from_value(r["mcap"][topic].clone()).unwrap();
+        assert!(
+            got.len() >= if topic == "/diagnostics" { 3 } else { 200 },
+            "{topic}: peer got {}",
+            got.len()
+        );
+        // While both listened, the bag holds exactly what the peer received, in order.
+        let at = bagged.iter().position(|k| *k == got[0]);
+        let window = at.map(|i| &bagged[i..(i + got.len()).min(bagged.len())]);
+        println!(
+            "{topic}: peer {} messages, bag {} (whole run)",
+            got.len(),
+            bagged.len()
+        );
+        assert_eq!(
+            window,
+            Some(&got[..]),
+            "{topic}: the bag's messages over the peer's window"
+        );
+        assert!(
+            bagged.len() > got.len(),
+            "{topic}: the bag covers the whole run"
+        );
+    }
+    assert_eq!(
+        r["robot_description_meshes"].as_array().unwrap().len(),
+        1,
+        "{r}"
+    );
+    assert!(
+        r["robot_description_meshes"][0].as_u64().unwrap() >= 30,
+        "{r}"
+    );
+    assert_eq!(r["tf_static_frames"].as_array().unwrap().len(), 1, "{r}");
+    // `daji bag info` lists the wire topics.
+    let info = run_ok(&["bag", "info", bag.to_str().unwrap()]);
+    for topic in [
+        "/lowcmd",
+        "/imu",
+        "/tf_static",
+        "/robot_description",
+        "/daji/joint_command",
+    ] {
+        assert!(info.contains(topic), "{topic} in bag info:\n{info}");
+    }
 }
 
 #[test]

@@ -41,8 +41,37 @@ pub fn g1_urdf() -> PathBuf {
     root().join("robots/g1/g1_29dof.urdf")
 }
 
+/// A URDF whose relative mesh paths (`filename="meshes/…"`) point at `base` instead
+/// (`file:///…/robots/g1/` for RViz, `package://…/` for a viewer that fetches assets): a
+/// `/robot_description` is read by programs that do not know where the file was.
+pub fn urdf_with_mesh_base(urdf: &str, base: &str) -> String {
+    let base = base.trim_end_matches('/');
+    urdf.replace("filename=\"meshes/", &format!("filename=\"{base}/meshes/"))
+}
+
+/// `file://` + the folder of `urdf`: the mesh base for a viewer on this machine.
+pub fn file_uri_of_folder(urdf: &Path) -> String {
+    let dir = urdf
+        .canonicalize()
+        .unwrap_or_else(|_| urdf.to_path_buf())
+        .parent()
+        .map_or_else(|| PathBuf::from("/"), Path::to_path_buf);
+    format!("file://{}", dir.display())
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn mesh_paths_point_at_the_given_base() {
+        let u = r#"<mesh filename="meshes/pelvis.STL"/><mesh filename="/abs/x.STL"/>"#;
+        assert_eq!(
+            super::urdf_with_mesh_base(u, "package://daji/robots/g1/"),
+            r#"<mesh filename="package://daji/robots/g1/meshes/pelvis.STL"/><mesh filename="/abs/x.STL"/>"#
+        );
+        let f = super::file_uri_of_folder(&super::g1_urdf());
+        assert!(f.starts_with("file:///") && f.ends_with("robots/g1"), "{f}");
+    }
+
     #[test]
     fn the_shipped_g1_files_are_found() {
         assert!(

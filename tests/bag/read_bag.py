@@ -6,6 +6,10 @@
                                print per-topic counts of each, gaps in the daji seq numbers,
                                how many states were recorded since each topic's first message
                                and each node's skipped periods (from /diagnostics)
+  read_bag.py keys BAG_DIR     each ROS 2 wire topic's messages as identities, in log order,
+                               from both readers: header stamp (ns), /lowcmd's CRC; plus the
+                               latched topics' contents (robot description meshes, static
+                               frames)
   read_bag.py stream FILE      stream a (possibly truncated) MCAP file with mcap's
                                NonSeekingReader; print how many messages came before it ended
 Prints one JSON line.
@@ -33,11 +37,11 @@ def read(bag):
             if t == "/daji/iox/robot_state":
                 state_ns.append(m.log_time_ns)
             seq = getattr(m.ros_msg, "seq", None)
-            if seq is not None and t != "/diagnostics":
+            if seq is not None and t != "/daji/iox/diagnostics":
                 if t in last_seq and seq != last_seq[t] + 1:
                     out["seq_gaps"][t] = out["seq_gaps"].get(t, 0) + 1
                 last_seq[t] = seq
-            if t == "/diagnostics":
+            if t == "/daji/iox/diagnostics":
                 # Each node's own count of the periods it skipped (cumulative, so keep the max).
                 for st in m.ros_msg.status:
                     kv = {v.key: v.value for v in st.values}
@@ -58,6 +62,39 @@ def read(bag):
     print(json.dumps(out))
 
 
+WIRE = ["/joint_states", "/imu", "/tf", "/daji/joint_command", "/lowcmd", "/diagnostics"]
+
+
+def key(topic, msg):
+    if topic == "/lowcmd":
+        return msg.crc
+    if topic == "/tf":
+        return msg.transforms[0].header.stamp.sec * 10**9 + msg.transforms[0].header.stamp.nanosec
+    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+
+
+def keys(bag):
+    from mcap_ros2.reader import read_ros2_messages
+    from rosbags.highlevel import AnyReader
+
+    out = {"mcap": {t: [] for t in WIRE}, "rosbags": {t: [] for t in WIRE},
+           "robot_description_meshes": [], "tf_static_frames": []}
+    for f in sorted(Path(bag).glob("*.mcap")):
+        for m in read_ros2_messages(str(f)):
+            t = m.channel.topic
+            if t in WIRE:
+                out["mcap"][t].append(key(t, m.ros_msg))
+            elif t == "/robot_description":
+                out["robot_description_meshes"].append(m.ros_msg.data.count("<mesh "))
+            elif t == "/tf_static":
+                out["tf_static_frames"].append(len(m.ros_msg.transforms))
+    with AnyReader([Path(bag)]) as r:
+        for c, _t, raw in r.messages():
+            if c.topic in WIRE:
+                out["rosbags"][c.topic].append(key(c.topic, r.deserialize(raw, c.msgtype)))
+    print(json.dumps(out))
+
+
 def stream(path):
     from mcap.reader import NonSeekingReader
 
@@ -73,4 +110,4 @@ def stream(path):
 
 
 if __name__ == "__main__":
-    {"read": read, "stream": stream}[sys.argv[1]](sys.argv[2])
+    {"read": read, "keys": keys, "stream": stream}[sys.argv[1]](sys.argv[2])

@@ -290,3 +290,23 @@ pub fn summary<'a>(v: &'a serde_json::Value, name: &str) -> &'a serde_json::Valu
         .find(|s| s["scenario"] == name)
         .unwrap_or_else(|| panic!("no {name} in {v}"))
 }
+
+/// `tests/bag/read_bag.py` (two independent MCAP readers from .deps/): its JSON line.
+pub fn bag_readers(args: &[&str]) -> serde_json::Value {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let out = Command::new("python3")
+        .arg(format!("{root}/tests/bag/read_bag.py"))
+        .args(args)
+        .env(
+            "PYTHONPATH",
+            format!("{root}/.deps/bagreaders/wheel:{root}/.deps/numpy/wheel"),
+        )
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}

@@ -3,8 +3,11 @@
 with its own IDL definitions of the ROS 2 / Unitree messages, written from their .msg files.
 
   peer.py say TEXT [--repeat S]           publish std_msgs/String on rt/daji/instruction
-  peer.py listen SECONDS                  subscribe rt/joint_states, rt/lowcmd, rt/daji/joint_command,
-                                          rt/diagnostics; print a JSON summary (counts, CRC checks)
+  peer.py listen SECONDS [--keys]         subscribe rt/joint_states, rt/imu, rt/tf, rt/lowcmd,
+                                          rt/daji/joint_command, rt/diagnostics and (late-joining,
+                                          transient local) rt/robot_description, rt/tf_static; print
+                                          a JSON summary (counts, CRC checks; --keys: each message's
+                                          stamp or CRC, to compare with a bag)
   peer.py bad SECONDS                     publish malformed instructions: a 1 MB string, invalid
                                           UTF-8 and a wrong type on rt/daji/instruction
   peer.py robot SECONDS                   play a G1 motor board: LowState at 500 Hz on rt/lowstate
@@ -14,6 +17,8 @@ Every mode prints one JSON line on stdout.
 """
 import json
 import math
+import os
+import re
 import struct
 import sys
 import time
@@ -91,6 +96,50 @@ class DiagnosticStatus(IdlStruct, typename="diagnostic_msgs::msg::dds_::Diagnost
 class DiagnosticArray(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticArray_"):
     header: Header
     status: sequence[DiagnosticStatus]
+
+
+@dataclass
+class Vector3(IdlStruct, typename="geometry_msgs::msg::dds_::Vector3_"):
+    x: float64
+    y: float64
+    z: float64
+
+
+@dataclass
+class Quaternion(IdlStruct, typename="geometry_msgs::msg::dds_::Quaternion_"):
+    x: float64
+    y: float64
+    z: float64
+    w: float64
+
+
+@dataclass
+class Transform(IdlStruct, typename="geometry_msgs::msg::dds_::Transform_"):
+    translation: Vector3
+    rotation: Quaternion
+
+
+@dataclass
+class TransformStamped(IdlStruct, typename="geometry_msgs::msg::dds_::TransformStamped_"):
+    header: Header
+    child_frame_id: str
+    transform: Transform
+
+
+@dataclass
+class TFMessage(IdlStruct, typename="tf2_msgs::msg::dds_::TFMessage_"):
+    transforms: sequence[TransformStamped]
+
+
+@dataclass
+class Imu(IdlStruct, typename="sensor_msgs::msg::dds_::Imu_"):
+    header: Header
+    orientation: Quaternion
+    orientation_covariance: array[float64, 9]
+    angular_velocity: Vector3
+    angular_velocity_covariance: array[float64, 9]
+    linear_acceleration: Vector3
+    linear_acceleration_covariance: array[float64, 9]
 
 
 @dataclass
@@ -193,6 +242,13 @@ def lowstate_crc(s):
 
 RELIABLE = Qos(Policy.Reliability.Reliable(max_blocking_time=duration(seconds=1)), Policy.History.KeepLast(10))
 BEST_EFFORT = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(10))
+# What robot_state_publisher's latched topics need from a reader that joins late.
+LATCHED = Qos(Policy.Reliability.Reliable(max_blocking_time=duration(seconds=1)),
+              Policy.Durability.TransientLocal, Policy.History.KeepLast(1))
+
+
+def stamp_ns(h):
+    return h.stamp.sec * 1_000_000_000 + h.stamp.nanosec
 
 
 def say(dp, text, repeat):
@@ -245,24 +301,51 @@ def bad_type(dp, seconds):
     print(json.dumps({"sent": n}))
 
 
-def listen(dp, seconds):
+def listen(dp, seconds, keys=False):
+    """Counts what the bridge publishes; with keys, each message's identity (header stamp, or
+    the CRC for /lowcmd), in arrival order, to compare with a bag."""
     js = DataReader(dp, Topic(dp, "rt/joint_states", JointState), qos=BEST_EFFORT)
+    imu = DataReader(dp, Topic(dp, "rt/imu", Imu), qos=BEST_EFFORT)
+    tf = DataReader(dp, Topic(dp, "rt/tf", TFMessage), qos=BEST_EFFORT)
     cmd = DataReader(dp, Topic(dp, "rt/daji/joint_command", JointState), qos=RELIABLE)
     low = DataReader(dp, Topic(dp, "rt/lowcmd", LowCmd), qos=RELIABLE)
     diag = DataReader(dp, Topic(dp, "rt/diagnostics", DiagnosticArray), qos=RELIABLE)
+    desc = DataReader(dp, Topic(dp, "rt/robot_description", String), qos=LATCHED)
+    tf_static = DataReader(dp, Topic(dp, "rt/tf_static", TFMessage), qos=LATCHED)
     out = {"joint_states": 0, "joint_command": 0, "lowcmd": 0, "lowcmd_crc_ok": 0,
            "lowcmd_finite": 0, "diagnostics": 0, "names": [], "diag_names": [], "first_position": None,
-           "lowcmd_sample": None}
+           "lowcmd_sample": None, "imu": 0, "tf": 0, "tf_frames": [], "tf_finite": 0,
+           "robot_description": 0, "robot_description_meshes": 0, "robot_description_mesh_files": 0,
+           "tf_static": 0, "tf_static_frames": []}
+    k = {"/joint_states": [], "/imu": [], "/tf": [], "/daji/joint_command": [], "/lowcmd": [],
+         "/diagnostics": []}
     end = time.time() + seconds
     while time.time() < end:
         for s in valid(js.take(N=100)):
             out["joint_states"] += 1
+            k["/joint_states"].append(stamp_ns(s.header))
             if not out["names"]:
                 out["names"] = list(s.name)
                 out["first_position"] = list(s.position)
-        out["joint_command"] += len(valid(cmd.take(N=100)))
+        for s in valid(imu.take(N=100)):
+            out["imu"] += 1
+            k["/imu"].append(stamp_ns(s.header))
+        for m in valid(tf.take(N=100)):
+            out["tf"] += 1
+            k["/tf"].append(stamp_ns(m.transforms[0].header) if m.transforms else 0)
+            if not out["tf_frames"]:
+                out["tf_frames"] = sorted({f"{t.header.frame_id}>{t.child_frame_id}" for t in m.transforms})
+            if all(math.isfinite(v) for t in m.transforms for v in (
+                    t.transform.translation.x, t.transform.translation.y, t.transform.translation.z,
+                    t.transform.rotation.x, t.transform.rotation.y, t.transform.rotation.z,
+                    t.transform.rotation.w)):
+                out["tf_finite"] += 1
+        for c in valid(cmd.take(N=100)):
+            out["joint_command"] += 1
+            k["/daji/joint_command"].append(stamp_ns(c.header))
         for c in valid(low.take(N=100)):
             out["lowcmd"] += 1
+            k["/lowcmd"].append(c.crc)
             if lowcmd_crc(c) == c.crc:
                 out["lowcmd_crc_ok"] += 1
             if all(math.isfinite(m.q) and math.isfinite(m.kp) and math.isfinite(m.kd) for m in c.motor_cmd):
@@ -273,8 +356,21 @@ def listen(dp, seconds):
                                         "q3": c.motor_cmd[3].q, "kp3": c.motor_cmd[3].kp}
         for d in valid(diag.take(N=100)):
             out["diagnostics"] += 1
+            k["/diagnostics"].append(stamp_ns(d.header))
             out["diag_names"] = sorted({st.name for st in d.status} | set(out["diag_names"]))
+        for d in valid(desc.take(N=10)):
+            out["robot_description"] += 1
+            out["robot_description_meshes"] = d.data.count("<mesh ")
+            # Every mesh is a file:// URI that exists on this machine.
+            uris = re.findall(r'filename="([^"]+)"', d.data)
+            out["robot_description_mesh_files"] = sum(
+                1 for u in uris if u.startswith("file://") and os.path.isfile(u[7:]))
+        for m in valid(tf_static.take(N=10)):
+            out["tf_static"] += 1
+            out["tf_static_frames"] = sorted({f"{t.header.frame_id}>{t.child_frame_id}" for t in m.transforms})
         time.sleep(0.01)
+    if keys:
+        out["keys"] = k
     print(json.dumps(out))
 
 
@@ -331,7 +427,7 @@ def main():
         rep = float(sys.argv[sys.argv.index("--repeat") + 1]) if "--repeat" in sys.argv else 2.0
         say(dp, sys.argv[2], rep)
     elif mode == "listen":
-        listen(dp, float(sys.argv[2]))
+        listen(dp, float(sys.argv[2]), "--keys" in sys.argv[3:])
     elif mode == "bad":
         bad(dp, float(sys.argv[2]))
     elif mode == "bad-type":

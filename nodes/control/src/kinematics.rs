@@ -165,20 +165,42 @@ impl JointFrames {
         Ok(Self { joints, root })
     }
 
-    /// (parent, child, translation, rotation (x, y, z, w)) of every joint at angles `q`.
+    /// Every joint at angles `q`: what `/tf` (moving joints) and `/tf_static` (fixed ones) carry.
     pub fn transforms<'a>(
         &'a self,
         q: &'a [f32; NUM_JOINTS],
-    ) -> impl Iterator<Item = (&'a str, &'a str, [f64; 3], [f64; 4])> + 'a {
+    ) -> impl Iterator<Item = LinkTransform<'a>> + 'a {
         self.joints.iter().map(move |(p, c, xyz, rot, axis, m)| {
             let r = match m {
                 Some(i) => rot * UnitQuaternion::from_axis_angle(axis, q[*i] as f64),
                 None => *rot,
             };
             let v = r.quaternion().coords;
-            (p.as_str(), c.as_str(), *xyz, [v.x, v.y, v.z, v.w])
+            LinkTransform {
+                parent: p,
+                child: c,
+                translation: *xyz,
+                rotation_xyzw: [v.x, v.y, v.z, v.w],
+                moving: m.is_some(),
+            }
         })
     }
+
+    /// How many joints move with a motor (the rest are fixed).
+    pub fn moving_joints(&self) -> usize {
+        self.joints.iter().filter(|j| j.5.is_some()).count()
+    }
+}
+
+/// One URDF joint's parent → child transform.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinkTransform<'a> {
+    pub parent: &'a str,
+    pub child: &'a str,
+    pub translation: [f64; 3],
+    pub rotation_xyzw: [f64; 4],
+    /// Driven by a motor (else a fixed joint: `/tf_static`).
+    pub moving: bool,
 }
 
 #[cfg(test)]
@@ -195,15 +217,14 @@ mod frame_tests {
         let f = JointFrames::from_urdf(&urdf).unwrap();
         assert_eq!(f.root, "pelvis");
         let mut q = [0.0f32; NUM_JOINTS];
-        let moving = f.joints.iter().filter(|j| j.5.is_some()).count();
-        assert_eq!(moving, NUM_JOINTS);
+        assert_eq!(f.moving_joints(), NUM_JOINTS);
         let knee = JOINT_NAMES
             .iter()
             .position(|n| *n == "left_knee_joint")
             .unwrap();
-        let before: Vec<_> = f.transforms(&q).map(|t| t.3).collect();
+        let before: Vec<_> = f.transforms(&q).map(|t| t.rotation_xyzw).collect();
         q[knee] = 1.0;
-        let after: Vec<_> = f.transforms(&q).map(|t| t.3).collect();
+        let after: Vec<_> = f.transforms(&q).map(|t| t.rotation_xyzw).collect();
         assert_eq!(
             before.iter().zip(&after).filter(|(a, b)| a != b).count(),
             1,

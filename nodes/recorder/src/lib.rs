@@ -13,7 +13,6 @@ pub mod params;
 pub mod recorder;
 mod ros_input;
 pub mod sources;
-mod tf;
 
 pub use node::RECORDER;
 pub use params::RecorderParams;

@@ -96,10 +96,10 @@ impl RecorderParams {
         for (i, t) in self.ros_topics.iter().enumerate() {
             let (topic, _) =
                 daji_ros2::types::parse_topic(t).map_err(|m| (format!("ros_topics[{i}]"), m))?;
-            if bag::channel_by_ros_topic(&topic).is_some() {
+            if self.writes_itself(&topic) {
                 return Err((
                     format!("ros_topics[{i}]"),
-                    format!("{topic} is a channel the recorder writes itself; record the daji topic instead"),
+                    format!("{topic} is a channel this recorder writes itself (from the robot state or its urdf); set tf = false and urdf = \"\" to record it from ROS 2 instead"),
                 ));
             }
         }
@@ -112,6 +112,17 @@ impl RecorderParams {
             ));
         }
         Ok(())
+    }
+
+    /// True for a ROS 2 topic this recorder derives itself: `/tf` and `/joint_states` (with
+    /// `tf`), `/robot_description` (with a `urdf`), and every daji topic's channel.
+    pub fn writes_itself(&self, ros_topic: &str) -> bool {
+        match ros_topic {
+            "/tf" | "/joint_states" => self.tf,
+            "/robot_description" => !self.urdf.is_empty(),
+            t => bag::channel_by_ros_topic(t)
+                .is_some_and(|c| self.topics.iter().any(|d| d == CHANNELS[c].daji_topic)),
+        }
     }
 
     /// The bag folder for `graph`, placeholders filled (`{time}`: `started_s`, Unix seconds,

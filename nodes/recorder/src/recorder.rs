@@ -13,7 +13,7 @@ use crate::bag::{self, BagWriter, CHANNELS};
 use crate::params::RecorderParams;
 use crate::ros_input::ros_thread;
 use crate::sources::{source, Sources};
-use crate::tf::tf_message;
+use daji_ros2::tf::{tf_message, Joints};
 
 #[derive(Debug, Default, Clone)]
 pub struct TopicStats {
@@ -189,7 +189,7 @@ impl Recorder {
                             &bag::to_cdr(&s.to_joint_state()),
                         );
                         if r.is_ok() {
-                            let tf = tf_message(s, self.frames.as_ref());
+                            let tf = tf_message(s, self.frames.as_ref(), Joints::All);
                             if !tf.transforms.is_empty() {
                                 r = bag.write(self.tf_channel, now, h.stamp_ns, &bag::to_cdr(&tf));
                             }

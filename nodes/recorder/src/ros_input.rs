@@ -29,8 +29,14 @@ pub(crate) fn ros_thread(
         fn visit<M: daji_msgs::ros::RosMessage + std::fmt::Debug + 'static>(
             self,
         ) -> anyhow::Result<Task> {
-            // Best-effort matches reliable and best-effort writers alike.
-            let sub = dds::subscription::<M>(self.node, self.topic, &dds::qos(false, 100))?;
+            // Best-effort matches reliable and best-effort writers alike; a latched topic needs
+            // a transient-local reader to get what was sent before it joined.
+            let qos = if types::is_latched(self.topic) {
+                dds::latched_qos()
+            } else {
+                dds::qos(false, 100)
+            };
+            let sub = dds::subscription::<M>(self.node, self.topic, &qos)?;
             let (tx, channel) = (self.tx, self.channel);
             Ok(Box::pin(async move {
                 let stream = sub.async_stream();

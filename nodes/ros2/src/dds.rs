@@ -144,6 +144,17 @@ pub fn qos(reliable: bool, depth: usize) -> QosProfile {
     }
 }
 
+/// QoS of a latched topic (`/robot_description`, `/tf_static`): reliable, transient local,
+/// keep last 1, so a reader that joins later still gets the one message.
+pub fn latched_qos() -> QosProfile {
+    QosProfile::subscription_default()
+        .durability(Durability::TransientLocal)
+        .history(History::KeepLast { depth: 1 })
+        .reliability(Reliability::Reliable {
+            when_full: WhenFull::Fail,
+        })
+}
+
 /// Splits `/daji/instruction` into ROS namespace and base name.
 fn ros_name(topic: &str) -> anyhow::Result<Name> {
     let t = topic.trim_end_matches('/');

@@ -10,6 +10,7 @@
 //! | out | `/daji/joint_command` | `sensor_msgs/msg/JointState` (targets) | `joint_command` |
 //! | out | `/lowcmd` | `unitree_hg/msg/LowCmd` (CRC set) | `joint_command` |
 //! | out | `/diagnostics` | `diagnostic_msgs/msg/DiagnosticArray` | `diagnostics` |
+//! | out | `/robot_description` (transient local), `/tf_static` (transient local), `/tf` | `std_msgs/msg/String` (URDF, meshes as `file://`), `tf2_msgs/msg/TFMessage` | `robot_state` |
 //! | `intent = "send"` | out `/daji/intent`, in `/daji/executed_intent` | `daji_msgs/msg/IntentChunk`, `daji_msgs/msg/ExecutedIntent` | `intent_chunk`, `executed_intent` |
 //! | `intent = "receive"` | in `/daji/intent`, out `/daji/executed_intent` | same | same |
 //! | hardware | in `/lowstate` | `unitree_hg/msg/LowState` (CRC checked) | `robot_state` |
@@ -30,6 +31,7 @@ pub mod hardware;
 mod inbound;
 mod node;
 pub mod params;
+pub mod tf;
 pub mod types;
 
 pub use node::ROS2;

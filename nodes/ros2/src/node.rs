@@ -7,8 +7,10 @@ use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
+use daji_control::kinematics::JointFrames;
 use daji_msgs::ros::{
-    BoolMsg, DiagnosticArray, ExecutedIntentMsg, IntentChunkMsg, StdHeader, StringMsg, Time, Twist,
+    BoolMsg, DiagnosticArray, ExecutedIntentMsg, IntentChunkMsg, StdHeader, StringMsg, TfMessage,
+    Time, Twist,
 };
 use daji_msgs::unitree::{lowcmd_from_targets, LowState};
 use daji_msgs::{
@@ -24,6 +26,7 @@ use crate::dds::{self, Network};
 use crate::hardware::Hardware;
 use crate::inbound::{run_inbound, Inbound, InboundTopics};
 use crate::params::{IntentBridge, Ros2Params};
+use crate::tf::{tf_message, tf_static_message, Joints};
 use daji_runtime::kind::{NodeKind, ParamError};
 use daji_runtime::runner::{node_kind, Node, Step, Trigger};
 use daji_runtime::wiring::{Direction, Port};
@@ -32,6 +35,24 @@ pub const ROS2: NodeKind = node_kind::<Ros2Node>(
     "ros2",
     "ROS 2 bridge: instructions/e-stop/cmd_vel in; joint states, IMU, commands, /lowcmd, diagnostics out; intents across hosts; hardware mode (/lowstate)",
 );
+
+/// The URDF for `/robot_description` (mesh paths made absolute) and its joints for `/tf`;
+/// `None` when `params.urdf` is "".
+fn robot_model(p: &Ros2Params, base: &Path) -> anyhow::Result<Option<(String, JointFrames)>> {
+    if p.urdf.is_empty() {
+        return Ok(None);
+    }
+    let path = base.join(&p.urdf);
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| anyhow::anyhow!("urdf {}: {e}", path.display()))?;
+    let frames = JointFrames::from_urdf(&text)
+        .map_err(|e| anyhow::anyhow!("urdf {}: {e}", path.display()))?;
+    let urdf = daji_msgs::assets::urdf_with_mesh_base(
+        &text,
+        &daji_msgs::assets::file_uri_of_folder(&path),
+    );
+    Ok(Some((urdf, frames)))
+}
 
 /// Counts a publish on DDS: done, or failed (logged, the first ten and then every hundredth).
 fn count(out: &Counters, r: Result<(), String>) {
@@ -72,6 +93,11 @@ pub struct Ros2Ports {
     pub_diag: DdsOut<DiagnosticArray>,
     pub_intent: DdsOut<IntentChunkMsg>,
     pub_executed: DdsOut<ExecutedIntentMsg>,
+    pub_tf: DdsOut<TfMessage>,
+    /// Transient-local writers that sent their one message at start-up, kept open: they serve
+    /// late joiners for as long as they live.
+    _latched_description: DdsOut<StringMsg>,
+    _latched_tf_static: DdsOut<TfMessage>,
 }
 
 pub struct Ros2Node {
@@ -91,6 +117,8 @@ pub struct Ros2Node {
     last_diag: u64,
     statuses: BTreeMap<String, NodeStatus>,
     shutdown_damping: bool,
+    /// The URDF's joints, for `/tf`.
+    frames: Option<JointFrames>,
 }
 
 impl Node for Ros2Node {
@@ -142,7 +170,15 @@ impl Node for Ros2Node {
         ports
     }
 
-    fn check(p: &Ros2Params, _: &Path) -> Result<(), ParamError> {
+    fn check(p: &Ros2Params, base: &Path) -> Result<(), ParamError> {
+        let urdf = base.join(&p.urdf);
+        if !(p.urdf.is_empty() || urdf.is_file()) {
+            let why = format!(
+                "{}: file not found (the robot's URDF for /robot_description and /tf; \"\" leaves them out)",
+                urdf.display()
+            );
+            return Err(ParamError::new("urdf", why));
+        }
         p.check().map_err(ParamError::from)
     }
 
@@ -183,6 +219,30 @@ impl Node for Ros2Node {
             .transpose()?;
         let pub_executed = (p.intent == IntentBridge::Receive && on(&t.executed_intent))
             .then(|| dds::publisher::<ExecutedIntentMsg>(&mut node, &t.executed_intent, &command))
+            .transpose()?;
+        // The robot model, as robot_state_publisher gives it: the URDF (meshes as file:// URIs
+        // on this machine) and the fixed joints, both latched for late joiners; `/tf` per state.
+        let base = daji_runtime::kind::graph_dir(&ctx.graph.file);
+        let model = robot_model(&p, base)?;
+        let latched_qos = dds::latched_qos();
+        let (mut latched_description, mut latched_tf_static) = (None, None);
+        if let Some((urdf, frames)) = &model {
+            if on(&t.robot_description) {
+                let pd =
+                    dds::publisher::<StringMsg>(&mut node, &t.robot_description, &latched_qos)?;
+                ros(&pd, StringMsg { data: urdf.clone() })
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", t.robot_description))?;
+                latched_description = Some(pd);
+            }
+            if on(&t.tf_static) {
+                let ps = dds::publisher::<TfMessage>(&mut node, &t.tf_static, &latched_qos)?;
+                ros(&ps, tf_static_message(frames, wall_ns()))
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", t.tf_static))?;
+                latched_tf_static = Some(ps);
+            }
+        }
+        let pub_tf = (model.is_some() && on(&t.tf))
+            .then(|| dds::publisher::<TfMessage>(&mut node, &t.tf, &sensor))
             .transpose()?;
         let subs = Inbound {
             instruction: on(&t.instruction)
@@ -270,6 +330,9 @@ impl Node for Ros2Node {
             pub_diag,
             pub_intent,
             pub_executed,
+            pub_tf,
+            _latched_description: latched_description,
+            _latched_tf_static: latched_tf_static,
         };
         log::info!(
             "ROS 2 bridge on domain {domain}, network {net:?}, intent {:?}{}",
@@ -299,6 +362,7 @@ impl Node for Ros2Node {
             last_diag: 0,
             statuses: BTreeMap::new(),
             shutdown_damping: false,
+            frames: model.map(|m| m.1),
         };
         Ok((bridge, ports))
     }
@@ -346,6 +410,10 @@ impl Node for Ros2Node {
                 }
                 if let Some(pi) = &ports.pub_imu {
                     count(out, ros(pi, s.to_imu()));
+                }
+                if let Some(pt) = &ports.pub_tf {
+                    let tf = tf_message(&s, self.frames.as_ref(), Joints::Moving);
+                    count(out, ros(pt, tf));
                 }
             }
             if let (Some(h), Some(pl)) = (self.hw.as_mut(), &ports.pub_lowcmd) {

@@ -32,6 +32,12 @@ pub struct Ros2Topics {
     pub intent: String,
     pub executed_intent: String,
     pub lowstate: String,
+    /// The URDF (transient local, as `robot_state_publisher` sends it).
+    pub robot_description: String,
+    /// Link transforms from each state (at `state_rate_hz`).
+    pub tf: String,
+    /// The URDF's fixed joints, once (transient local).
+    pub tf_static: String,
 }
 
 impl Default for Ros2Topics {
@@ -48,6 +54,9 @@ impl Default for Ros2Topics {
             intent: "/daji/intent".into(),
             executed_intent: "/daji/executed_intent".into(),
             lowstate: "/lowstate".into(),
+            robot_description: "/robot_description".into(),
+            tf: "/tf".into(),
+            tf_static: "/tf_static".into(),
         }
     }
 }
@@ -75,6 +84,9 @@ pub struct Ros2Params {
     pub mode_machine: u8,
     /// Hardware mode: `/lowstate` replaces the simulator as the source of `RobotState`.
     pub hardware: Option<HardwareParams>,
+    /// The robot's URDF for `/robot_description`, `/tf` and `/tf_static` (relative to the
+    /// graph file; "" leaves the three out).
+    pub urdf: String,
 }
 
 impl Default for Ros2Params {
@@ -91,6 +103,7 @@ impl Default for Ros2Params {
             intent: IntentBridge::Off,
             mode_machine: 0,
             hardware: None,
+            urdf: daji_msgs::assets::g1_urdf().to_string_lossy().into_owned(),
         }
     }
 }

@@ -4,7 +4,7 @@
 
 use daji_msgs::ros::{
     BoolMsg, DiagnosticArray, ExecutedIntentMsg, Imu, IntentChunkMsg, JointState, RosMessage,
-    StringMsg, Twist,
+    StringMsg, TfMessage, Twist,
 };
 use daji_msgs::unitree::{LowCmd, LowState};
 
@@ -21,7 +21,15 @@ pub const DEFAULT_TYPES: &[(&str, &str)] = &[
     ("/diagnostics", DiagnosticArray::ROS_TYPE),
     ("/daji/intent", IntentChunkMsg::ROS_TYPE),
     ("/daji/executed_intent", ExecutedIntentMsg::ROS_TYPE),
+    ("/robot_description", StringMsg::ROS_TYPE),
+    ("/tf", TfMessage::ROS_TYPE),
+    ("/tf_static", TfMessage::ROS_TYPE),
 ];
+
+/// Topics sent once and kept for late joiners (transient local), as ROS 2 does.
+pub fn is_latched(topic: &str) -> bool {
+    matches!(topic, "/robot_description" | "/tf_static")
+}
 
 /// Every type name daji knows, sorted.
 pub fn known_types() -> Vec<&'static str> {
@@ -78,6 +86,7 @@ pub fn with_type<V: TypeVisitor>(ty: &str, v: V) -> Option<V::Out> {
         t if t == DiagnosticArray::ROS_TYPE => v.visit::<DiagnosticArray>(),
         t if t == IntentChunkMsg::ROS_TYPE => v.visit::<IntentChunkMsg>(),
         t if t == ExecutedIntentMsg::ROS_TYPE => v.visit::<ExecutedIntentMsg>(),
+        t if t == TfMessage::ROS_TYPE => v.visit::<TfMessage>(),
         _ => return None,
     })
 }

@@ -57,7 +57,7 @@ pub const CHANNELS: &[ChannelSpec] = &[
     spec::<IntentChunkMsg>(topics::INTENT_CHUNK, "/daji/iox/intent_chunk"),
     spec::<ExecutedIntentMsg>(topics::EXECUTED_INTENT, "/daji/iox/executed_intent"),
     spec::<InstructionMsg>(topics::INSTRUCTION, "/daji/iox/instruction"),
-    spec::<DiagnosticArray>(topics::DIAGNOSTICS, "/diagnostics"),
+    spec::<DiagnosticArray>(topics::DIAGNOSTICS, "/daji/iox/diagnostics"),
     spec::<VelocityCommandMsg>(topics::VELOCITY_COMMAND, "/daji/iox/velocity_command"),
     spec::<EStopMsg>(topics::ESTOP, "/daji/iox/estop"),
     // Views the recorder derives, for Foxglove and ROS tools.
