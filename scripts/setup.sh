@@ -99,6 +99,11 @@ fetch_py_set "$deps/onnx" onnx==1.23.2 protobuf==7.37.0 ml_dtypes==0.7.0 typing_
 fetch_py_set "$deps/bagreaders" mcap==1.6.0 mcap-ros2-support==0.6.0 rosbags==0.11.9 \
   lz4==4.4.5 zstandard==0.26.0 apsw==3.54.1.0 backports.zstd==1.8.1 ruamel.yaml==0.19.1 typing_extensions==4.16.0
 
+# The independent Foxglove WebSocket client of the live view tests (tests/liveview/client.py):
+# PyPI websockets, and protobuf to decode the foxglove.* schemas from their advertised
+# descriptors.
+fetch_py_set "$deps/liveclient" websockets==17.4 protobuf==7.37.0
+
 # --- build ----------------------------------------------------------------------------------
 if [ -z "${DAJI_SKIP_BUILD:-}" ]; then
   say "building (release)"

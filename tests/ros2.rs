@@ -275,23 +275,6 @@ fn an_independent_cyclone_dds_peer_drives_and_reads_the_graph() {
     );
 }
 
-/// `configs/g1_daji.toml` as graph `name`, its bag in `bag` (the copy lives beside the original
-/// so its relative paths hold).
-fn main_graph_copy(name: &str, bag: &std::path::Path) -> std::path::PathBuf {
-    let original = repo().join("configs/g1_daji.toml");
-    let mut doc: toml::Table =
-        toml::from_str(&std::fs::read_to_string(&original).unwrap()).unwrap();
-    doc["graph"]["name"] = name.into();
-    for n in doc["node"].as_array_mut().unwrap() {
-        if n["kind"].as_str() == Some("recorder") {
-            n["params"]["out"] = bag.display().to_string().into();
-        }
-    }
-    let file = repo().join(format!("configs/.{name}.toml"));
-    std::fs::write(&file, toml::to_string(&doc).unwrap()).unwrap();
-    file
-}
-
 #[test]
 fn the_main_graphs_bag_holds_what_the_bridge_put_on_the_wire() {
     let graph = unique_graph("wire");

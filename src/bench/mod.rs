@@ -11,6 +11,7 @@ mod faults;
 mod flow;
 mod flow_ort;
 mod graph;
+mod liveview;
 mod policy;
 mod receiver;
 mod record;
@@ -118,6 +119,16 @@ pub enum BenchCmd {
         #[arg(long, default_value_t = 30)]
         seconds: u64,
     },
+    /// What the Foxglove live view costs Act: state → command latency and command intervals
+    /// with no client, a reading client and a client that stopped reading, in one launch. As
+    /// root it runs in a private network namespace.
+    Liveview {
+        #[arg(long, default_value = "configs/g1_daji.toml")]
+        graph: std::path::PathBuf,
+        /// Seconds per phase.
+        #[arg(long, default_value_t = 20)]
+        seconds: u64,
+    },
     /// The realtime DAJI graph under faults while the robot walks: SIGKILL of the active
     /// DAJI-Act (hot standby), of DAJI-Flow, an instruction flood on ROS 2, and both Acts at
     /// once as the baseline. As root it runs in a private network namespace.
@@ -201,6 +212,7 @@ pub fn run(cmd: BenchCmd) -> ExitCode {
             gap,
         } => e2e::run(&graph, switches, gap),
         BenchCmd::Control { graph, seconds } => control::run(&graph, seconds),
+        BenchCmd::Liveview { graph, seconds } => liveview::run(&graph, seconds),
         BenchCmd::Faults {
             graph,
             trials,

@@ -29,6 +29,7 @@ pub const KINDS: &[NodeKind] = &[
     daji_flow::FLOW,
     daji_ros2::ROS2,
     daji_recorder::RECORDER,
+    daji_liveview::LIVEVIEW,
 ];
 
 pub fn find(kind: &str) -> Option<&'static NodeKind> {
