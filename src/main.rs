@@ -42,8 +42,9 @@ enum Cmd {
     /// Print the messages of one of a running graph's topics (robot_state, joint_command,
     /// intent_chunk, executed_intent, instruction, diagnostics, velocity_command, estop).
     Echo(echo::EchoArgs),
-    /// Render the graph's simulated G1 offscreen: `--out x.png` (initial pose) or `--out x.gif`
-    /// (a deterministic in-process run under the posture controller).
+    /// Render the graph's simulated G1 offscreen: `--out x.png` (initial pose), `--out x.gif`
+    /// (a deterministic in-process run under the posture controller), or `--bag DIR --out x.gif`
+    /// (a recorded run).
     Render(render_cmd::RenderArgs),
     /// Lockstep rollouts of a graph's controller on its simulated G1: success, falls, velocity
     /// tracking, jerk (PJ/MJ), controller latency.
