@@ -18,7 +18,8 @@ pub struct RenderArgs {
     pub graph: PathBuf,
     #[arg(long, default_value = "robot.png")]
     pub out: PathBuf,
-    /// Render a recorded run: the robot states of this bag (a folder or one .mcap file).
+    /// Render a recorded run: the robot states of this bag (a folder or one .mcap file); a GIF,
+    /// or with `--out x.png` the state at `--from`.
     #[arg(long)]
     pub bag: Option<PathBuf>,
     /// With --bag: skip this many seconds of robot time from the bag's first state.
@@ -52,8 +53,7 @@ pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("gif"));
     if let Some(bag) = &a.bag {
-        anyhow::ensure!(is_gif, "--bag renders a GIF: give --out NAME.gif");
-        return render_bag(a, bag, &mut renderer);
+        return render_bag(a, bag, &mut renderer, is_gif);
     }
     if !is_gif {
         renderer.save_png(&sim.state(), &a.out)?;
@@ -102,8 +102,14 @@ pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A GIF of the robot states recorded in `bag`, one frame per 1/fps of robot time.
-fn render_bag(a: &RenderArgs, bag: &Path, renderer: &mut Renderer) -> anyhow::Result<()> {
+/// A GIF of the robot states recorded in `bag`, one frame per 1/fps of robot time; or a PNG
+/// of the first state from `--from` on.
+fn render_bag(
+    a: &RenderArgs,
+    bag: &Path,
+    renderer: &mut Renderer,
+    is_gif: bool,
+) -> anyhow::Result<()> {
     use daji_msgs::ros::RobotStateMsg;
     use daji_recorder::bag::{self as bagfmt, reader};
     anyhow::ensure!(
@@ -132,6 +138,28 @@ fn render_bag(a: &RenderArgs, bag: &Path, renderer: &mut Renderer) -> anyhow::Re
         .seconds
         .map_or(u64::MAX, |s| start.saturating_add((s * 1e9) as u64));
     let step = (1e9 / a.fps) as u64;
+    let no_state = || {
+        anyhow::anyhow!(
+            "{}: no robot state after --from {} s (the bag holds {:.1} s)",
+            bag.display(),
+            a.from,
+            (states[states.len() - 1].robot_time_ns - states[0].robot_time_ns) as f64 / 1e9
+        )
+    };
+    if !is_gif {
+        let s = states
+            .iter()
+            .find(|s| s.robot_time_ns >= start)
+            .ok_or_else(no_state)?;
+        renderer.save_png(s, &a.out)?;
+        println!(
+            "wrote {} (robot time {:.2} s, pelvis z {:.3} m)",
+            a.out.display(),
+            s.robot_time_ns as f64 / 1e9,
+            s.privileged.base_pos[2]
+        );
+        return Ok(());
+    }
     let mut gif = GifWriter::create(&a.out, a.width, a.height, a.fps)?;
     let mut next = start;
     let mut last = None;
@@ -145,14 +173,7 @@ fn render_bag(a: &RenderArgs, bag: &Path, renderer: &mut Renderer) -> anyhow::Re
             last = Some(s);
         }
     }
-    let last = last.ok_or_else(|| {
-        anyhow::anyhow!(
-            "{}: no robot state after --from {} s (the bag holds {:.1} s)",
-            bag.display(),
-            a.from,
-            (states[states.len() - 1].robot_time_ns - states[0].robot_time_ns) as f64 / 1e9
-        )
-    })?;
+    let last = last.ok_or_else(no_state)?;
     println!(
         "wrote {} ({} frames of {} recorded states, robot time {:.1}–{:.1} s, pelvis z {:.3} m at the end) in {:.1} s",
         a.out.display(),

@@ -35,6 +35,36 @@ fn finish(c: Child) -> serde_json::Value {
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
+/// The topics `docs/foxglove/daji_layout.json` names: plot paths, raw-message and log panels,
+/// the 3D panel's URDF layer.
+fn layout_topics() -> Vec<String> {
+    let text = std::fs::read_to_string(repo().join("docs/foxglove/daji_layout.json")).unwrap();
+    let layout: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let mut topics = Vec::new();
+    for (id, cfg) in layout["configById"].as_object().unwrap() {
+        let topic_of = |path: &str| path.split(['.', '{']).next().unwrap().to_string();
+        if id.starts_with("Plot!") {
+            for p in cfg["paths"].as_array().unwrap() {
+                topics.push(topic_of(p["value"].as_str().unwrap()));
+            }
+        } else if id.starts_with("RawMessages!") {
+            topics.push(topic_of(cfg["topicPath"].as_str().unwrap()));
+        } else if id.starts_with("RosOut!") {
+            topics.push(cfg["topicToRender"].as_str().unwrap().to_string());
+        } else if id.starts_with("3D!") {
+            for l in cfg["layers"].as_object().unwrap().values() {
+                if l["layerId"] == "foxglove.Urdf" {
+                    topics.push(l["topic"].as_str().unwrap().to_string());
+                }
+            }
+        }
+    }
+    topics.sort();
+    topics.dedup();
+    assert!(topics.len() >= 8, "{topics:?}");
+    topics
+}
+
 #[test]
 fn a_foxglove_client_sees_the_robot_live_and_a_stalled_one_holds_nobody_up() {
     let graph = unique_graph("view");
@@ -119,6 +149,13 @@ fn a_foxglove_client_sees_the_robot_live_and_a_stalled_one_holds_nobody_up() {
         assert!(
             nodes.iter().any(|v| v["name"] == n),
             "{n} in /daji/nodes: {nodes:?}"
+        );
+    }
+    // Every topic the shipped Foxglove layout shows is one the live view advertises.
+    for t in layout_topics() {
+        assert!(
+            seen["channels"].get(&t).is_some(),
+            "layout topic {t} is advertised: {seen}"
         );
     }
     // The robot model's meshes come over the socket; nothing outside its folder does.
