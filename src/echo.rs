@@ -92,6 +92,17 @@ impl Describe for EStop {
         )
     }
 }
+impl Describe for daji_msgs::InstructionStatus {
+    fn describe(&self) -> String {
+        format!(
+            "seq {} instruction {} {:?}: {}",
+            self.header.seq,
+            self.instruction_id,
+            self.text(),
+            daji_msgs::InstructionStatus::describe(self)
+        )
+    }
+}
 impl Describe for VelocityCommand {
     fn describe(&self) -> String {
         format!(
@@ -159,6 +170,9 @@ pub fn run(graph: &str, topic: &str, count: Option<u64>, timeout: Option<f64>) -
         topics::DIAGNOSTICS => echo::<NodeStatus>(&t, topic, count, timeout),
         topics::VELOCITY_COMMAND => echo::<VelocityCommand>(&t, topic, count, timeout),
         topics::ESTOP => echo::<EStop>(&t, topic, count, timeout),
+        topics::INSTRUCTION_STATUS => {
+            echo::<daji_msgs::InstructionStatus>(&t, topic, count, timeout)
+        }
         other => {
             eprintln!(
                 "daji: error: unknown topic {other:?}; expected one of: {}",
@@ -168,6 +182,7 @@ pub fn run(graph: &str, topic: &str, count: Option<u64>, timeout: Option<f64>) -
                     topics::INTENT_CHUNK,
                     topics::EXECUTED_INTENT,
                     topics::INSTRUCTION,
+                    topics::INSTRUCTION_STATUS,
                     topics::DIAGNOSTICS,
                     topics::VELOCITY_COMMAND,
                     topics::ESTOP

@@ -31,6 +31,15 @@ pub enum FlowCmd {
     },
     /// Load a DAJI-Flow model (shape checks) and print its summary.
     Info { model: PathBuf },
+    /// Calibrate the model's understanding check: its training phrasings as the known texts,
+    /// the threshold chosen on the validation phrasings and the out-of-scope validation set;
+    /// writes scope.toml + scope.safetensors beside the model and reports every set.
+    Scope {
+        model: PathBuf,
+        /// Only report (write nothing).
+        #[arg(long)]
+        dry_run: bool,
+    },
 }
 
 pub fn init(
@@ -102,6 +111,48 @@ pub fn run(cmd: FlowCmd) -> anyhow::Result<()> {
         } => {
             let f = init(&out, &preset, seed, &text, random_output)?;
             println!("wrote {} (seeded, untrained)", f.display());
+        }
+        FlowCmd::Scope { model, dry_run } => {
+            let (scope, figures) = daji_offline::scope_calibration::calibrate(&model)?;
+            println!(
+                "understanding check of {}: threshold {:.3} (chosen on the validation sets)",
+                model.display(),
+                scope.manifest.threshold
+            );
+            println!(
+                "{:<36} {:>6} {:>9} {:>16} {:>22}",
+                "set", "texts", "refused", "right behaviour", "refused → robot stands"
+            );
+            for f in &figures {
+                println!(
+                    "{:<36} {:>6} {:>8.1}% {:>16} {:>22}",
+                    f.name,
+                    f.texts,
+                    100.0 * f.refused as f64 / f.texts.max(1) as f64,
+                    if f.in_scope {
+                        format!(
+                            "{:.1}%",
+                            100.0 * f.right_behaviour as f64 / f.texts.max(1) as f64
+                        )
+                    } else {
+                        "–".into()
+                    },
+                    f.refused_to_stand
+                );
+                for (text, score, nearest) in &f.wrong {
+                    let what = if f.in_scope { "refused" } else { "accepted" };
+                    println!("    {what}: {text:?} ({score:.3}, nearest {nearest})");
+                }
+            }
+            if !dry_run {
+                let dir = model.canonicalize()?;
+                let dir = if dir.is_dir() {
+                    dir
+                } else {
+                    dir.parent().map(Path::to_path_buf).unwrap_or(dir)
+                };
+                println!("wrote {}", scope.save(&dir)?.display());
+            }
         }
         FlowCmd::Info { model } => {
             let m = FlowModel::load(&model)?;

@@ -40,7 +40,8 @@ enum Cmd {
     /// Show the live nodes of a running graph and their telemetry.
     Status(graph_cmd::StatusArgs),
     /// Print the messages of one of a running graph's topics (robot_state, joint_command,
-    /// intent_chunk, executed_intent, instruction, diagnostics, velocity_command, estop).
+    /// intent_chunk, executed_intent, instruction, instruction_status, diagnostics, velocity_command,
+    /// estop).
     Echo(echo::EchoArgs),
     /// Render the graph's simulated G1 offscreen: `--out x.png` (initial pose), `--out x.gif`
     /// (a deterministic in-process run under the posture controller), or `--bag DIR --out x.gif`

@@ -168,7 +168,7 @@ fn render_bag(
         .filter(|s| s.robot_time_ns >= start && s.robot_time_ns <= end)
     {
         if s.robot_time_ns >= next {
-            gif.add(&renderer.render(s)?.to_vec())?;
+            gif.add(renderer.render(s)?)?;
             next = s.robot_time_ns + step - (s.robot_time_ns - next) % step;
             last = Some(s);
         }

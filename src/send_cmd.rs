@@ -46,6 +46,24 @@ pub fn publish_repeated<T: daji_msgs::Message>(
     repeat_for: f64,
     period: Duration,
 ) -> anyhow::Result<()> {
+    let t = join_running(graph, topic)?;
+    let p = t.publisher::<T>(topic)?;
+    let until = std::time::Instant::now() + Duration::from_secs_f64(repeat_for.max(0.0));
+    loop {
+        p.publish(msg)?;
+        if std::time::Instant::now() >= until {
+            return Ok(());
+        }
+        std::thread::sleep(period);
+    }
+}
+
+/// Joins a running graph's transport to publish on `topic`; refuses a graph none of whose
+/// nodes has the topic or its telemetry open (not running) before anything is left behind.
+pub fn join_running(
+    graph: &str,
+    topic: &str,
+) -> anyhow::Result<daji_runtime::transport::Transport> {
     use daji_runtime::transport::topics;
     let t = daji_runtime::transport::Transport::new(
         graph,
@@ -57,15 +75,7 @@ pub fn publish_repeated<T: daji_msgs::Message>(
         let _ = daji_runtime::transport::remove_graph_files(graph);
         anyhow::bail!("graph {graph:?} is not running (start it with `daji launch GRAPH.toml`; `daji status {graph}` lists its nodes)");
     }
-    let p = t.publisher::<T>(topic)?;
-    let until = std::time::Instant::now() + Duration::from_secs_f64(repeat_for.max(0.0));
-    loop {
-        p.publish(msg)?;
-        if std::time::Instant::now() >= until {
-            return Ok(());
-        }
-        std::thread::sleep(period);
-    }
+    Ok(t)
 }
 
 pub fn run(cmd: SendCmd) -> ExitCode {

@@ -94,11 +94,17 @@ fn a_foxglove_client_sees_the_robot_live_and_a_stalled_one_holds_nobody_up() {
         .args(["say", "walk forward", "--graph", &graph])
         .output()
         .unwrap();
+    let said_out = String::from_utf8_lossy(&said.stdout);
     assert!(
         said.status.success(),
-        "{}",
+        "{said_out}{}",
         String::from_utf8_lossy(&said.stderr)
     );
+    assert!(
+        said_out.contains("understood as walk_forward"),
+        "{said_out}"
+    );
+    assert!(said_out.contains("in effect from robot time"), "{said_out}");
     let seen = finish(watch);
     println!("{seen}");
     assert_eq!(seen["subprotocol"], "foxglove.sdk.v1");
@@ -109,6 +115,7 @@ fn a_foxglove_client_sees_the_robot_live_and_a_stalled_one_holds_nobody_up() {
         .any(|c| c == "assets"));
     assert_eq!(seen["decode_errors"], 0, "{seen}");
     let count = |t: &str| seen["count"][t].as_u64().unwrap_or(0);
+    let first = &seen["first"];
     let rate = |t: &str| seen["rate_hz"][t].as_f64().unwrap_or(0.0);
     for t in [
         "/tf",
@@ -136,7 +143,14 @@ fn a_foxglove_client_sees_the_robot_live_and_a_stalled_one_holds_nobody_up() {
     // `daji say` repeats its instruction until Flow has it (one id).
     assert!(count("/daji/instruction") >= 1, "{seen}");
     assert!(count("/log") >= 1, "the instruction in the log: {seen}");
-    let first = &seen["first"];
+    assert!(
+        count("/daji/instruction_status") >= 2,
+        "accepted, then in effect: {seen}"
+    );
+    assert_eq!(
+        first["/daji/instruction_status"]["status"], "accepted",
+        "{seen}"
+    );
     assert_eq!(
         first["/tf"]["transforms"], 40,
         "world → pelvis and 39 URDF joints: {seen}"
@@ -167,6 +181,20 @@ fn a_foxglove_client_sees_the_robot_live_and_a_stalled_one_holds_nobody_up() {
     );
     assert_eq!(seen["mesh_fetch"]["head"], "solid", "an STL file: {seen}");
     assert_eq!(seen["outside_fetch"]["status"], 1, "{seen}");
+
+    // Something the robot cannot do is refused: exit 3, the reason, the robot carries on.
+    let said = ns
+        .daji()
+        .args(["say", "qwxz plorf vrenk", "--graph", &graph])
+        .output()
+        .unwrap();
+    let said_out = String::from_utf8_lossy(&said.stdout);
+    assert_eq!(said.status.code(), Some(3), "{said_out}");
+    assert!(said_out.contains("NOT understood"), "{said_out}");
+    assert!(
+        said_out.contains("still doing \"walk forward\""),
+        "{said_out}"
+    );
 
     // One client stops reading (its socket fills); another, meanwhile, still gets every state.
     let stalled = client(&ns, &["stall", url, "7"]);

@@ -221,6 +221,11 @@ fn an_independent_cyclone_dds_peer_drives_and_reads_the_graph() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    // Flow's answer came back over ROS 2 (/daji/instruction_status); this seeded Flow has no
+    // understanding check, so it takes the text as it is.
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(said.contains("understood as an instruction"), "{said}");
+    assert!(said.contains("in effect from robot time"), "{said}");
     assert!(
         run.wait_for("\"turn left\" (encoded", Duration::from_secs(20))
             .is_some(),

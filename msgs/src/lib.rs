@@ -21,6 +21,7 @@ pub mod assets;
 pub mod command;
 pub mod g1;
 pub mod instruction;
+pub mod instruction_status;
 pub mod intent;
 pub mod rng;
 pub mod ros;
@@ -33,6 +34,7 @@ pub use command::{
     AppliedMode, CommandLatch, CommandMode, EStop, JointCommand, MotorCommand, MotorTarget,
 };
 pub use instruction::{Instruction, InstructionError, MAX_INSTRUCTION_BYTES};
+pub use instruction_status::{InstructionState, InstructionStatus};
 pub use intent::{ExecutedIntent, IntentChunk, CHUNK_LEN, LATENT_DIM};
 pub use rng::Rng;
 pub use state::{ImuState, JointStateArrays, Privileged, RobotState, StateSource};

@@ -56,6 +56,7 @@ pub mod topics {
     pub const DIAGNOSTICS: &str = "diagnostics";
     pub const VELOCITY_COMMAND: &str = "velocity_command";
     pub const ESTOP: &str = "estop";
+    pub const INSTRUCTION_STATUS: &str = "instruction_status";
 }
 
 /// Ports per service: enough for every node of a graph plus tools (`daji status`, recorder).

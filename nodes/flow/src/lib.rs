@@ -14,6 +14,7 @@ pub mod net;
 mod node;
 pub mod plan;
 pub mod resume;
+pub mod scope;
 pub mod text;
 
 pub use node::FLOW;
@@ -61,8 +62,15 @@ pub struct FlowParams {
     /// replaces (0: none).
     #[serde(default)]
     pub switch_blend: usize,
+    /// Refuse instructions the model does not understand (its `scope.toml`; a model without
+    /// one takes every text). false: execute every text as the nearest thing it knows.
+    #[serde(default = "yes")]
+    pub understanding_check: bool,
 }
 
+fn yes() -> bool {
+    true
+}
 fn stand_still() -> String {
     "stand still".into()
 }
@@ -98,6 +106,17 @@ pub struct FlowGenerator {
     /// The chunk that starts at this frame fades in over these latents of the plan it
     /// replaces ([`Self::blend_next`]).
     blend: Option<(u64, Vec<[f32; LATENT_DIM]>)>,
+    /// The understanding check (`scope.toml` beside the model); None: every text is taken.
+    pub scope: Option<scope::Scope>,
+}
+
+/// What [`FlowGenerator::offer_instruction`] did with a text.
+#[derive(Debug, Clone)]
+pub struct Offer {
+    /// It is the instruction now.
+    pub accepted: bool,
+    /// The understanding check's verdict (None: the model has no check).
+    pub judgement: Option<scope::Judgement>,
 }
 
 impl FlowGenerator {
@@ -126,6 +145,7 @@ impl FlowGenerator {
             sentence_only: None,
             frames: BTreeMap::new(),
             blend: None,
+            scope: None,
         };
         g.set_guidance(g.model.manifest.guidance)?;
         Ok(g)
@@ -135,7 +155,13 @@ impl FlowGenerator {
         let model = FlowModel::load(&base.join(&p.model))?;
         let dir = model.file.parent().unwrap_or(Path::new(".")).to_path_buf();
         let text = text::load(&model.manifest.text, &dir)?;
+        let scope = if p.understanding_check {
+            scope::Scope::load(&dir, &text.name(), model.manifest.arch.d_text)?
+        } else {
+            None
+        };
         let mut g = Self::new(model, text, &p.default_instruction, p.seed, p.control_hz)?;
+        g.scope = scope;
         if let Some(w) = p.guidance {
             g.set_guidance(w)?;
         }
@@ -184,6 +210,24 @@ impl FlowGenerator {
 
     pub fn instruction(&self) -> (u64, &str) {
         (self.instruction.0, &self.instruction.1)
+    }
+
+    /// Encodes `text` and judges it with the understanding check; makes it the instruction
+    /// unless the check says it is not understood.
+    pub fn offer_instruction(&mut self, id: u64, text: &str) -> anyhow::Result<Offer> {
+        let h = self.text.encode(text)?;
+        let judgement = match &self.scope {
+            Some(s) => Some(s.judge(&scope::pooled(&h)?)),
+            None => None,
+        };
+        let accepted = judgement.as_ref().is_none_or(|j| j.understood());
+        if accepted {
+            self.instruction = (id, text.to_string(), h);
+        }
+        Ok(Offer {
+            accepted,
+            judgement,
+        })
     }
 
     /// Encodes and caches a new instruction.

@@ -7,7 +7,9 @@ use std::collections::HashMap;
 use std::path::Path;
 use std::time::Duration;
 
-use daji_msgs::{ExecutedIntent, Instruction, IntentChunk, NodeHealth};
+use daji_msgs::{
+    ExecutedIntent, Instruction, InstructionState, InstructionStatus, IntentChunk, NodeHealth,
+};
 use daji_runtime::executor::monotonic_ns;
 use daji_runtime::kind::{NodeKind, ParamError};
 use daji_runtime::logging::RateLimited;
@@ -25,6 +27,9 @@ use crate::{accept_instruction, FlowGenerator, FlowParams};
 /// Added to the measured generation latency where an immediate switch hands over: the
 /// transport and Act's wake-up.
 const SWITCH_MARGIN_NS: u64 = 10_000_000;
+
+/// The behaviour a refused text is still executed as, when it is the nearest one.
+const STAND: &str = "stand";
 
 pub const FLOW: NodeKind = node_kind::<FlowNode>(
     "flow",
@@ -47,8 +52,11 @@ pub struct FlowNode {
     heard: Option<(u64, u64)>,
     /// A new instruction that the plan has not switched to yet.
     switch_pending: bool,
-    /// When the instruction that the next chunk is the first for was encoded (for the log).
-    switch_at: Option<u64>,
+    /// The instruction that the next chunk is the first for, and when it was taken (for its
+    /// "in effect" status and the log).
+    switch_at: Option<(u64, u64)>,
+    /// Sequence number of the next instruction status.
+    status_seq: u64,
     /// Instructions that a newer one replaced before they were encoded (a flood coalesces),
     /// counting those the full queue overwrote (gaps in each publisher's sequence numbers).
     superseded: u64,
@@ -66,6 +74,7 @@ pub struct FlowPorts {
     instructions: Subscriber<Instruction>,
     executed: Subscriber<ExecutedIntent>,
     out: Publisher<IntentChunk>,
+    status: Publisher<InstructionStatus>,
 }
 
 impl Node for FlowNode {
@@ -80,6 +89,7 @@ impl Node for FlowNode {
             Port::input::<Instruction>("instruction", topics::INSTRUCTION).external(),
             Port::input::<ExecutedIntent>("executed", topics::EXECUTED_INTENT),
             Port::output::<IntentChunk>("chunks", topics::INTENT_CHUNK),
+            Port::output::<InstructionStatus>("status", topics::INSTRUCTION_STATUS),
         ]
     }
 
@@ -118,10 +128,22 @@ impl Node for FlowNode {
             p.default_instruction,
             gen.guidance()
         );
+        match &gen.scope {
+            Some(s) => log::info!(
+                "understanding check: instructions below confidence {:.2} are refused ({} known phrasings)",
+                s.manifest.threshold,
+                s.manifest.phrasings.len()
+            ),
+            None if p.understanding_check => log::warn!(
+                "the model has no understanding check (no scope.toml): every text is executed as the nearest thing it knows"
+            ),
+            None => log::info!("understanding check off: every text is executed"),
+        }
         let ports = FlowPorts {
             instructions: ctx.input("instruction")?,
             executed: ctx.input("executed")?,
             out: ctx.output("chunks")?,
+            status: ctx.output("status")?,
         };
         let keeper = InstructionKeeper::new(ctx.graph.name(), &ctx.config.name);
         let mut resumed_id = 0u64;
@@ -146,6 +168,7 @@ impl Node for FlowNode {
             heard: None,
             switch_pending: false,
             switch_at: None,
+            status_seq: 0,
             superseded: 0,
             last_seq: HashMap::new(),
             superseded_log: RateLimited::new(Duration::from_secs(1)),
@@ -230,14 +253,29 @@ impl FlowNode {
                 self.late += 1;
                 self.last_late_ns = Some(t1);
             }
-            if let Some(at) = self.switch_at.take() {
+            if let Some((at, id)) = self.switch_at.take() {
+                let after = monotonic_ns() - at;
                 log::info!(
                     "switched ({}): first chunk with the new instruction (chunk {} from robot time {:.2} s) {:.1} ms after it arrived, its first frame {ahead_ms:.0} ms ahead of the robot",
                     self.plan.switch_mode().label(),
                     due.chunk_index,
                     due.first_frame_ns as f64 / 1e9,
-                    (monotonic_ns() - at) as f64 / 1e6
+                    after as f64 / 1e6
                 );
+                let text = self.gen.instruction().1.to_string();
+                let mut st = InstructionStatus::new(
+                    id,
+                    &text,
+                    InstructionState::InEffect,
+                    "",
+                    None,
+                    None,
+                    "",
+                    daji_msgs::now_ns(),
+                );
+                st.took_effect_robot_ns = due.first_frame_ns;
+                st.after_ns = after;
+                self.send_status(ports, st);
             }
         }
         self.report(t, tel);
@@ -285,11 +323,16 @@ impl FlowNode {
                     self.superseded += newest.is_some() as u64;
                     newest = Some((i.id, text));
                 }
-                Err(e) => log::error!(
-                    "instruction {} rejected: {e}; still generating for {:?}",
-                    i.id,
-                    self.gen.instruction().1
-                ),
+                Err(e) => {
+                    let current = self.gen.instruction().1.to_string();
+                    log::error!(
+                        "instruction {} rejected: {e}; still generating for {current:?}",
+                        i.id
+                    );
+                    let reason = format!("{e}; still doing {current:?}");
+                    let text = String::from_utf8_lossy(&i.text[..(i.len as usize).min(256)]);
+                    self.reject(ports, i.id, &text, None, &reason);
+                }
             }
         }
         if self.superseded > 0 && self.superseded_log.allow(monotonic_ns()).is_some() {
@@ -304,19 +347,103 @@ impl FlowNode {
             return;
         };
         let t0 = monotonic_ns();
-        match self.gen.set_instruction(id, &text) {
-            Ok(()) => {
+        let before = current.1.to_string();
+        match self.gen.offer_instruction(id, &text) {
+            Ok(offer) if offer.accepted => {
+                let j = offer.judgement;
                 log::info!(
-                    "instruction {id} {text:?} (encoded in {:.1} ms)",
-                    (monotonic_ns() - t0) as f64 / 1e6
+                    "instruction {id} {text:?} (encoded in {:.1} ms{})",
+                    (monotonic_ns() - t0) as f64 / 1e6,
+                    j.as_ref().map_or(String::new(), |j| format!(
+                        "; understood as {} at confidence {:.2}",
+                        j.behaviour, j.score
+                    ))
                 );
-                self.switch_at = Some(t0);
+                self.switch_at = Some((t0, id));
                 self.switch_pending = true;
                 if let Err(e) = self.keeper.keep(id, &text) {
                     log::warn!("cannot keep the instruction for a restart: {e}");
                 }
+                let mut st = InstructionStatus::new(
+                    id,
+                    &text,
+                    InstructionState::Accepted,
+                    j.as_ref().map_or("", |j| j.behaviour.as_str()),
+                    j.as_ref().map(|j| j.score),
+                    j.as_ref().map(|j| j.threshold),
+                    &format!("replaces {before:?}"),
+                    daji_msgs::now_ns(),
+                );
+                st.after_ns = monotonic_ns() - t0;
+                self.send_status(ports, st);
             }
-            Err(e) => log::error!("instruction {id}: cannot encode: {e}"),
+            Ok(offer) => {
+                let j = offer.judgement.expect("only the check refuses");
+                // Misheard or not, a text nearest to stopping stops the robot: standing is
+                // always safe, walking on after an unrecognised "stop" is not.
+                let stops =
+                    j.behaviour == STAND && self.gen.set_instruction(id, &j.nearest).is_ok();
+                let doing = if stops {
+                    self.switch_at = Some((t0, id));
+                    self.switch_pending = true;
+                    format!(
+                        "stands instead (its nearest known phrasing is {:?})",
+                        j.nearest
+                    )
+                } else {
+                    format!("still doing {before:?}")
+                };
+                log::warn!(
+                    "instruction {id} {text:?} not understood: confidence {:.2} < {:.2} (nearest known phrasing {:?}, {}); {doing}",
+                    j.score,
+                    j.threshold,
+                    j.nearest,
+                    j.behaviour
+                );
+                let reason = if stops {
+                    format!("not understood; {doing}")
+                } else {
+                    format!(
+                        "not understood (nearest known phrasing {:?}); {doing}",
+                        j.nearest
+                    )
+                };
+                self.reject(ports, id, &text, Some(&j), &reason);
+            }
+            Err(e) => {
+                log::error!("instruction {id}: cannot encode: {e}");
+                let reason = format!("cannot encode: {e}; still doing {before:?}");
+                self.reject(ports, id, &text, None, &reason);
+            }
+        }
+    }
+
+    fn reject(
+        &mut self,
+        ports: &FlowPorts,
+        id: u64,
+        text: &str,
+        j: Option<&crate::scope::Judgement>,
+        reason: &str,
+    ) {
+        let st = InstructionStatus::new(
+            id,
+            text,
+            InstructionState::Rejected,
+            j.map_or("", |j| j.behaviour.as_str()),
+            j.map(|j| j.score),
+            j.map(|j| j.threshold),
+            reason,
+            daji_msgs::now_ns(),
+        );
+        self.send_status(ports, st);
+    }
+
+    fn send_status(&mut self, ports: &FlowPorts, mut st: InstructionStatus) {
+        st.header.seq = self.status_seq;
+        self.status_seq += 1;
+        if let Err(e) = ports.status.publish(&st) {
+            log::warn!("instruction status: {e}");
         }
     }
 

@@ -6,7 +6,8 @@ use std::sync::Arc;
 
 use daji_control::kinematics::JointFrames;
 use daji_msgs::{
-    ExecutedIntent, Instruction, JointCommand, NodeHealth, NodeStatus, RobotState, JOINT_NAMES,
+    ExecutedIntent, Instruction, InstructionState, InstructionStatus, JointCommand, NodeHealth,
+    NodeStatus, RobotState, JOINT_NAMES,
 };
 use foxglove::messages::{
     FrameTransform, FrameTransforms, JointState, JointStates, Log, Quaternion, Timestamp, Vector3,
@@ -66,6 +67,7 @@ pub struct LiveChannels {
     joint_command: Channel<JointStates>,
     base: Arc<RawChannel>,
     instruction: Arc<RawChannel>,
+    status: Arc<RawChannel>,
     intent: Arc<RawChannel>,
     act: Arc<RawChannel>,
     nodes: Arc<RawChannel>,
@@ -115,6 +117,15 @@ impl LiveChannels {
                 "/daji/instruction",
                 "daji.Instruction",
                 json!({"type": "object", "properties": {"id": num, "text": {"type": "string"}}}),
+            )?,
+            status: json_channel(
+                ctx,
+                "/daji/instruction_status",
+                "daji.InstructionStatus",
+                json!({"type": "object", "properties": {
+                    "id": num, "text": {"type": "string"}, "status": {"type": "string"},
+                    "behaviour": {"type": "string"}, "confidence": num, "threshold": num,
+                    "reason": {"type": "string"}, "after_ms": num, "robot_time_s": num}}),
             )?,
             intent: json_channel(
                 ctx,
@@ -306,6 +317,32 @@ impl LiveChannels {
                     line: 0,
                 },
                 i.header.stamp_ns,
+            );
+        }
+    }
+
+    /// What Flow made of an instruction: on its channel, and in the log.
+    pub fn instruction_status(&self, st: &InstructionStatus) {
+        let ns = st.header.stamp_ns;
+        if self.status.has_sinks() {
+            log_json(&self.status, &st.to_json(), ns);
+        }
+        if self.log.has_sinks() {
+            use foxglove::messages::log::Level;
+            let level = match st.state() {
+                Some(InstructionState::Rejected) => Level::Warning,
+                _ => Level::Info,
+            };
+            self.log.log_with_time(
+                &Log {
+                    timestamp: Some(stamp(ns)),
+                    level: level as i32,
+                    message: format!("{:?}: {}", st.text(), st.describe()),
+                    name: "instruction_status".into(),
+                    file: String::new(),
+                    line: 0,
+                },
+                ns,
             );
         }
     }

@@ -11,10 +11,11 @@
 //! | `/daji/joint_command` | `foxglove.JointStates`: q*, dq*, τ_ff | `joint_command` |
 //! | `/daji/base` | JSON: position, velocity, forward/lateral m/s, yaw rate | `robot_state` (simulator ground truth) |
 //! | `/daji/instruction` | JSON: id, text | `instruction` |
+//! | `/daji/instruction_status` | JSON: accepted / rejected / in effect, behaviour, confidence | `instruction_status` |
 //! | `/daji/intent` | JSON: chunk, frame, source, the first `latent_dims` latent values | `executed_intent` |
 //! | `/daji/act_timing` | JSON: compute p50/p99/max, period error p99, misses | Act's `NodeStatus` |
 //! | `/daji/nodes` | JSON: every node's health and message, 1 Hz | `diagnostics` |
-//! | `/log` | `foxglove.Log`: instructions, health changes | `instruction`, `diagnostics` |
+//! | `/log` | `foxglove.Log`: instructions and their status, health changes | `instruction`, `instruction_status`, `diagnostics` |
 //!
 //! It never slows the control path: it runs as an observer at background priority, builds
 //! nothing for a channel no client subscribed to, and a slow client loses its oldest

@@ -9,7 +9,9 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use daji_control::kinematics::JointFrames;
-use daji_msgs::{ExecutedIntent, Instruction, JointCommand, NodeStatus, RobotState};
+use daji_msgs::{
+    ExecutedIntent, Instruction, InstructionStatus, JointCommand, NodeStatus, RobotState,
+};
 use daji_runtime::executor::monotonic_ns;
 use daji_runtime::kind::{NodeKind, ParamError};
 use daji_runtime::node::NodeContext;
@@ -45,6 +47,7 @@ pub struct LiveViewPorts {
     commands: Subscriber<JointCommand>,
     executed: Subscriber<ExecutedIntent>,
     instructions: Subscriber<Instruction>,
+    statuses: Subscriber<InstructionStatus>,
     diagnostics: Subscriber<NodeStatus>,
 }
 
@@ -126,6 +129,7 @@ impl Node for LiveViewNode {
             commands: ctx.transport.observer(topics::JOINT_COMMAND)?,
             executed: ctx.transport.observer(topics::EXECUTED_INTENT)?,
             instructions: ctx.transport.observer(topics::INSTRUCTION)?,
+            statuses: ctx.transport.observer(topics::INSTRUCTION_STATUS)?,
             diagnostics: ctx.transport.observer(topics::DIAGNOSTICS)?,
         };
         Ok((
@@ -148,6 +152,7 @@ impl Node for LiveViewNode {
                 ports.commands.listener(),
                 ports.executed.listener(),
                 ports.instructions.listener(),
+                ports.statuses.listener(),
                 ports.diagnostics.listener(),
             ],
             idle: Duration::from_millis(250),
@@ -171,6 +176,9 @@ impl Node for LiveViewNode {
         }
         while let Ok(Some(i)) = ports.instructions.receive() {
             c.instruction(&i);
+        }
+        while let Ok(Some(st)) = ports.statuses.receive() {
+            c.instruction_status(&st);
         }
         while let Ok(Some(s)) = ports.diagnostics.receive() {
             c.status(&s);

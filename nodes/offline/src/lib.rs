@@ -16,6 +16,7 @@ pub mod evaluated;
 pub mod flow_act;
 pub mod intent_script;
 pub mod phrases;
+pub mod scope_calibration;
 pub mod scoring;
 pub mod segments;
 pub mod teacher;

@@ -43,6 +43,17 @@ const HELD_OUT_FILES: [(&str, &str); 3] = [
     ),
     ("test.toml", include_str!("../../../data/phrases/test.toml")),
 ];
+/// Texts DAJI cannot carry out: the understanding check's calibration set and its test set.
+const OUT_OF_SCOPE_FILES: [(&str, &str); 2] = [
+    (
+        "out_of_scope_validation.toml",
+        include_str!("../../../data/phrases/out_of_scope_validation.toml"),
+    ),
+    (
+        "out_of_scope_test.toml",
+        include_str!("../../../data/phrases/out_of_scope_test.toml"),
+    ),
+];
 /// The training file's tiers, in the order `--extra-phrasings` / `--more-phrasings` add them.
 const TIERS: [&str; 3] = ["base", "extra", "more"];
 
@@ -147,6 +158,25 @@ pub fn phrasings(behaviour: &str, split: Split) -> &'static [&'static str] {
         Split::Development => row(&b.held_out[0], behaviour),
         Split::Validation => row(&b.held_out[1], behaviour),
         Split::Test => row(&b.held_out[2], behaviour),
+    }
+}
+
+/// The out-of-scope texts of `split` (validation or test; none for the others).
+pub fn out_of_scope(split: Split) -> Vec<&'static str> {
+    static SETS: OnceLock<[Vec<&'static str>; 2]> = OnceLock::new();
+    let sets = SETS.get_or_init(|| {
+        OUT_OF_SCOPE_FILES.map(|(name, text)| {
+            let f = parse(name, text).unwrap_or_else(|e| panic!("built-in phrasings: {e}"));
+            table(name, &toml::Value::Table(f.rest))
+                .unwrap_or_else(|e| panic!("built-in phrasings: {e}"))
+                .remove("out_of_scope")
+                .unwrap_or_else(|| panic!("{name}: no out_of_scope list"))
+        })
+    });
+    match split {
+        Split::Validation => sets[0].clone(),
+        Split::Test => sets[1].clone(),
+        _ => Vec::new(),
     }
 }
 

@@ -42,6 +42,7 @@ fn flow_act_blended(switch: Switch, reach_ns: u64, blend: usize) -> FlowAct {
         sentence_only: false,
         switch,
         switch_blend: blend,
+        understanding_check: true,
     };
     let gen = FlowGenerator::load(&p, &root()).unwrap();
     FlowAct::new(act, gen, Split::Development, 7, switch, reach_ns, blend)

@@ -2,8 +2,8 @@
 
 use daji_msgs::ros::{DiagnosticArray, StdHeader, Time};
 use daji_msgs::{
-    EStop, ExecutedIntent, Instruction, IntentChunk, JointCommand, Message, NodeStatus, RobotState,
-    VelocityCommand,
+    EStop, ExecutedIntent, Instruction, InstructionStatus, IntentChunk, JointCommand, Message,
+    NodeStatus, RobotState, VelocityCommand,
 };
 use daji_runtime::transport::{topics, Subscriber, Transport, TransportError};
 use iceoryx2::port::listener::Listener;
@@ -50,6 +50,7 @@ recordable!(ExecutedIntent, |m| m.to_ros());
 recordable!(Instruction, |m| m.to_daji_ros());
 recordable!(VelocityCommand, |m| m.to_daji_ros());
 recordable!(EStop, |m| m.to_ros());
+recordable!(InstructionStatus, |m| m.to_ros());
 
 impl Recordable for RobotState {
     fn header(&self) -> &daji_msgs::Header {
@@ -110,6 +111,7 @@ pub(crate) fn source(t: &Transport, topic: &str) -> Result<Box<dyn Source>, Tran
         topics::DIAGNOSTICS => Box::new(Typed(t.observer::<NodeStatus>(topic)?)),
         topics::VELOCITY_COMMAND => Box::new(Typed(t.observer::<VelocityCommand>(topic)?)),
         topics::ESTOP => Box::new(Typed(t.observer::<EStop>(topic)?)),
+        topics::INSTRUCTION_STATUS => Box::new(Typed(t.observer::<InstructionStatus>(topic)?)),
         other => return Err(TransportError::InvalidTopic(other.to_string())),
     })
 }

@@ -14,8 +14,8 @@ use daji_msgs::ros::{
 };
 use daji_msgs::unitree::{lowcmd_from_targets, LowState};
 use daji_msgs::{
-    CommandLatch, EStop, ExecutedIntent, Instruction, IntentChunk, JointCommand, NodeHealth,
-    NodeStatus, RobotState, VelocityCommand,
+    CommandLatch, EStop, ExecutedIntent, Instruction, InstructionStatus, IntentChunk, JointCommand,
+    NodeHealth, NodeStatus, RobotState, VelocityCommand,
 };
 use daji_runtime::executor::monotonic_ns;
 use daji_runtime::node::NodeContext;
@@ -86,6 +86,7 @@ pub struct Ros2Ports {
     estops: Subscriber<EStop>,
     chunks: Subscriber<IntentChunk>,
     executed: Subscriber<ExecutedIntent>,
+    statuses: Subscriber<InstructionStatus>,
     pub_joint_states: DdsOut<daji_msgs::ros::JointState>,
     pub_imu: DdsOut<daji_msgs::ros::Imu>,
     pub_command: DdsOut<daji_msgs::ros::JointState>,
@@ -94,6 +95,7 @@ pub struct Ros2Ports {
     pub_intent: DdsOut<IntentChunkMsg>,
     pub_executed: DdsOut<ExecutedIntentMsg>,
     pub_tf: DdsOut<TfMessage>,
+    pub_status: DdsOut<StringMsg>,
     /// Transient-local writers that sent their one message at start-up, kept open: they serve
     /// late joiners for as long as they live.
     _latched_description: DdsOut<StringMsg>,
@@ -138,6 +140,8 @@ impl Node for Ros2Node {
             Port::input::<EStop>("estop", topics::ESTOP).external(),
             Port::input::<IntentChunk>("chunks", topics::INTENT_CHUNK).external(),
             Port::input::<ExecutedIntent>("executed", topics::EXECUTED_INTENT).external(),
+            Port::input::<InstructionStatus>("instruction_status", topics::INSTRUCTION_STATUS)
+                .external(),
         ];
         let on = |s: &str| !s.is_empty();
         if on(&t.instruction) {
@@ -241,6 +245,9 @@ impl Node for Ros2Node {
                 latched_tf_static = Some(ps);
             }
         }
+        let pub_status = on(&t.instruction_status)
+            .then(|| dds::publisher::<StringMsg>(&mut node, &t.instruction_status, &command))
+            .transpose()?;
         let pub_tf = (model.is_some() && on(&t.tf))
             .then(|| dds::publisher::<TfMessage>(&mut node, &t.tf, &sensor))
             .transpose()?;
@@ -323,6 +330,7 @@ impl Node for Ros2Node {
             estops: ctx.input("estop")?,
             chunks: ctx.input("chunks")?,
             executed: ctx.input("executed")?,
+            statuses: ctx.input("instruction_status")?,
             pub_joint_states,
             pub_imu,
             pub_command,
@@ -331,6 +339,7 @@ impl Node for Ros2Node {
             pub_intent,
             pub_executed,
             pub_tf,
+            pub_status,
             _latched_description: latched_description,
             _latched_tf_static: latched_tf_static,
         };
@@ -376,6 +385,7 @@ impl Node for Ros2Node {
                 ports.estops.listener(),
                 ports.chunks.listener(),
                 ports.executed.listener(),
+                ports.statuses.listener(),
             ],
             idle: Duration::from_millis(20),
             stale_after: None,
@@ -454,6 +464,11 @@ impl Node for Ros2Node {
         while let Ok(Some(e)) = ports.executed.receive() {
             if let Some(pe) = &ports.pub_executed {
                 count(out, ros(pe, e.to_ros()));
+            }
+        }
+        while let Ok(Some(st)) = ports.statuses.receive() {
+            if let Some(ps) = &ports.pub_status {
+                count(out, ros(ps, st.to_ros()));
             }
         }
         while let Ok(Some(s)) = ports.diags.receive() {

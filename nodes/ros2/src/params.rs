@@ -38,6 +38,8 @@ pub struct Ros2Topics {
     pub tf: String,
     /// The URDF's fixed joints, once (transient local).
     pub tf_static: String,
+    /// What Flow made of each instruction (JSON in `std_msgs/String`).
+    pub instruction_status: String,
 }
 
 impl Default for Ros2Topics {
@@ -57,6 +59,7 @@ impl Default for Ros2Topics {
             robot_description: "/robot_description".into(),
             tf: "/tf".into(),
             tf_static: "/tf_static".into(),
+            instruction_status: "/daji/instruction_status".into(),
         }
     }
 }

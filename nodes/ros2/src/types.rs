@@ -24,6 +24,7 @@ pub const DEFAULT_TYPES: &[(&str, &str)] = &[
     ("/robot_description", StringMsg::ROS_TYPE),
     ("/tf", TfMessage::ROS_TYPE),
     ("/tf_static", TfMessage::ROS_TYPE),
+    ("/daji/instruction_status", StringMsg::ROS_TYPE),
 ];
 
 /// Topics sent once and kept for late joiners (transient local), as ROS 2 does.

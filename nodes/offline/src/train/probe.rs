@@ -133,6 +133,7 @@ pub fn probe(
         sentence_only,
         switch: Default::default(),
         switch_blend: 0,
+        understanding_check: false,
     };
     let mut gen = FlowGenerator::load(&p, Path::new("."))?;
     let a = gen.model.manifest.arch.clone();

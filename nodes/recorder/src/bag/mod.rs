@@ -60,6 +60,7 @@ pub const CHANNELS: &[ChannelSpec] = &[
     spec::<DiagnosticArray>(topics::DIAGNOSTICS, "/daji/iox/diagnostics"),
     spec::<VelocityCommandMsg>(topics::VELOCITY_COMMAND, "/daji/iox/velocity_command"),
     spec::<EStopMsg>(topics::ESTOP, "/daji/iox/estop"),
+    spec::<StringMsg>(topics::INSTRUCTION_STATUS, "/daji/iox/instruction_status"),
     // Views the recorder derives, for Foxglove and ROS tools.
     spec::<StringMsg>("", "/robot_description"),
     spec::<TfMessage>("", "/tf"),
