@@ -66,9 +66,10 @@ pub struct EvalArgs {
     /// With a flow node in the graph, DAJI-Flow drives the act node from instructions:
     /// the behaviours' phrasings from data/phrases/: `development` (held out; the recipe
     /// was tuned on it), `validation` (held out; choices are made on it), `test` (held
-    /// out; reported only) or `train`.
-    #[arg(long, default_value = "development", value_parser = daji_offline::phrases::Split::parse)]
-    pub phrasings: daji_offline::phrases::Split,
+    /// out; reported only) or `train`; or a phrasing file of your own (TOML:
+    /// `walk_forward = ["go ahead", "march on"]`), reported per phrasing too.
+    #[arg(long, default_value = "development", value_parser = daji_offline::phrases::PhrasingSet::parse)]
+    pub phrasings: daji_offline::phrases::PhrasingSet,
     /// With --behaviours random:N: a new behaviour every this many seconds (streaming
     /// instruction switches) instead of every 3–8 s; with seq: its period (5 s).
     #[arg(long, requires = "behaviours")]
@@ -251,11 +252,17 @@ fn behaviour_scenarios(
             .collect();
         return Ok((scenarios, teacher));
     }
-    let names: Vec<&str> = if list == "all" {
-        BEHAVIOURS.iter().map(|b| b.name).collect()
-    } else {
-        list.split(',').map(str::trim).collect()
+    let names: Vec<&str> = match (list, &a.phrasings) {
+        // A phrasing file evaluates the behaviours it has phrasings for.
+        ("all", p @ daji_offline::phrases::PhrasingSet::File { .. }) => p.behaviours(),
+        ("all", _) => BEHAVIOURS.iter().map(|b| b.name).collect(),
+        _ => list.split(',').map(str::trim).collect(),
     };
+    if let daji_offline::phrases::PhrasingSet::File { path, .. } = &a.phrasings {
+        if let Some(n) = names.iter().find(|n| a.phrasings.phrasings(n).is_empty()) {
+            anyhow::bail!("{path} has no phrasings for {n} (give --behaviours the ones it has)");
+        }
+    }
     let scenarios = names
         .iter()
         .map(|n| {
@@ -335,7 +342,7 @@ fn behaviour_controller(
             Box::new(daji_offline::flow_act::FlowAct::new(
                 act,
                 gen,
-                a.phrasings,
+                a.phrasings.clone(),
                 fp.seed,
                 switch.or(a.switch).unwrap_or(fp.switch),
                 (a.switch_reach_ms * 1e6).round() as u64,

@@ -85,6 +85,20 @@ pub fn print(results: &[RolloutResult]) {
             all.switch_mean_jerk.map_or("—".to_string(), |x| format!("{x:.4}")),
             all.latency_p50_us, all.latency_p99_us
         );
+        println!(
+            "opposite direction (moved ≥ {} m/s or rad/s against the commanded sign): {} of {} rollouts",
+            daji_offline::scoring::OPPOSITE_MIN_SPEED,
+            all.opposite,
+            all.rollouts
+        );
+        let refused = results.iter().filter(|r| !r.refused.is_empty()).count();
+        if results.iter().any(|r| !r.instructions.is_empty()) {
+            println!(
+                "refused by the understanding check (not understood): {refused} of {} rollouts",
+                results.len()
+            );
+        }
+        print_phrasings(results);
         if let Some(acc) = all.accuracy_pct {
             println!(
                 "(accuracy: no fall; walking within ±{:.0} % of each nominal velocity component with its sign, zero components within ±{} m/s or rad/s; gestures: hand-trajectory correlation ≥ {} at the best lag within ±1 s) → {acc:.1}%",
@@ -95,6 +109,48 @@ pub fn print(results: &[RolloutResult]) {
         }
     }
     println!("(velocities from t ≥ 3 s after each command change, heading frame; jerk in rad/tick³ on joint positions after t = 3 s, switch jerk within ±0.5 s of command changes; fall: pelvis < 0.5 m or gravity z > −0.8)");
+}
+
+/// Per phrasing (language-driven single-behaviour rollouts): how often each one was done.
+fn print_phrasings(results: &[RolloutResult]) {
+    let mut rows: Vec<(String, String, Vec<&RolloutResult>)> = Vec::new();
+    for r in results.iter().filter(|r| r.segments.is_empty()) {
+        let Some((_, text)) = r.instructions.first() else {
+            continue;
+        };
+        match rows
+            .iter_mut()
+            .find(|(s, t, _)| *s == r.scenario && t == text)
+        {
+            Some(row) => row.2.push(r),
+            None => rows.push((r.scenario.clone(), text.clone(), vec![r])),
+        }
+    }
+    if rows.is_empty() {
+        return;
+    }
+    println!(
+        "{:<15} {:>4} {:>6} {:>6} {:>9} {:>8}  phrasing",
+        "behaviour", "n", "acc%", "fall%", "opposite", "refused"
+    );
+    for (b, text, rs) in &rows {
+        let n = rs.len() as f64;
+        let did = rs.iter().filter(|r| r.accurate == Some(true)).count() as f64;
+        let fell = rs.iter().filter(|r| r.fell).count() as f64;
+        let opp = rs
+            .iter()
+            .filter(|r| daji_offline::scoring::opposite_direction(r.commanded, r.achieved))
+            .count();
+        let refused = rs.iter().filter(|r| !r.refused.is_empty()).count();
+        println!(
+            "{b:<15} {:>4} {:>6.0} {:>6.0} {:>9} {:>8}  {text:?}",
+            rs.len(),
+            100.0 * did / n,
+            100.0 * fell / n,
+            opp,
+            refused
+        );
+    }
 }
 
 /// Writes `results` as JSON and/or CSV.

@@ -111,6 +111,10 @@ fn an_independent_cyclone_dds_peer_drives_and_reads_the_graph() {
     // the state rate, every joint of the URDF posed.
     assert!(n("imu") >= 100, "{seen}");
     assert!(n("tf") >= 100, "{seen}");
+    assert!(
+        n("tf") + 5 >= n("joint_states"),
+        "/tf at the state rate, as /joint_states: {seen}"
+    );
     assert_eq!(n("tf_finite"), n("tf"), "{seen}");
     assert_eq!(
         n("robot_description"),

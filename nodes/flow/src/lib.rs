@@ -97,6 +97,8 @@ pub struct FlowGenerator {
     seed: u64,
     dt_ns: u64,
     instruction: (u64, String, Tensor),
+    /// The instruction before any is given (`default_instruction`), encoded.
+    default: (String, Tensor),
     /// Guidance weight and H_text of the model's null text (None: unguided sampling).
     guide: Option<(f64, Tensor)>,
     /// H_text of the null text for the cross-attention under sentence-only sampling.
@@ -115,6 +117,9 @@ pub struct FlowGenerator {
 pub struct Offer {
     /// It is the instruction now.
     pub accepted: bool,
+    /// Refused, but nearest to stopping: the nearest known stop phrasing is the instruction
+    /// now (misheard or not, a "stop" stops the robot; walking on is never the safe guess).
+    pub stands_instead: bool,
     /// The understanding check's verdict (None: the model has no check).
     pub judgement: Option<scope::Judgement>,
 }
@@ -140,7 +145,8 @@ impl FlowGenerator {
             text,
             seed,
             dt_ns: (1e9 / control_hz).round() as u64,
-            instruction: (0, default_instruction.to_string(), h),
+            instruction: (0, default_instruction.to_string(), h.clone()),
+            default: (default_instruction.to_string(), h),
             guide: None,
             sentence_only: None,
             frames: BTreeMap::new(),
@@ -212,6 +218,11 @@ impl FlowGenerator {
         (self.instruction.0, &self.instruction.1)
     }
 
+    /// Back to the instruction before any was given (a new evaluation episode).
+    pub fn reset_instruction(&mut self) {
+        self.instruction = (0, self.default.0.clone(), self.default.1.clone());
+    }
+
     /// Encodes `text` and judges it with the understanding check; makes it the instruction
     /// unless the check says it is not understood.
     pub fn offer_instruction(&mut self, id: u64, text: &str) -> anyhow::Result<Offer> {
@@ -221,11 +232,17 @@ impl FlowGenerator {
             None => None,
         };
         let accepted = judgement.as_ref().is_none_or(|j| j.understood());
+        let mut stands_instead = false;
         if accepted {
             self.instruction = (id, text.to_string(), h);
+        } else if let Some(j) = judgement.as_ref().filter(|j| j.behaviour == scope::STAND) {
+            let stop = j.nearest.clone();
+            self.set_instruction(id, &stop)?;
+            stands_instead = true;
         }
         Ok(Offer {
             accepted,
+            stands_instead,
             judgement,
         })
     }

@@ -28,9 +28,6 @@ use crate::{accept_instruction, FlowGenerator, FlowParams};
 /// transport and Act's wake-up.
 const SWITCH_MARGIN_NS: u64 = 10_000_000;
 
-/// The behaviour a refused text is still executed as, when it is the nearest one.
-const STAND: &str = "stand";
-
 pub const FLOW: NodeKind = node_kind::<FlowNode>(
     "flow",
     "DAJI-Flow: Instruction + ExecutedIntent → IntentChunk, one chunk ahead of the robot",
@@ -379,10 +376,7 @@ impl FlowNode {
             }
             Ok(offer) => {
                 let j = offer.judgement.expect("only the check refuses");
-                // Misheard or not, a text nearest to stopping stops the robot: standing is
-                // always safe, walking on after an unrecognised "stop" is not.
-                let stops =
-                    j.behaviour == STAND && self.gen.set_instruction(id, &j.nearest).is_ok();
+                let stops = offer.stands_instead;
                 let doing = if stops {
                     self.switch_at = Some((t0, id));
                     self.switch_pending = true;

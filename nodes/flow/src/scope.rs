@@ -14,6 +14,8 @@ use daji_control::nn::{TensorWriter, Tensors};
 use serde::{Deserialize, Serialize};
 
 pub const SCOPE_FILE: &str = "scope.toml";
+/// The behaviour a refused text is still executed as when it is the nearest one: stopping.
+pub const STAND: &str = "stand";
 const FORMAT: &str = "daji-flow-scope/1";
 
 #[derive(Debug, Clone, Serialize, Deserialize)]

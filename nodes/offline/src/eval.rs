@@ -147,6 +147,9 @@ pub struct RolloutResult {
     /// report can tell which phrasing a rollout was told.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub instructions: Vec<(f64, String)>,
+    /// Those the understanding check refused.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub refused: Vec<(f64, String)>,
     /// Behaviour sequences: each segment scored on its own (streaming rollouts).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub segments: Vec<crate::segments::SegmentResult>,
@@ -384,6 +387,7 @@ pub fn rollout(
         latency_p50_us: pct(0.5),
         latency_p99_us: pct(0.99),
         instructions: controller.instructions(),
+        refused: controller.refused(),
         segments: Vec::new(),
     };
     if let Some(r) = &scenario.reference {
@@ -425,6 +429,8 @@ pub struct Summary {
     /// Share of rollouts that did their behaviour (single-behaviour references), or of
     /// segments (behaviour sequences).
     pub accuracy_pct: Option<f64>,
+    /// Rollouts that moved against the commanded direction ([`crate::scoring::opposite_direction`]).
+    pub opposite: usize,
     pub latency_p50_us: f64,
     pub latency_p99_us: f64,
 }
@@ -477,6 +483,13 @@ pub fn summarize(results: &[RolloutResult]) -> Vec<Summary> {
                     }
                     None => None,
                 }),
+                opposite: rs
+                    .iter()
+                    .filter(|r| {
+                        r.segments.is_empty()
+                            && crate::scoring::opposite_direction(r.commanded, r.achieved)
+                    })
+                    .count(),
                 latency_p50_us: mean(&|r| r.latency_p50_us),
                 latency_p99_us: rs.iter().map(|r| r.latency_p99_us).fold(0.0, f64::max),
             }

@@ -29,6 +29,10 @@ pub trait Evaluated: Controller {
     fn instructions(&self) -> Vec<(f64, String)> {
         Vec::new()
     }
+    /// Those of [`Self::instructions`] that the controller refused (not understood).
+    fn refused(&self) -> Vec<(f64, String)> {
+        Vec::new()
+    }
 }
 
 impl Evaluated for PolicyController {

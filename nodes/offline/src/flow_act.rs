@@ -9,7 +9,7 @@ use std::sync::Arc;
 
 use daji_msgs::{ExecutedIntent, JointCommand, RobotState};
 
-use crate::phrases::{phrasings, Split};
+use crate::phrases::PhrasingSet;
 use crate::teacher::Reference;
 use daji_control::act::ActController;
 use daji_control::controller::Controller;
@@ -20,7 +20,7 @@ use daji_flow::FlowGenerator;
 pub struct FlowAct {
     pub act: ActController,
     pub gen: FlowGenerator,
-    pub split: Split,
+    pub phrasings: PhrasingSet,
     chunks: ChunkPlan,
     /// Robot time from an instruction to the frame an immediate switch hands over at.
     reach_ns: u64,
@@ -33,6 +33,8 @@ pub struct FlowAct {
     base_seed: u64,
     /// Every instruction given in this episode: (robot time s, text).
     pub given: Vec<(f64, String)>,
+    /// Those the understanding check refused.
+    pub refused: Vec<(f64, String)>,
     /// What Act executed at the last tick.
     pub executed: ExecutedIntent,
 }
@@ -41,7 +43,7 @@ impl FlowAct {
     pub fn new(
         act: ActController,
         gen: FlowGenerator,
-        split: Split,
+        phrasings: PhrasingSet,
         seed: u64,
         switch: Switch,
         reach_ns: u64,
@@ -51,7 +53,7 @@ impl FlowAct {
         Self {
             act,
             gen,
-            split,
+            phrasings,
             chunks: ChunkPlan::new(dt, 1, switch),
             reach_ns,
             blend,
@@ -60,6 +62,7 @@ impl FlowAct {
             episodes: 0,
             base_seed: seed,
             given: Vec::new(),
+            refused: Vec::new(),
             executed: daji_msgs::Message::zeroed(),
         }
     }
@@ -70,7 +73,7 @@ impl FlowAct {
         self.next = 0;
     }
 
-    /// Instructions for a behaviour script: one phrasing of `split` per segment, rotating
+    /// Instructions for a behaviour script: one phrasing of the set per segment, rotating
     /// through the phrasings from episode to episode.
     pub fn plan_for(&self, r: &Reference) -> Vec<(f64, String)> {
         r.script
@@ -78,7 +81,7 @@ impl FlowAct {
             .iter()
             .enumerate()
             .map(|(i, (t, b))| {
-                let p = phrasings(b.name, self.split);
+                let p = self.phrasings.phrasings(b.name);
                 let text = p
                     .get((self.episodes as usize + i) % p.len().max(1))
                     .copied()
@@ -110,16 +113,19 @@ impl Controller for FlowAct {
             self.gen.model.manifest.name,
             self.gen.guidance(),
             self.act.model.manifest.name,
-            self.split.label()
+            self.phrasings.label()
         )
     }
     fn reset(&mut self) {
         self.act.reset_episode();
         self.chunks.reset();
         self.gen.clear_history();
+        // A refused first instruction leaves the default one, not the last episode's.
+        self.gen.reset_instruction();
         self.plan.clear();
         self.next = 0;
         self.given.clear();
+        self.refused.clear();
     }
     fn step(&mut self, state: &RobotState) -> Result<JointCommand, String> {
         let t = state.robot_time_ns;
@@ -132,9 +138,15 @@ impl Controller for FlowAct {
                 break;
             }
             let id = self.next as u64 + 1;
-            self.gen
-                .set_instruction(id, &text)
+            // As the node does: the understanding check may refuse it (a refused text nearest
+            // to stopping makes the robot stand).
+            let offer = self
+                .gen
+                .offer_instruction(id, &text)
                 .map_err(|e| format!("instruction {text:?}: {e:#}"))?;
+            if !offer.accepted {
+                self.refused.push((t as f64 / 1e9, text.clone()));
+            }
             self.given.push((t as f64 / 1e9, text));
             self.next += 1;
             switched = true;
@@ -161,6 +173,9 @@ impl Controller for FlowAct {
 impl crate::evaluated::Evaluated for FlowAct {
     fn instructions(&self) -> Vec<(f64, String)> {
         self.given.clone()
+    }
+    fn refused(&self) -> Vec<(f64, String)> {
+        self.refused.clone()
     }
     fn follow(&mut self, r: &Arc<Reference>) -> Result<(), String> {
         self.script(self.plan_for(r));

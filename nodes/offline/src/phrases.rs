@@ -144,6 +144,89 @@ impl Split {
     }
 }
 
+/// Phrasings to evaluate with: one of the project's sets, or a user's file.
+#[derive(Debug, Clone)]
+pub enum PhrasingSet {
+    Builtin(Split),
+    /// A TOML file: `behaviour = ["phrasing", …]` (optionally with `role = "…"`, the
+    /// project's own format).
+    File {
+        path: String,
+        table: &'static Table,
+    },
+}
+
+impl PhrasingSet {
+    /// `train`, `development`, `validation`, `test`, or the path of a phrasing file (checked:
+    /// known behaviours, non-empty lists of valid instructions).
+    pub fn parse(s: &str) -> Result<Self, String> {
+        if let Ok(split) = Split::parse(s) {
+            return Ok(Self::Builtin(split));
+        }
+        let path = std::path::Path::new(s);
+        if !path.is_file() {
+            return Err(format!(
+                "{s:?}: expected train, development, validation, test or a phrasing file (TOML: behaviour = [\"phrasing\", …]); no such file"
+            ));
+        }
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{s}: {e}"))?;
+        let mut doc: toml::Table = toml::from_str(&text).map_err(|e| format!("{s}: {e}"))?;
+        doc.remove("role");
+        let t = table(s, &toml::Value::Table(doc))?;
+        if t.is_empty() {
+            return Err(format!("{s}: no behaviour = [phrasings] entries"));
+        }
+        for (b, ps) in &t {
+            if !BEHAVIOURS.iter().any(|k| k.name == b) {
+                return Err(format!(
+                    "{s}: unknown behaviour {b:?}; expected one of: {}",
+                    BEHAVIOURS
+                        .iter()
+                        .map(|k| k.name)
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ));
+            }
+            if ps.is_empty() {
+                return Err(format!("{s}: {b}: an empty list"));
+            }
+            for p in ps {
+                daji_msgs::Instruction::new(0, p, 0, 0)
+                    .map_err(|e| format!("{s}: {b}: {p:?}: {e}"))?;
+            }
+        }
+        Ok(Self::File {
+            path: s.to_string(),
+            table: Box::leak(Box::new(t)),
+        })
+    }
+
+    /// The phrasings of `behaviour` (empty when the set has none for it).
+    pub fn phrasings(&self, behaviour: &str) -> &'static [&'static str] {
+        match self {
+            Self::Builtin(split) => phrasings(behaviour, *split),
+            Self::File { table, .. } => row(table, behaviour),
+        }
+    }
+
+    /// How reports name it.
+    pub fn label(&self) -> String {
+        match self {
+            Self::Builtin(split) => split.label().to_string(),
+            Self::File { path, .. } => path.clone(),
+        }
+    }
+
+    /// The behaviours it has phrasings for.
+    pub fn behaviours(&self) -> Vec<&'static str> {
+        BEHAVIOURS
+            .iter()
+            .map(|b| b.name)
+            .filter(|b| !self.phrasings(b).is_empty())
+            .collect()
+    }
+}
+
 /// `behaviour`'s row of a table (empty for an unknown behaviour).
 fn row(table: &'static Table, behaviour: &str) -> &'static [&'static str] {
     table.get(behaviour).map_or(&[], Vec::as_slice)

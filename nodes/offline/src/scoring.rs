@@ -39,6 +39,22 @@ pub fn did_behaviour(
     (!walking || vel_ok) && gesture_ok
 }
 
+/// A move in the wrong direction counts from this speed (m/s or rad/s): standing sway is not.
+pub const OPPOSITE_MIN_SPEED: f64 = 0.1;
+
+/// Whether a rollout went against its instruction: for each component the behaviour commands
+/// (forward vs backward, left vs right, turning left vs right), the achieved value has the
+/// other sign and at least [`OPPOSITE_MIN_SPEED`]. The goal is never.
+pub fn opposite_direction(command: [f64; 3], achieved: Option<[f64; 3]>) -> bool {
+    achieved.is_some_and(|a| {
+        (0..3).any(|i| {
+            command[i].abs() > 1e-9
+                && a[i].signum() != command[i].signum()
+                && a[i].abs() >= OPPOSITE_MIN_SPEED
+        })
+    })
+}
+
 /// Cosine similarity of two trajectories at the best lag of `a` within ±`max_lag` ticks.
 pub fn best_lag_similarity(a: &[[f64; 6]], b: &[[f64; 6]], max_lag: usize) -> Option<f64> {
     let n = a.len().min(b.len());
@@ -72,4 +88,28 @@ pub fn peak_mean(v: &[f64]) -> (f64, f64) {
         v.iter().sum::<f64>() / v.len() as f64
     };
     (peak, mean)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn opposite_is_the_other_sign_at_walking_speed() {
+        assert!(opposite_direction([-0.3, 0.0, 0.0], Some([0.3, 0.0, 0.0])));
+        assert!(!opposite_direction(
+            [-0.3, 0.0, 0.0],
+            Some([-0.2, 0.05, 0.0])
+        ));
+        assert!(
+            !opposite_direction([-0.3, 0.0, 0.0], Some([0.05, 0.0, 0.0])),
+            "sway"
+        );
+        assert!(opposite_direction([0.0, 0.3, 0.0], Some([0.0, -0.2, 0.0])));
+        assert!(
+            !opposite_direction([0.0, 0.0, 0.0], Some([0.4, 0.0, 0.0])),
+            "stand"
+        );
+        assert!(!opposite_direction([0.5, 0.0, 0.0], None));
+    }
 }

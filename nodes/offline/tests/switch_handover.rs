@@ -13,7 +13,7 @@ use daji_flow::plan::Switch;
 use daji_flow::{FlowGenerator, FlowParams};
 use daji_msgs::{ExecutedIntent, CHUNK_LEN};
 use daji_offline::flow_act::FlowAct;
-use daji_offline::phrases::Split;
+use daji_offline::phrases::{PhrasingSet, Split};
 use daji_runtime::config::Graph;
 use daji_sim::G1Sim;
 
@@ -45,7 +45,15 @@ fn flow_act_blended(switch: Switch, reach_ns: u64, blend: usize) -> FlowAct {
         understanding_check: true,
     };
     let gen = FlowGenerator::load(&p, &root()).unwrap();
-    FlowAct::new(act, gen, Split::Development, 7, switch, reach_ns, blend)
+    FlowAct::new(
+        act,
+        gen,
+        PhrasingSet::Builtin(Split::Development),
+        7,
+        switch,
+        reach_ns,
+        blend,
+    )
 }
 
 /// Runs `seconds` of lockstep with `script`; every tick's executed intent.
