@@ -414,7 +414,8 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
 /// robot walks forward when told to, and raises its arms while standing when told to. The
 /// thresholds sit below what REPORT.md measures, so that the test checks the models follow
 /// these instructions, not the exact figures of one model: the walk is checked on its velocity
-/// and on one rollout that stays up.
+/// and on one rollout that stays up; a phrasing the understanding check refuses leaves the
+/// robot standing.
 #[test]
 fn committed_flow_and_act_follow_held_out_phrasings() {
     let v = eval_json(
@@ -448,10 +449,21 @@ fn committed_flow_and_act_follow_held_out_phrasings() {
         "no walk_forward rollout stays up: {}",
         get("walk_forward")
     );
+    // The understanding check refuses a held-out phrasing far from every training one ("head
+    // forward at a steady pace"); the robot then keeps standing. Every other walk_forward
+    // rollout walks, and at least one is not refused.
+    let mut walked = 0;
     for r in v["rollouts"].as_array().unwrap() {
         let vx = r["achieved"][0].as_f64().unwrap();
+        let refused = r["refused"].as_array().is_some_and(|a| !a.is_empty());
         match r["scenario"].as_str().unwrap() {
-            "walk_forward" => assert!(vx > 0.15, "walks forward at {vx} m/s: {r}"),
+            "walk_forward" if refused => {
+                assert!(vx.abs() < 0.15, "refused, so it stands ({vx} m/s): {r}")
+            }
+            "walk_forward" => {
+                assert!(vx > 0.15, "walks forward at {vx} m/s: {r}");
+                walked += 1;
+            }
             _ => {
                 assert!(vx.abs() < 0.15, "stands while raising the arms ({vx} m/s)");
                 let c = r["hand_correlation"].as_f64().unwrap();
@@ -459,4 +471,8 @@ fn committed_flow_and_act_follow_held_out_phrasings() {
             }
         }
     }
+    assert!(
+        walked >= 1,
+        "a walk_forward phrasing was understood and walked"
+    );
 }

@@ -373,3 +373,50 @@ mod tests {
             .contains("expected train, development, validation or test"));
     }
 }
+
+#[cfg(test)]
+mod file_tests {
+    use super::*;
+
+    /// `data/phrases/test_everyday.toml` (the next model's test set) reads as a phrasing file:
+    /// every behaviour, at least four phrasings each, none of them in a built-in set.
+    #[test]
+    fn the_everyday_test_set_is_a_valid_phrasing_file_apart_from_every_other_set() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../data/phrases/test_everyday.toml"
+        );
+        let set = PhrasingSet::parse(path).unwrap();
+        assert_eq!(set.behaviours().len(), BEHAVIOURS.len());
+        let b = book();
+        let builtin: Vec<&str> = b
+            .tiers
+            .iter()
+            .chain(b.held_out.iter())
+            .flat_map(|t| t.values().flatten().copied())
+            .collect();
+        for beh in BEHAVIOURS {
+            let ps = set.phrasings(beh.name);
+            assert!(ps.len() >= 4, "{}: {ps:?}", beh.name);
+            for p in ps {
+                assert!(
+                    !builtin.iter().any(|q| q.eq_ignore_ascii_case(p)),
+                    "{p:?} is in a built-in set"
+                );
+            }
+        }
+        let bad = std::env::temp_dir().join(format!("daji-phr-{}.toml", std::process::id()));
+        std::fs::write(&bad, "walk_forward = []\n").unwrap();
+        assert!(PhrasingSet::parse(bad.to_str().unwrap())
+            .unwrap_err()
+            .contains("empty list"));
+        std::fs::write(&bad, "fly = [\"up\"]\n").unwrap();
+        assert!(PhrasingSet::parse(bad.to_str().unwrap())
+            .unwrap_err()
+            .contains("unknown behaviour \"fly\""));
+        let _ = std::fs::remove_file(&bad);
+        assert!(PhrasingSet::parse("no/such/file.toml")
+            .unwrap_err()
+            .contains("no such file"));
+    }
+}
