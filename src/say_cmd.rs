@@ -190,6 +190,7 @@ fn say(
             }
             let Some(s) = &statuses else {
                 if now >= resend_until {
+                    crate::send_cmd::linger();
                     return Ok(None);
                 }
                 std::thread::sleep(Duration::from_millis(100));

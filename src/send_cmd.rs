@@ -52,10 +52,18 @@ pub fn publish_repeated<T: daji_msgs::Message>(
     loop {
         p.publish(msg)?;
         if std::time::Instant::now() >= until {
+            linger();
             return Ok(());
         }
         std::thread::sleep(period);
     }
+}
+
+/// A sample lives in its publisher's shared memory: a publisher that leaves at once can take
+/// its last message with it before a subscriber on a loaded machine has read it. Staying this
+/// long gives every subscriber polling at ≥ 5 Hz its turn.
+pub fn linger() {
+    std::thread::sleep(Duration::from_millis(300));
 }
 
 /// Joins a running graph's transport to publish on `topic`; refuses a graph none of whose
