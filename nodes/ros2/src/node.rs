@@ -175,14 +175,7 @@ impl Node for Ros2Node {
     }
 
     fn check(p: &Ros2Params, base: &Path) -> Result<(), ParamError> {
-        let urdf = base.join(&p.urdf);
-        if !(p.urdf.is_empty() || urdf.is_file()) {
-            let why = format!(
-                "{}: file not found (the robot's URDF for /robot_description and /tf; \"\" leaves them out)",
-                urdf.display()
-            );
-            return Err(ParamError::new("urdf", why));
-        }
+        crate::tf::check_urdf(&p.urdf, base)?;
         p.check().map_err(ParamError::from)
     }
 

@@ -6,6 +6,25 @@ use daji_control::kinematics::{JointFrames, LinkTransform};
 use daji_msgs::ros::{Quaternion, StdHeader, TfMessage, Time, TransformStamped, Vector3};
 use daji_msgs::RobotState;
 
+/// `params.urdf` of a node that publishes `/robot_description` and `/tf` (the bridge, the
+/// recorder): "" leaves them out, anything else must be a file (relative to the graph file).
+pub fn check_urdf(
+    urdf: &str,
+    base: &std::path::Path,
+) -> Result<(), daji_runtime::kind::ParamError> {
+    let path = base.join(urdf);
+    if urdf.is_empty() || path.is_file() {
+        return Ok(());
+    }
+    Err(daji_runtime::kind::ParamError::new(
+        "urdf",
+        format!(
+            "{}: file not found (the robot's URDF for /robot_description and /tf; \"\" leaves them out)",
+            path.display()
+        ),
+    ))
+}
+
 /// Which joints a message carries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Joints {
