@@ -39,6 +39,10 @@ pub enum FlowCmd {
         /// Only report (write nothing).
         #[arg(long)]
         dry_run: bool,
+        /// The model trained on the corpus generated from data/phrases/lexicon.toml besides
+        /// the written phrasings (`daji train flow --lexicon`): those are its known texts.
+        #[arg(long)]
+        lexicon: bool,
     },
 }
 
@@ -112,8 +116,17 @@ pub fn run(cmd: FlowCmd) -> anyhow::Result<()> {
             let f = init(&out, &preset, seed, &text, random_output)?;
             println!("wrote {} (seeded, untrained)", f.display());
         }
-        FlowCmd::Scope { model, dry_run } => {
-            let (scope, figures) = daji_offline::scope_calibration::calibrate(&model)?;
+        FlowCmd::Scope {
+            model,
+            dry_run,
+            lexicon,
+        } => {
+            let known = if lexicon {
+                daji_offline::phrases::PhraseSets::Lexicon
+            } else {
+                daji_offline::phrases::PhraseSets::More
+            };
+            let (scope, figures) = daji_offline::scope_calibration::calibrate(&model, known)?;
             println!(
                 "understanding check of {}: threshold {:.3} (chosen on the validation sets)",
                 model.display(),

@@ -3,13 +3,13 @@
 
 use std::path::PathBuf;
 
-use daji_offline::phrases::Split;
+use daji_offline::phrases::PhrasingSet;
 
 #[allow(clippy::too_many_arguments)]
 pub fn probe(
     model: &std::path::Path,
     data: &std::path::Path,
-    split: Split,
+    set: &PhrasingSet,
     chunks: usize,
     guidance: Option<f64>,
     seed: u64,
@@ -34,7 +34,7 @@ pub fn probe(
     let rows = probe(
         model,
         &data,
-        split,
+        set,
         chunks,
         &starts,
         guidance,
@@ -46,7 +46,7 @@ pub fn probe(
         "probe: {} ({} phrasings), {chunks} chunks per rollout; nearest-chunk labels \
          are right on {} of the dataset's own switch-sequence chunks",
         model.display(),
-        split.label(),
+        set.label(),
         cal.map_or("— (none in this dataset)".into(), |c| format!(
             "{:.1} %",
             100.0 * c
@@ -94,13 +94,13 @@ pub fn probe(
          branch reads them): cosine between two phrasings of a behaviour, to the nearest \
          other behaviour's mean, and how many phrasings are nearest their own behaviour's \
          training-phrasing mean (leave-one-out for training phrasings)",
-        split.label()
+        set.label()
     );
     println!(
         "{:<15} {:>7} {:>13}  nearest behaviour (cosine of the means)",
         "behaviour", "within", "nearest-mean"
     );
-    let table = text_similarity(model, &data.behaviours, split)?;
+    let table = text_similarity(model, &data.behaviours, set)?;
     for t in &table {
         println!(
             "{:<15} {:>7.3} {:>12.0}%  {} {:.3}",

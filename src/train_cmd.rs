@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use clap::Subcommand;
-use daji_offline::phrases::Split;
+use daji_offline::phrases::PhrasingSet;
 use daji_offline::teacher::{SidestepTeacher, BEHAVIOURS};
 use daji_offline::train::act::{train, ActTrainConfig};
 use daji_offline::train::flow::FlowTrainConfig;
@@ -190,6 +190,10 @@ pub enum TrainCmd {
         /// Train on 23 phrasings per behaviour (implies --extra-phrasings).
         #[arg(long)]
         more_phrasings: bool,
+        /// Train on the written phrasings and the corpus generated from
+        /// data/phrases/lexicon.toml (implies --more-phrasings).
+        #[arg(long)]
+        lexicon: bool,
         /// Probability that a phrased sample's cross-attention sees the null text's tokens
         /// while the pooled text keeps the phrasing (needs --pooled-text).
         #[arg(long, value_name = "P")]
@@ -216,9 +220,10 @@ pub enum TrainCmd {
         model: PathBuf,
         #[arg(long, default_value = "models/latents")]
         data: PathBuf,
-        /// development, validation, test or train (data/phrases/).
-        #[arg(long, default_value = "development", value_parser = Split::parse)]
-        phrasings: Split,
+        /// development, validation, test, train (data/phrases/) or a phrasing file (TOML:
+        /// behaviour = ["phrasing", …]).
+        #[arg(long, default_value = "development", value_parser = PhrasingSet::parse)]
+        phrasings: PhrasingSet,
         /// Chunks generated per rollout (0.3 s each).
         #[arg(long, default_value_t = 20)]
         chunks: usize,
@@ -238,6 +243,13 @@ pub enum TrainCmd {
     },
     /// List the behaviours of the composite teacher.
     Behaviours,
+    /// Print the training corpus generated from data/phrases/lexicon.toml (behaviour, tab,
+    /// sentence), as `daji train flow --lexicon` trains on it.
+    Corpus {
+        /// Only this behaviour's sentences.
+        #[arg(long)]
+        behaviour: Option<String>,
+    },
 }
 
 pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
@@ -366,6 +378,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
             text_aux_weight,
             extra_phrasings,
             more_phrasings,
+            lexicon,
             token_dropout,
             word_dropout,
             text_noise,
@@ -399,6 +412,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                 text_aux_weight: text_aux_weight.unwrap_or(d.text_aux_weight),
                 extra_phrasings,
                 more_phrasings,
+                lexicon,
                 token_dropout: token_dropout.unwrap_or(d.token_dropout),
                 word_dropout: word_dropout.unwrap_or(d.word_dropout),
                 text_noise: text_noise.unwrap_or(d.text_noise),
@@ -461,7 +475,7 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
         } => crate::probe_cmd::probe(
             &model,
             &data,
-            phrasings,
+            &phrasings,
             chunks,
             guidance,
             seed,
@@ -478,6 +492,26 @@ pub fn run(cmd: TrainCmd) -> anyhow::Result<()> {
                     b.command[2],
                     b.gesture.map_or("—".to_string(), |g| format!("{g:?}"))
                 );
+            }
+            Ok(())
+        }
+        TrainCmd::Corpus { behaviour } => {
+            if let Some(b) = &behaviour {
+                anyhow::ensure!(
+                    BEHAVIOURS.iter().any(|k| k.name == b),
+                    "unknown behaviour {b:?}; `daji train behaviours` lists them"
+                );
+            }
+            for b in BEHAVIOURS {
+                if behaviour.as_deref().is_some_and(|x| x != b.name) {
+                    continue;
+                }
+                for s in daji_offline::phrases::training_phrasings(
+                    b.name,
+                    daji_offline::phrases::PhraseSets::Lexicon,
+                ) {
+                    println!("{}\t{s}", b.name);
+                }
             }
             Ok(())
         }

@@ -301,6 +301,18 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
         log.contains("14 behaviours, 322 training phrasings"),
         "{log}"
     );
+    // With --lexicon, the written phrasings and the corpus generated from the lexicon.
+    let corpus = run_ok(&["train", "corpus"]);
+    let mut args = common.to_vec();
+    args.extend(["--out", &h_s, "--steps", "1", "--lexicon"]);
+    let log = run_ok(&args);
+    assert!(
+        log.contains(&format!(
+            "14 behaviours, {} training phrasings",
+            corpus.lines().count()
+        )) && corpus.lines().count() > 14 * 200,
+        "{log}"
+    );
     run_ok(&["flow", "info", &f_s]);
     // The open-loop probe of the committed model on this dataset: every behaviour from each
     // start, each chunk labelled with a dataset behaviour, and "stand still" from an empty
@@ -370,6 +382,40 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
         .unwrap_or_else(|| panic!("{log}"));
     // Each row's share is rounded to a whole percent; every behaviour has 2 held-out phrasings.
     assert!((summary - hits).abs() < 0.5, "{summary} vs {hits}\n{log}");
+    // A user's phrasing file: only its behaviours are probed, each from the three starts.
+    let file = data.join("my_phrasings.toml");
+    std::fs::write(
+        &file,
+        "stand = [\"wait right there\"]\nclap = [\"applause please\"]\n",
+    )
+    .unwrap();
+    let log = run_ok(&[
+        "train",
+        "probe",
+        "--data",
+        &d,
+        "--chunks",
+        "2",
+        "--phrasings",
+        &file.display().to_string(),
+        "--json",
+        &probe_json.display().to_string(),
+    ]);
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&probe_json).unwrap()).unwrap();
+    let probed: Vec<&str> = rows
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["text"].as_str().unwrap())
+        .collect();
+    assert_eq!(probed.len(), 2 * 3, "{log}");
+    assert!(
+        probed
+            .iter()
+            .all(|t| ["wait right there", "applause please"].contains(t)),
+        "{probed:?}"
+    );
     // The guided model runs in the evaluation (here on the second held-out set); guidance on
     // a model without a null text is refused with the reason.
     let lockstep = [

@@ -11,6 +11,7 @@
 //! robot's path depends on it.
 
 pub mod act_candle;
+pub mod corpus;
 pub mod eval;
 pub mod evaluated;
 pub mod flow_act;

@@ -263,13 +263,15 @@ pub fn out_of_scope(split: Split) -> Vec<&'static str> {
     }
 }
 
-/// How many tiers of the training file training samples from: base (7 per behaviour), plus
-/// extra (15), plus more (23).
+/// What training samples phrasings from: tiers of the training file — base (7 per behaviour),
+/// plus extra (15), plus more (23) — or all of them and the corpus generated from the lexicon
+/// ([`crate::corpus`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PhraseSets {
     Base,
     Extra,
     More,
+    Lexicon,
 }
 
 impl PhraseSets {
@@ -286,17 +288,28 @@ impl PhraseSets {
         match self {
             Self::Base => 1,
             Self::Extra => 2,
-            Self::More => 3,
+            Self::More | Self::Lexicon => 3,
         }
     }
 }
 
 /// The phrasings training samples for `behaviour` from `sets`.
 pub fn training_phrasings(behaviour: &str, sets: PhraseSets) -> Vec<&'static str> {
-    book().tiers[..sets.tiers()]
+    let mut out: Vec<&'static str> = book().tiers[..sets.tiers()]
         .iter()
         .flat_map(|t| row(t, behaviour).iter().copied())
-        .collect()
+        .collect();
+    if sets == PhraseSets::Lexicon {
+        let written: std::collections::BTreeSet<String> =
+            out.iter().map(|p| p.to_lowercase()).collect();
+        out.extend(
+            crate::corpus::sentences(behaviour)
+                .iter()
+                .filter(|s| !written.contains(&s.to_lowercase()))
+                .map(String::as_str),
+        );
+    }
+    out
 }
 
 /// Every behaviour has phrasings in every set, no set names a behaviour the teacher lacks,

@@ -52,9 +52,9 @@ pub fn choose_threshold(inside: &[f32], outside: &[f32]) -> (f32, f64) {
     best
 }
 
-/// Builds the scope of the model in `model_dir` from its training phrasings and chooses its
-/// threshold; returns it with the figures of every set.
-pub fn calibrate(model_dir: &Path) -> anyhow::Result<(Scope, Vec<SetFigures>)> {
+/// Builds the scope of the model in `model_dir` from the phrasings it trained on (`known`)
+/// and chooses its threshold; returns it with the figures of every set.
+pub fn calibrate(model_dir: &Path, known: PhraseSets) -> anyhow::Result<(Scope, Vec<SetFigures>)> {
     let m = FlowModel::load(model_dir)?;
     let dir = m.file.parent().unwrap_or(Path::new(".")).to_path_buf();
     let mut enc = daji_flow::text::load(&m.manifest.text, &dir)?;
@@ -62,7 +62,7 @@ pub fn calibrate(model_dir: &Path) -> anyhow::Result<(Scope, Vec<SetFigures>)> {
     let mut feature = |t: &str| -> anyhow::Result<Vec<f32>> { pooled(&enc.encode(t)?) };
     let mut rows = Vec::new();
     for b in BEHAVIOURS {
-        for p in training_phrasings(b.name, PhraseSets::More) {
+        for p in training_phrasings(b.name, known) {
             rows.push((b.name.to_string(), p.to_string(), feature(p)?));
         }
     }

@@ -11,7 +11,7 @@ use daji_msgs::{ExecutedIntent, LATENT_DIM};
 use serde::Serialize;
 
 use super::flow::LatentData;
-use crate::phrases::{phrasings, Split};
+use crate::phrases::{phrasings, PhrasingSet, Split};
 use daji_control::intent::{ChunkDue, IntentSource};
 use daji_flow::{FlowGenerator, FlowParams};
 
@@ -115,7 +115,7 @@ pub fn calibration(data: &LatentData, lib: &Library) -> Option<f64> {
 pub fn probe(
     model: &Path,
     data: &LatentData,
-    split: Split,
+    set: &PhrasingSet,
     chunks: usize,
     starts: &[Start],
     guidance: Option<f64>,
@@ -155,8 +155,11 @@ pub fn probe(
     };
     let mut rows = Vec::new();
     for (bi, b) in data.behaviours.iter().enumerate() {
-        let texts = phrasings(b, split);
-        anyhow::ensure!(!texts.is_empty(), "behaviour {b} has no phrasings");
+        let texts = set.phrasings(b);
+        if texts.is_empty() {
+            // A user's file may leave behaviours out.
+            continue;
+        }
         // One phrasing per start (rotating), or every phrasing from every start.
         let runs = (0..starts.len()).flat_map(|si| {
             let own = si % texts.len();
@@ -230,13 +233,14 @@ pub struct TextSimilarity {
     pub nearest_mean_hit: f64,
 }
 
-/// [`TextSimilarity`] of every behaviour of `behaviours` over its `split` phrasings, with the
-/// text encoder the manifest of `model` names.
+/// [`TextSimilarity`] of every behaviour of `behaviours` that `set` has phrasings for, with
+/// the text encoder the manifest of `model` names.
 pub fn text_similarity(
     model: &Path,
     behaviours: &[String],
-    split: Split,
+    set: &PhrasingSet,
 ) -> anyhow::Result<Vec<TextSimilarity>> {
+    let is_train = matches!(set, PhrasingSet::Builtin(Split::Train));
     let m = daji_flow::model::FlowModel::load(model)?;
     let dir = m.file.parent().unwrap_or(Path::new(".")).to_path_buf();
     let mut enc = daji_flow::text::load(&m.manifest.text, &dir)?;
@@ -245,29 +249,35 @@ pub fn text_similarity(
         let n = |v: &[f32]| v.iter().map(|x| x * x).sum::<f32>().sqrt();
         (dot / (n(a) * n(b)).max(1e-12)) as f64
     };
-    let mut features = |split: Split| -> anyhow::Result<Vec<Vec<Vec<f32>>>> {
-        behaviours
-            .iter()
-            .map(|b| {
-                let texts = phrasings(b, split);
-                anyhow::ensure!(!texts.is_empty(), "behaviour {b} has no phrasings");
-                texts
-                    .iter()
-                    .map(|t| Ok(enc.encode(t)?.mean(0)?.to_vec1::<f32>()?))
-                    .collect()
-            })
-            .collect()
-    };
-    let train = features(Split::Train)?;
-    let pooled = match split {
-        Split::Train => train.clone(),
-        held => features(held)?,
+    let mut features =
+        |texts_of: &dyn Fn(&str) -> &'static [&'static str]| -> anyhow::Result<Vec<Vec<Vec<f32>>>> {
+            behaviours
+                .iter()
+                .map(|b| {
+                    let texts = texts_of(b);
+                    texts
+                        .iter()
+                        .map(|t| Ok(enc.encode(t)?.mean(0)?.to_vec1::<f32>()?))
+                        .collect::<anyhow::Result<Vec<_>>>()
+                })
+                .collect()
+        };
+    let train: Vec<Vec<Vec<f32>>> = features(&|b| phrasings(b, Split::Train))?;
+    anyhow::ensure!(
+        train.iter().all(|p| !p.is_empty()),
+        "a behaviour has no training phrasings"
+    );
+    let dim = train[0][0].len();
+    let pooled = if is_train {
+        train.clone()
+    } else {
+        features(&|b| set.phrasings(b))?
     };
     // Cosine is scale-free, so sums stand in for means.
     let sum = |f: &[Vec<Vec<f32>>]| -> Vec<Vec<f32>> {
         f.iter()
             .map(|p| {
-                let mut m = vec![0.0f32; p[0].len()];
+                let mut m = vec![0.0f32; dim];
                 for v in p {
                     m.iter_mut().zip(v).for_each(|(a, b)| *a += b);
                 }
@@ -280,7 +290,7 @@ pub fn text_similarity(
     let nearest_mean = |v: &[f32], own: usize| -> usize {
         (0..behaviours.len())
             .map(|j| {
-                let c = if j == own && split == Split::Train {
+                let c = if j == own && is_train {
                     let loo: Vec<f32> = sums[j].iter().zip(v).map(|(s, x)| s - x).collect();
                     cos(v, &loo)
                 } else {
@@ -297,6 +307,7 @@ pub fn text_similarity(
     Ok(behaviours
         .iter()
         .enumerate()
+        .filter(|(i, _)| !pooled[*i].is_empty())
         .map(|(i, b)| {
             let p = &pooled[i];
             let pairs: Vec<f64> = (0..p.len())
@@ -304,7 +315,7 @@ pub fn text_similarity(
                 .map(|(j, k)| cos(&p[j], &p[k]))
                 .collect();
             let (j, c) = (0..behaviours.len())
-                .filter(|&j| j != i)
+                .filter(|&j| j != i && !pooled[j].is_empty())
                 .map(|j| (j, cos(&means[i], &means[j])))
                 .fold((i, f64::NEG_INFINITY), |a, x| if x.1 > a.1 { x } else { a });
             let hits = p.iter().filter(|v| nearest_mean(v, i) == i).count();

@@ -96,6 +96,10 @@ pub struct FlowTrainConfig {
     /// `extra_phrasings`, which it implies).
     #[serde(default)]
     pub more_phrasings: bool,
+    /// Train on the 23 written phrasings per behaviour and the corpus generated from
+    /// `data/phrases/lexicon.toml` (hundreds per behaviour; implies `more_phrasings`).
+    #[serde(default)]
+    pub lexicon: bool,
     /// Probability that a sample that keeps its phrasing shows the cross-attention the null
     /// text's tokens while the pooled-text branch still gets the phrasing: the sentence as a
     /// whole must then plan the chunk, not single words of it ("to the right" is in turning
@@ -170,6 +174,7 @@ impl Default for FlowTrainConfig {
             text_aux_weight: 0.0,
             extra_phrasings: false,
             more_phrasings: false,
+            lexicon: false,
             token_dropout: 0.0,
             word_dropout: 0.0,
             text_noise: 0.0,
@@ -181,6 +186,9 @@ impl Default for FlowTrainConfig {
 impl FlowTrainConfig {
     /// The training phrasings this run samples from.
     pub fn phrase_sets(&self) -> PhraseSets {
+        if self.lexicon {
+            return PhraseSets::Lexicon;
+        }
         PhraseSets::from_flags(self.extra_phrasings, self.more_phrasings)
     }
 
