@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # Re-measures the DAJI-Flow report (models/daji-flow-g1/REPORT.md) with `daji eval` in lockstep,
-# fixed seeds: instruction following on the development, validation and test phrasings
-# (data/phrases/; every behaviour x 5 seeds x 20 s each), streaming (10 rollouts of 60 s, a new
-# instruction every 5 s) beside the composite teacher, the no-self-conditioning ablation of the
+# fixed seeds: instruction following on the development, validation, test and test_everyday
+# phrasings (data/phrases/; every behaviour x 5 seeds x 20 s each), streaming (10 rollouts of
+# 60 s, a new instruction every 5 s) beside the composite teacher, the no-self-conditioning ablation of the
 # pretrain stage when scripts/train_flow.sh's folders for it exist, the open-loop probe, the
-# figure and the video. About 75 minutes on 2 cores.
+# figure and the video. About 90 minutes on 2 cores.
 #   scripts/flow_report.sh [MODEL_DIR]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -22,8 +22,9 @@ stream=(--behaviours random:10 --switch-every 5 --seconds 60 --seeds 1)
 teacher=(--teacher --sidestep-walker configs/policies/holosoma_g1_walk_fastsac.toml --sidestep-gain 2)
 [ -f "$out/teacher_follow.json" ] ||
   $daji eval "$graph" "${follow[@]}" "${teacher[@]}" --json "$out/teacher_follow.json" | tee "$out/teacher_follow.txt"
-for set in development validation test; do
-  $daji eval "$graph" "${follow[@]}" --phrasings $set --flow-model "$model" --json "$out/follow_$set.json" | tee "$out/follow_$set.txt"
+for set in development validation test data/phrases/test_everyday.toml; do
+  name=$(basename $set .toml)
+  $daji eval "$graph" "${follow[@]}" --phrasings $set --flow-model "$model" --json "$out/follow_$name.json" | tee "$out/follow_$name.txt"
 done
 [ -f "$out/teacher_stream.json" ] ||
   $daji eval "$graph" "${stream[@]}" "${teacher[@]}" --json "$out/teacher_stream.json" | tee "$out/teacher_stream.txt"

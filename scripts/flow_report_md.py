@@ -66,7 +66,8 @@ def stream_row(label, doc):
 
 SETS = (("development", "held out of training; the training recipe was tuned on it"),
         ("validation", "held out of training; choices between runs are made on it"),
-        ("test", "held out of training; reported only"))
+        ("test", "held out of training; reported only"),
+        ("test_everyday", "everyday wording written before any run of this model; reported once"))
 FOLLOW_HEAD = ("| row | rollouts | success % | accuracy % (nominal) | accuracy % (teacher's velocity) | "
                "velocity error | hand r (gestures) | PJ / MJ |\n|---|---|---|---|---|---|---|---|")
 

@@ -19,9 +19,14 @@
 #   more-phrasings      600 steps on 23 training phrasings per behaviour
 #   more-phrasings-longer  600 more steps of the same
 #   off-span-noise      600 steps with Gaussian noise (1 x RMS) on the pooled text feature, off
-#                       the span of the behaviours' mean training features -> models/daji-flow-g1
+#                       the span of the behaviours' mean training features
+#   lexicon             700 steps on the written phrasings and the corpus generated from
+#                       data/phrases/lexicon.toml (4 419 texts), without the text noise (with
+#                       this much text it only held the branch to the behaviours' means)
+#                       -> models/daji-flow-g1, whose understanding check is then calibrated
+#                       on that corpus
 # pretrain and guidance read the text padded with [PAD] features to 128 tokens (--text-pad-to
-# 128), as these weights were trained. About 4 h 30 min on 2 CPU cores, the ablation 40 min
+# 128), as these weights were trained. About 4 h 50 min on 2 CPU cores, the ablation 40 min
 # more. Checkpoints along the way: rerunning after an interruption resumes where it stopped.
 #   scripts/train_flow.sh
 set -euo pipefail
@@ -66,12 +71,15 @@ run $main-more-phrasings 600 --data models/latents --init-from $main-token-dropo
   --text-aux-weight 0.1 --more-phrasings --token-dropout 0.8 --seed 14
 run $main-more-phrasings-longer 600 --data models/latents --init-from $main-more-phrasings "${text[@]}" \
   --text-aux-weight 0.1 --more-phrasings --token-dropout 0.8 --seed 16
-run $main 600 --data models/latents --init-from $main-more-phrasings-longer "${text[@]}" \
+run $main-off-span-noise 600 --data models/latents --init-from $main-more-phrasings-longer "${text[@]}" \
   --text-aux-weight 0.1 --more-phrasings --token-dropout 0.8 --text-noise 1 --text-noise-off-span \
   --seed 20
+run $main 700 --data models/latents --init-from $main-off-span-noise "${text[@]}" \
+  --text-aux-weight 0.1 --lexicon --token-dropout 0.8 --seed 23 --checkpoint-every 350
+$daji flow scope $main --lexicon
 mkdir -p $main/report/train_log
 for s in pretrain guidance pooled-text text-lr text-readout extra-phrasings token-dropout \
-  more-phrasings more-phrasings-longer; do
+  more-phrasings more-phrasings-longer off-span-noise; do
   cp $main-$s/train_log.csv $main/report/train_log/$s.csv
 done
 # The ablation: branch from the pretrain snapshot where self-conditioning starts (step 1000)
