@@ -96,7 +96,7 @@ def main():
     print("### Instruction following\n")
     print(f"{tf['all']['rollouts']} lockstep rollouts of 20 s per row: every behaviour × 5 seeds, ±0.05 rad initial "
           "joint noise, no pushes. DAJI is instructed with each behaviour's phrasings of one set (data/phrases/, "
-          "two per behaviour, alternating); the teacher row is the composite teacher on the scripted reference itself "
+          "two per behaviour, five in test_everyday, in turn); the teacher row is the composite teacher on the scripted reference itself "
           "(no language), the upper bound. \"Teacher's velocity\": each walking behaviour judged against the velocity "
           "the teacher achieves instead of the nominal one.\n")
     print(FOLLOW_HEAD)

@@ -20,7 +20,7 @@ W, H = 1100, 470
 
 
 STAGES = ("pretrain", "guidance", "pooled-text", "text-lr", "text-readout", "extra-phrasings",
-          "token-dropout", "more-phrasings", "more-phrasings-longer")
+          "token-dropout", "more-phrasings", "more-phrasings-longer", "off-span-noise")
 
 
 def rows(path, before=()):
@@ -68,7 +68,8 @@ def main():
     series = [("teacher_follow.json", "#999", "teacher (scripted)"),
               ("follow_development.json", "#1f77b4", "DAJI, development phrasings"),
               ("follow_validation.json", "#2ca02c", "DAJI, validation phrasings"),
-              ("follow_test.json", "#d62728", "DAJI, test phrasings")]
+              ("follow_test.json", "#d62728", "DAJI, test phrasings"),
+              ("follow_test_everyday.json", "#9467bd", "DAJI, everyday test wording")]
     docs = [(json.load(open(rep / f)), c, n) for f, c, n in series if (rep / f).exists()]
     if docs:
         x0 = 790
