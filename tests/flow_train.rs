@@ -320,16 +320,15 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
     // there is nothing to calibrate the labels on; on models/latents they are right on
     // 100 % of the switch-sequence chunks, REPORT.md.)
     let probe_json = data.join("probe.json");
-    let log = run_ok(&[
-        "train",
-        "probe",
-        "--data",
-        &d,
-        "--chunks",
-        "2",
-        "--json",
-        &probe_json.display().to_string(),
-    ]);
+    let probe = |more: &[&str]| {
+        let json = probe_json.display().to_string();
+        let mut args = vec![
+            "train", "probe", "--data", &d, "--chunks", "2", "--json", &json,
+        ];
+        args.extend_from_slice(more);
+        run_ok(&args)
+    };
+    let log = probe(&[]);
     assert!(
         log.contains("are right on — (none in this dataset)"),
         "{log}"
@@ -389,18 +388,7 @@ fn train_flow_checkpoints_resumes_bit_for_bit_and_branches_the_ablation() {
         "stand = [\"wait right there\"]\nclap = [\"applause please\"]\n",
     )
     .unwrap();
-    let log = run_ok(&[
-        "train",
-        "probe",
-        "--data",
-        &d,
-        "--chunks",
-        "2",
-        "--phrasings",
-        &file.display().to_string(),
-        "--json",
-        &probe_json.display().to_string(),
-    ]);
+    let log = probe(&["--phrasings", &file.display().to_string()]);
     let rows: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&probe_json).unwrap()).unwrap();
     let probed: Vec<&str> = rows

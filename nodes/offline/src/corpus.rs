@@ -16,31 +16,6 @@ const LEXICON: (&str, &str) = (
     include_str!("../../../data/phrases/lexicon.toml"),
 );
 
-/// Sets the corpus must never contain a sentence of (held out of training).
-const HELD_OUT: [(&str, &str); 6] = [
-    (
-        "development.toml",
-        include_str!("../../../data/phrases/development.toml"),
-    ),
-    (
-        "validation.toml",
-        include_str!("../../../data/phrases/validation.toml"),
-    ),
-    ("test.toml", include_str!("../../../data/phrases/test.toml")),
-    (
-        "test_everyday.toml",
-        include_str!("../../../data/phrases/test_everyday.toml"),
-    ),
-    (
-        "out_of_scope_validation.toml",
-        include_str!("../../../data/phrases/out_of_scope_validation.toml"),
-    ),
-    (
-        "out_of_scope_test.toml",
-        include_str!("../../../data/phrases/out_of_scope_test.toml"),
-    ),
-];
-
 /// Expansions of one frame past this many mean a lexicon that multiplies out of hand.
 const MAX_EXPANSIONS: usize = 200_000;
 
@@ -127,7 +102,7 @@ fn tidy(s: &str) -> String {
 /// Lower-cased sentences of every held-out file.
 fn held_out() -> Result<BTreeSet<String>, String> {
     let mut out = BTreeSet::new();
-    for (name, text) in HELD_OUT {
+    for (name, text) in crate::phrases::held_out_files() {
         let doc: toml::Table = toml::from_str(text).map_err(|e| format!("{name}: {e}"))?;
         for (k, v) in doc {
             if k == "role" {

@@ -43,6 +43,11 @@ const HELD_OUT_FILES: [(&str, &str); 3] = [
     ),
     ("test.toml", include_str!("../../../data/phrases/test.toml")),
 ];
+/// The next model's test set (a phrasing file, not a built-in split): reported once.
+const EVERYDAY_TEST_FILE: (&str, &str) = (
+    "test_everyday.toml",
+    include_str!("../../../data/phrases/test_everyday.toml"),
+);
 /// Texts DAJI cannot carry out: the understanding check's calibration set and its test set.
 const OUT_OF_SCOPE_FILES: [(&str, &str); 2] = [
     (
@@ -261,6 +266,15 @@ pub fn out_of_scope(split: Split) -> Vec<&'static str> {
         Split::Test => sets[1].clone(),
         _ => Vec::new(),
     }
+}
+
+/// Every held-out file (development, validation, both test sets, both out-of-scope sets) as
+/// (name, text): what a training corpus must never contain.
+pub(crate) fn held_out_files() -> impl Iterator<Item = (&'static str, &'static str)> {
+    HELD_OUT_FILES
+        .into_iter()
+        .chain([EVERYDAY_TEST_FILE])
+        .chain(OUT_OF_SCOPE_FILES)
 }
 
 /// What training samples phrasings from: tiers of the training file — base (7 per behaviour),
