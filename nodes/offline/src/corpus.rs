@@ -102,7 +102,7 @@ fn tidy(s: &str) -> String {
 /// Lower-cased sentences of every held-out file.
 fn held_out() -> Result<BTreeSet<String>, String> {
     let mut out = BTreeSet::new();
-    for (name, text) in crate::phrases::held_out_files() {
+    for (name, text) in crate::phrase_files::held_out_files() {
         let doc: toml::Table = toml::from_str(text).map_err(|e| format!("{name}: {e}"))?;
         for (k, v) in doc {
             if k == "role" {

@@ -16,6 +16,7 @@ pub mod eval;
 pub mod evaluated;
 pub mod flow_act;
 pub mod intent_script;
+pub mod phrase_files;
 pub mod phrases;
 pub mod scope_calibration;
 pub mod scoring;

@@ -9,6 +9,7 @@ use std::sync::OnceLock;
 
 use serde::Deserialize;
 
+use crate::phrase_files::{HELD_OUT_FILES, OUT_OF_SCOPE_FILES, TRAIN_FILE};
 use crate::teacher::BEHAVIOURS;
 
 /// Behaviour name → phrasings, in file order.
@@ -28,37 +29,6 @@ struct Phrasebook {
     held_out: [Table; 3],
 }
 
-const TRAIN_FILE: (&str, &str) = (
-    "train.toml",
-    include_str!("../../../data/phrases/train.toml"),
-);
-const HELD_OUT_FILES: [(&str, &str); 3] = [
-    (
-        "development.toml",
-        include_str!("../../../data/phrases/development.toml"),
-    ),
-    (
-        "validation.toml",
-        include_str!("../../../data/phrases/validation.toml"),
-    ),
-    ("test.toml", include_str!("../../../data/phrases/test.toml")),
-];
-/// The next model's test set (a phrasing file, not a built-in split): reported once.
-const EVERYDAY_TEST_FILE: (&str, &str) = (
-    "test_everyday.toml",
-    include_str!("../../../data/phrases/test_everyday.toml"),
-);
-/// Texts DAJI cannot carry out: the understanding check's calibration set and its test set.
-const OUT_OF_SCOPE_FILES: [(&str, &str); 2] = [
-    (
-        "out_of_scope_validation.toml",
-        include_str!("../../../data/phrases/out_of_scope_validation.toml"),
-    ),
-    (
-        "out_of_scope_test.toml",
-        include_str!("../../../data/phrases/out_of_scope_test.toml"),
-    ),
-];
 /// The training file's tiers, in the order `--extra-phrasings` / `--more-phrasings` add them.
 const TIERS: [&str; 3] = ["base", "extra", "more"];
 
@@ -266,15 +236,6 @@ pub fn out_of_scope(split: Split) -> Vec<&'static str> {
         Split::Test => sets[1].clone(),
         _ => Vec::new(),
     }
-}
-
-/// Every held-out file (development, validation, both test sets, both out-of-scope sets) as
-/// (name, text): what a training corpus must never contain.
-pub(crate) fn held_out_files() -> impl Iterator<Item = (&'static str, &'static str)> {
-    HELD_OUT_FILES
-        .into_iter()
-        .chain([EVERYDAY_TEST_FILE])
-        .chain(OUT_OF_SCOPE_FILES)
 }
 
 /// What training samples phrasings from: tiers of the training file — base (7 per behaviour),

@@ -1,0 +1,43 @@
+//! The phrasing files under `data/phrases/`, built into the binary: one list, read by the
+//! phrasing sets ([`crate::phrases`]) and by the corpus generator ([`crate::corpus`]), which
+//! must leave every held-out text out.
+
+pub(crate) const TRAIN_FILE: (&str, &str) = (
+    "train.toml",
+    include_str!("../../../data/phrases/train.toml"),
+);
+pub(crate) const HELD_OUT_FILES: [(&str, &str); 3] = [
+    (
+        "development.toml",
+        include_str!("../../../data/phrases/development.toml"),
+    ),
+    (
+        "validation.toml",
+        include_str!("../../../data/phrases/validation.toml"),
+    ),
+    ("test.toml", include_str!("../../../data/phrases/test.toml")),
+];
+/// The next model's test set (a phrasing file, not a built-in split): reported once.
+pub(crate) const EVERYDAY_TEST_FILE: (&str, &str) = (
+    "test_everyday.toml",
+    include_str!("../../../data/phrases/test_everyday.toml"),
+);
+/// Texts DAJI cannot carry out: the understanding check's calibration set and its test set.
+pub(crate) const OUT_OF_SCOPE_FILES: [(&str, &str); 2] = [
+    (
+        "out_of_scope_validation.toml",
+        include_str!("../../../data/phrases/out_of_scope_validation.toml"),
+    ),
+    (
+        "out_of_scope_test.toml",
+        include_str!("../../../data/phrases/out_of_scope_test.toml"),
+    ),
+];
+/// Every held-out file (development, validation, both test sets, both out-of-scope sets) as
+/// (name, text): what a training corpus must never contain.
+pub(crate) fn held_out_files() -> impl Iterator<Item = (&'static str, &'static str)> {
+    HELD_OUT_FILES
+        .into_iter()
+        .chain([EVERYDAY_TEST_FILE])
+        .chain(OUT_OF_SCOPE_FILES)
+}
