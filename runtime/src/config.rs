@@ -96,6 +96,10 @@ pub struct RtConfig {
     pub cpus: Option<Vec<usize>>,
     /// Longest spin before a periodic release, µs (see the executor); 0 = sleep only.
     pub spin_max_us: u32,
+    /// A node woken by its input topics polls for at most this long, µs, around each message
+    /// that is due on a steady beat (see `arrival`); 0 = sleep only. For the control path of
+    /// a lockstep graph, where every tick waits for an answer.
+    pub arrival_spin_us: u32,
     /// A best-effort node's scheduling class, so that it yields the CPU to the control path
     /// at once (neither needs a privilege): `idle` (SCHED_IDLE: runs only when nothing else
     /// wants the CPU) or `batch` (SCHED_BATCH: never preempts on wake-up).
@@ -119,6 +123,7 @@ impl Default for RtConfig {
             lock_memory: false,
             cpus: None,
             spin_max_us: 1000,
+            arrival_spin_us: 0,
             policy: None,
             nice: None,
         }
@@ -373,6 +378,12 @@ impl Graph {
                 return Err(err(
                     key("rt.spin_max_us"),
                     format!("expected at most 100000 µs, found {}", n.rt.spin_max_us),
+                ));
+            }
+            if n.rt.arrival_spin_us > 1000 {
+                return Err(err(
+                    key("rt.arrival_spin_us"),
+                    format!("expected at most 1000 µs, found {}", n.rt.arrival_spin_us),
                 ));
             }
             if let Some(cpus) = &n.rt.cpus {

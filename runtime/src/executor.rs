@@ -16,16 +16,7 @@ use crate::config::{BestEffortPolicy, RtConfig};
 use crate::signal;
 use crate::telemetry::Telemetry;
 
-/// CLOCK_MONOTONIC now, ns.
-pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: valid pointer to a timespec.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
+pub use crate::clock::monotonic_ns;
 
 /// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns`. Returns false when a signal interrupted it.
 pub fn sleep_until(deadline_ns: u64) -> bool {

@@ -2,6 +2,8 @@
 //!
 //! - [`transport`]: typed iceoryx2 publish/subscribe with event wake-up, per-graph namespaces,
 //!   stale-resource cleanup.
+//! - [`arrival`]: bounded spinning just before a message that is due (the control path).
+//! - [`clock`]: CLOCK_MONOTONIC in nanoseconds.
 //! - [`executor`]: periodic tasks at absolute deadlines, overrun accounting, real-time settings.
 //! - [`telemetry`]: timing histograms published as `NodeStatus` on the diagnostics topic.
 //! - [`config`]: graph files (TOML) with errors that name file, key and expectation.
@@ -16,6 +18,8 @@
 //! periodically ([`executor::run_periodic`]) or on its ports ([`transport::event_loop`]); the
 //! step neither allocates nor logs.
 
+pub mod arrival;
+pub mod clock;
 pub mod config;
 pub mod executor;
 pub mod kind;

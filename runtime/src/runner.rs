@@ -35,12 +35,13 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::ipc;
 use serde::de::DeserializeOwned;
 
+use crate::arrival::ArrivalSpin;
 use crate::config::{parse_params, ConfigError};
 use crate::executor::{monotonic_ns, run_periodic, PeriodicOptions, Tick};
 use crate::kind::{graph_dir, NodeKind, ParamError};
 use crate::node::NodeContext;
 use crate::telemetry::Telemetry;
-use crate::transport::event_loop_until;
+use crate::transport::event_loop_spinning;
 use crate::wiring::{resolve, Port};
 
 /// What every node kind implements; [`run`] drives it.
@@ -200,7 +201,9 @@ pub fn run<N: Node>(mut ctx: NodeContext) -> anyhow::Result<()> {
             let mut failure = None;
             let mut last_input = monotonic_ns();
             let mut stale = false;
-            let r = event_loop_until(&listeners, idle, |fired| {
+            let mut spin =
+                ArrivalSpin::new(listeners.len(), ctx.config.rt.arrival_spin_us as u64 * 1000);
+            let r = event_loop_spinning(&listeners, idle, &mut spin, |fired| {
                 let t0 = monotonic_ns();
                 let mut s = Step {
                     tick: None,
@@ -238,6 +241,13 @@ pub fn run<N: Node>(mut ctx: NodeContext) -> anyhow::Result<()> {
                     ControlFlow::Break(()) => ControlFlow::Break(()),
                 }
             });
+            if spin.enabled() {
+                log::info!(
+                    "arrival spin: {} messages caught while polling, {:.1} ms polled in all",
+                    spin.caught,
+                    spin.spin_ns as f64 / 1e6
+                );
+            }
             match (failure, r) {
                 (Some(e), _) => Err(e),
                 (None, r) => r.map_err(Into::into),

@@ -2,8 +2,9 @@
 //!
 //! Every topic is two iceoryx2 services of the same name: a publish-subscribe service that
 //! carries the message and an event service whose notification wakes subscribers. A subscriber
-//! never spins: it sleeps in a [`WaitSet`](iceoryx2::prelude::WaitSet) on its listener (see
-//! [`wait_any`]) or is polled by a periodic task.
+//! sleeps in a [`WaitSet`](iceoryx2::prelude::WaitSet) on its listener (see [`event_loop`]) or
+//! is polled by a periodic task; on the control path it may poll for a message that is due
+//! within a bounded window ([`event_loop_spinning`], [`ArrivalSpin`]), never on an idle topic.
 //!
 //! All services of a graph share the iceoryx2 file prefix `daji_<graph>_`, so one graph's shared
 //! memory can be found, and cleaned after a crash, without touching another's.
@@ -39,6 +40,9 @@ use iceoryx2::sample::Sample;
 use iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
+
+use crate::arrival::ArrivalSpin;
+use crate::clock::monotonic_ns;
 
 type Svc = ipc::Service;
 
@@ -524,6 +528,19 @@ pub fn event_loop(
 pub fn event_loop_until(
     listeners: &[&Listener<Svc>],
     first_timeout: Duration,
+    on_wake: impl FnMut(u64) -> std::ops::ControlFlow<(), Duration>,
+) -> Result<(), TransportError> {
+    let mut never = ArrivalSpin::new(listeners.len(), 0);
+    event_loop_spinning(listeners, first_timeout, &mut never, on_wake)
+}
+
+/// [`event_loop_until`] that polls for a message due within the spin policy's cap instead of
+/// going to sleep ([`ArrivalSpin`]); when nothing came by the window's end it sleeps on every
+/// event as usual.
+pub fn event_loop_spinning(
+    listeners: &[&Listener<Svc>],
+    first_timeout: Duration,
+    spin: &mut ArrivalSpin,
     mut on_wake: impl FnMut(u64) -> std::ops::ControlFlow<(), Duration>,
 ) -> Result<(), TransportError> {
     assert!(
@@ -541,20 +558,41 @@ pub fn event_loop_until(
         .map_err(|e| iox_err("attaching to a WaitSet", "*", e))?;
     let mut timeout = first_timeout;
     loop {
+        let mut now = monotonic_ns();
+        let deadline = now + timeout.as_nanos() as u64;
         let mut mask = 0u64;
-        // An interrupted wait (a signal) is not an error: the callback then checks shutdown.
-        let _ = waitset.wait_and_process_once_with_timeout(
-            |id| {
-                for (i, g) in guards.iter().enumerate() {
-                    if id.has_event_from(g) {
-                        let _ = listeners[i].try_wait(|_| {});
-                        mask |= 1 << i;
-                    }
+        if let Some(w) = spin.window(now).filter(|w| w.end_ns <= deadline) {
+            let polling = now;
+            while now < w.end_ns {
+                if matches!(listeners[w.topic].try_wait(|_| {}), Ok(n) if n > 0) {
+                    mask = 1 << w.topic;
+                    spin.caught += 1;
+                    break;
                 }
-                CallbackProgression::Continue
-            },
-            timeout,
-        );
+                std::hint::spin_loop();
+                now = monotonic_ns();
+            }
+            spin.spin_ns += monotonic_ns() - polling;
+        }
+        if mask == 0 {
+            // An interrupted wait (a signal) is not an error: the callback then checks shutdown.
+            let _ = waitset.wait_and_process_once_with_timeout(
+                |id| {
+                    for (i, g) in guards.iter().enumerate() {
+                        if id.has_event_from(g) {
+                            let _ = listeners[i].try_wait(|_| {});
+                            mask |= 1 << i;
+                        }
+                    }
+                    CallbackProgression::Continue
+                },
+                Duration::from_nanos(deadline.saturating_sub(monotonic_ns())),
+            );
+        }
+        let now = monotonic_ns();
+        for i in (0..listeners.len()).filter(|i| mask & (1 << i) != 0) {
+            spin.arrived(i, now);
+        }
         match on_wake(mask) {
             std::ops::ControlFlow::Break(()) => return Ok(()),
             std::ops::ControlFlow::Continue(next) => timeout = next,

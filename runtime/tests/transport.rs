@@ -5,7 +5,8 @@ use std::ops::ControlFlow;
 use std::time::{Duration, Instant};
 
 use daji_msgs::{Instruction, IntentChunk, Message, RobotState};
-use daji_runtime::transport::{self, event_loop, topics, Transport};
+use daji_runtime::arrival::ArrivalSpin;
+use daji_runtime::transport::{self, event_loop, event_loop_spinning, topics, Transport};
 
 /// A test graph's name; its shared-memory files are removed when it goes out of scope
 /// (declare it before the transports, so it drops after them).
@@ -147,6 +148,99 @@ fn event_loop_reports_which_topic_fired() {
     .unwrap();
     assert_eq!(masks, vec![0b10, 0], "instruction fired, then a timeout");
     assert_eq!(s2.receive().unwrap().unwrap().text().unwrap(), "wave");
+}
+
+/// A steady beat (a publisher thread every 150 µs, a 300 µs cap) is caught by polling, every message
+/// arrives, and an idle topic afterwards is slept on, not spun on.
+#[test]
+fn event_loop_polls_for_a_message_due_on_a_steady_beat_and_not_on_an_idle_topic() {
+    let g = graph("sp");
+    let name = g.name().to_string();
+    let a = Transport::new(g.name(), "a").unwrap();
+    // An observer's deep queue: a test that is preempted must not lose messages.
+    let sub = a.observer::<RobotState>(topics::ROBOT_STATE).unwrap();
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    const N: u64 = 400;
+    let beat = std::thread::spawn(move || {
+        let b = Transport::new(&name, "b").unwrap();
+        let publisher = b.publisher::<RobotState>(topics::ROBOT_STATE).unwrap();
+        ready_rx.recv().unwrap();
+        let mut next = transport_now() + 1_000_000;
+        for k in 0..N {
+            // A busy wait gives a beat as steady as a loaded test machine allows.
+            while transport_now() < next {
+                std::hint::spin_loop();
+            }
+            next += 150_000;
+            publisher.publish_with(|s| s.tick = k).unwrap();
+        }
+    });
+    let mut spin = ArrivalSpin::new(1, 300_000);
+    let (mut got, mut stamps) = (Vec::new(), Vec::new());
+    ready_tx.send(()).unwrap();
+    event_loop_spinning(
+        &[sub.listener()],
+        Duration::from_millis(500),
+        &mut spin,
+        |mask| {
+            while let Some(s) = sub.receive().unwrap() {
+                got.push(s.tick);
+                stamps.push(s.header.stamp_ns);
+            }
+            // Ends on the last message, or when 0.5 s pass without one.
+            if got.len() as u64 == N || mask == 0 {
+                ControlFlow::Break(())
+            } else {
+                ControlFlow::Continue(Duration::from_millis(500))
+            }
+        },
+    )
+    .unwrap();
+    beat.join().unwrap();
+    assert_eq!(got, (0..N).collect::<Vec<_>>(), "every message, in order");
+    // Polling can only catch what arrives on the beat: on a machine busy enough to make the
+    // publisher late, there is nothing to assert about it.
+    let on_beat = stamps
+        .windows(2)
+        .filter(|w| (w[1] - w[0]).abs_diff(150_000) < 20_000)
+        .count();
+    if on_beat as u64 > N * 9 / 10 {
+        assert!(
+            spin.caught > N / 4,
+            "a steady beat is caught by polling ({} of {N})",
+            spin.caught
+        );
+    }
+    assert!(spin.spin_ns <= N * 300_000, "each window is capped");
+
+    // The beat has stopped: at most one more window (the next message was due), then sleep.
+    sub.clear_wakeups();
+    let before = spin.spin_ns;
+    let mut wakes = 0;
+    event_loop_spinning(
+        &[sub.listener()],
+        Duration::from_millis(10),
+        &mut spin,
+        |mask| {
+            assert_eq!(mask, 0, "nothing is published any more");
+            wakes += 1;
+            if wakes == 5 {
+                ControlFlow::Break(())
+            } else {
+                ControlFlow::Continue(Duration::from_millis(10))
+            }
+        },
+    )
+    .unwrap();
+    assert!(
+        spin.spin_ns - before <= 300_000,
+        "an idle topic is not spun on ({} ns polled in 50 ms)",
+        spin.spin_ns - before
+    );
+}
+
+fn transport_now() -> u64 {
+    daji_runtime::executor::monotonic_ns()
 }
 
 #[test]

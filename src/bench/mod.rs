@@ -58,6 +58,9 @@ pub enum BenchCmd {
         /// Graph file whose `sim` node parameters to use (model, dt, decimation).
         #[arg(long, default_value = "configs/g1_lockstep.toml")]
         graph: std::path::PathBuf,
+        /// Both nodes' `rt.arrival_spin_us` in the second lockstep run.
+        #[arg(long, default_value_t = 200)]
+        arrival_spin_us: u32,
     },
     /// ONNX policy call and full lockstep tick (observation + policy + physics) of a graph's
     /// onnx-policy on its sim.
@@ -183,7 +186,11 @@ pub fn run(cmd: BenchCmd) -> ExitCode {
             no_load,
             fifo,
         } => executor::run(duration, rate_hz, no_load, fifo),
-        BenchCmd::Sim { ticks, graph } => sim::run(ticks, &graph),
+        BenchCmd::Sim {
+            ticks,
+            graph,
+            arrival_spin_us,
+        } => sim::run(ticks, &graph, arrival_spin_us),
         BenchCmd::Policy { graph, ticks } => policy::run(&graph, ticks),
         BenchCmd::Act {
             model,
