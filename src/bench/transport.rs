@@ -102,14 +102,16 @@ pub(super) fn run(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
             f[4]
         );
     }
-    let p50: f64 = iox
-        .split_whitespace()
-        .nth(1)
-        .and_then(|x| x.parse::<u64>().ok())
-        .map_or(f64::NAN, us);
+    let p50 = |line: &str| {
+        line.split_whitespace()
+            .nth(1)
+            .and_then(|x| x.parse::<u64>().ok())
+            .map_or(f64::NAN, us)
+    };
+    let ratio = p50(&iox) / p50(&uds);
     println!(
-        "goal: iceoryx2 p50 ≤ 20 µs: {}",
-        if p50 <= 20.0 { "met" } else { "NOT met" }
+        "iceoryx2 / socket p50: {ratio:.2}× (goal ≤ 0.8×: {}); the wake-up through iceoryx2's event datagram is the cost (docs/benchmarks.md)",
+        if ratio <= 0.8 { "met" } else { "NOT met" }
     );
     Ok(())
 }
