@@ -47,17 +47,21 @@ pub(crate) struct Stats {
     pub max: u64,
 }
 
-/// The CPU's model name (from /proc/cpuinfo), for bench headers: figures differ by CPU.
+/// The CPU's model name with its family and model numbers (from /proc/cpuinfo), for bench
+/// headers: figures differ by CPU, and a VM's model name ("AMD EPYC") can hide its generation.
 pub(crate) fn cpu_model() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("model name"))
-                .and_then(|l| l.split_once(':'))
-                .map(|(_, v)| v.trim().to_string())
-        })
-        .unwrap_or_else(|| std::env::consts::ARCH.to_string())
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let field = |key: &str| {
+        info.lines()
+            .find(|l| l.split(':').next().map(str::trim) == Some(key))
+            .and_then(|l| l.split_once(':'))
+            .map(|(_, v)| v.trim().to_string())
+    };
+    match (field("model name"), field("cpu family"), field("model")) {
+        (Some(name), Some(family), Some(model)) => format!("{name}, family {family} model {model}"),
+        (Some(name), _, _) => name,
+        _ => std::env::consts::ARCH.to_string(),
+    }
 }
 
 pub(crate) fn stats(mut v: Vec<u64>) -> Stats {

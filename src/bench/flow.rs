@@ -133,7 +133,9 @@ pub fn run(small_chunks: usize, paper_chunks: usize) -> anyhow::Result<()> {
 
     let s = FlowArch::small();
     println!(
-        "DAJI-Flow on this CPU, candle 0.11, {threads} thread(s); history 120 frames, {} Euler steps",
+        "DAJI-Flow on {} ({} cores), candle 0.11, {threads} thread(s); history 120 frames, {} Euler steps",
+        super::common::cpu_model(),
+        std::thread::available_parallelism().map_or(1, |n| n.get()),
         s.euler_steps
     );
     println!(

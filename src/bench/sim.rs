@@ -26,10 +26,11 @@ pub fn run(ticks: u64, graph_path: &Path, arrival_spin_us: u32) -> anyhow::Resul
         .unwrap_or_default();
     let dt = cfg.physics_dt * cfg.decimation as f64;
     println!(
-        "sim: {} (physics dt {} s × {}), standing under the posture controller, {ticks} control ticks",
+        "sim: {} (physics dt {} s × {}), standing under the posture controller, {ticks} control ticks; CPU: {}",
         model.display(),
         cfg.physics_dt,
-        cfg.decimation
+        cfg.decimation,
+        super::common::cpu_model()
     );
 
     // 1 and 2, interleaved in rounds so that machine noise hits both alike:

@@ -19,7 +19,8 @@ pub(super) fn run(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
     let period = (1e9 / rate_hz) as u64;
     let size = std::mem::size_of::<IntentChunk>();
     println!(
-        "transport: IntentChunk ({size} bytes), {samples} samples after {WARMUP} warm-up, {rate_hz} Hz, process → process"
+        "transport: IntentChunk ({size} bytes), {samples} samples after {WARMUP} warm-up, {rate_hz} Hz, process → process; CPU: {}",
+        super::common::cpu_model()
     );
 
     let iox = measure_iceoryx2(&graph, total, period)?;
