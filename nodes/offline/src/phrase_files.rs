@@ -17,11 +17,18 @@ pub(crate) const HELD_OUT_FILES: [(&str, &str); 3] = [
     ),
     ("test.toml", include_str!("../../../data/phrases/test.toml")),
 ];
-/// The next model's test set (a phrasing file, not a built-in split): reported once.
-pub(crate) const EVERYDAY_TEST_FILE: (&str, &str) = (
-    "test_everyday.toml",
-    include_str!("../../../data/phrases/test_everyday.toml"),
-);
+/// Test sets in the phrasing-file form (not built-in splits), each reported once per shipped
+/// model: test_everyday (reported for the shipped model) and test_requests (for the next).
+pub(crate) const TEST_FILES: [(&str, &str); 2] = [
+    (
+        "test_everyday.toml",
+        include_str!("../../../data/phrases/test_everyday.toml"),
+    ),
+    (
+        "test_requests.toml",
+        include_str!("../../../data/phrases/test_requests.toml"),
+    ),
+];
 /// Texts DAJI cannot carry out: the understanding check's calibration set and its test set.
 pub(crate) const OUT_OF_SCOPE_FILES: [(&str, &str); 2] = [
     (
@@ -33,11 +40,11 @@ pub(crate) const OUT_OF_SCOPE_FILES: [(&str, &str); 2] = [
         include_str!("../../../data/phrases/out_of_scope_test.toml"),
     ),
 ];
-/// Every held-out file (development, validation, both test sets, both out-of-scope sets) as
+/// Every held-out file (development, validation, the test sets, both out-of-scope sets) as
 /// (name, text): what a training corpus must never contain.
 pub(crate) fn held_out_files() -> impl Iterator<Item = (&'static str, &'static str)> {
     HELD_OUT_FILES
         .into_iter()
-        .chain([EVERYDAY_TEST_FILE])
+        .chain(TEST_FILES)
         .chain(OUT_OF_SCOPE_FILES)
 }

@@ -366,16 +366,11 @@ mod tests {
 mod file_tests {
     use super::*;
 
-    /// `data/phrases/test_everyday.toml` (the next model's test set) reads as a phrasing file:
-    /// every behaviour, at least four phrasings each, none of them in a built-in set.
+    /// The test sets in the phrasing-file form (`data/phrases/test_everyday.toml`,
+    /// `test_requests.toml`) read as phrasing files: every behaviour, at least four phrasings
+    /// each, none of them in a built-in set or in the other test file.
     #[test]
-    fn the_everyday_test_set_is_a_valid_phrasing_file_apart_from_every_other_set() {
-        let path = concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../../data/phrases/test_everyday.toml"
-        );
-        let set = PhrasingSet::parse(path).unwrap();
-        assert_eq!(set.behaviours().len(), BEHAVIOURS.len());
+    fn the_test_files_are_valid_phrasing_files_apart_from_every_other_set() {
         let b = book();
         let builtin: Vec<&str> = b
             .tiers
@@ -383,14 +378,25 @@ mod file_tests {
             .chain(b.held_out.iter())
             .flat_map(|t| t.values().flatten().copied())
             .collect();
-        for beh in BEHAVIOURS {
-            let ps = set.phrasings(beh.name);
-            assert!(ps.len() >= 4, "{}: {ps:?}", beh.name);
-            for p in ps {
-                assert!(
-                    !builtin.iter().any(|q| q.eq_ignore_ascii_case(p)),
-                    "{p:?} is in a built-in set"
-                );
+        let mut seen: Vec<String> = Vec::new();
+        for (name, _) in crate::phrase_files::TEST_FILES {
+            let path = format!("{}/../../data/phrases/{name}", env!("CARGO_MANIFEST_DIR"));
+            let set = PhrasingSet::parse(&path).unwrap();
+            assert_eq!(set.behaviours().len(), BEHAVIOURS.len(), "{name}");
+            for beh in BEHAVIOURS {
+                let ps = set.phrasings(beh.name);
+                assert!(ps.len() >= 4, "{name} {}: {ps:?}", beh.name);
+                for p in ps {
+                    assert!(
+                        !builtin.iter().any(|q| q.eq_ignore_ascii_case(p)),
+                        "{name}: {p:?} is in a built-in set"
+                    );
+                    assert!(
+                        !seen.iter().any(|q| q.eq_ignore_ascii_case(p)),
+                        "{name}: {p:?} is in another test file"
+                    );
+                    seen.push(p.to_string());
+                }
             }
         }
         let bad = std::env::temp_dir().join(format!("daji-phr-{}.toml", std::process::id()));
