@@ -471,8 +471,10 @@ fn intent_chunks_cross_a_link_and_act_falls_back_when_it_is_cut() {
     assert!(all_safe(&j));
 
     // Cut: no chunk arrives, Act holds the last latent, then stands (source 2), commands safe.
+    // What it already has lasts up to 0.7 s: the current chunk (0.3 s), the one Flow sent
+    // ahead of it (`lead_chunks` = 1, 0.3 s) and the 0.1 s hold.
     a.set_link(&va, false);
-    let _ = watch(0.5);
+    let _ = watch(0.8);
     let (e, _, j) = watch(2.0);
     assert!(
         !e.is_empty() && !j.is_empty(),
