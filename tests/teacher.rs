@@ -52,7 +52,7 @@ fn lockstep_walker_follows_a_published_velocity_command_for_20_s() {
         }
     };
     observe(50, &mut states);
-    let send = daji()
+    let mut send = daji()
         .args([
             "send",
             "velocity",
@@ -65,9 +65,18 @@ fn lockstep_walker_follows_a_published_velocity_command_for_20_s() {
             "0",
         ])
         .stdout(Stdio::null())
-        .status()
+        .spawn()
         .unwrap();
-    assert!(send.success());
+    // The lockstep sim runs on while `daji send` starts (on a fast machine, more than the
+    // 24 s measured below): keep observing until it has sent, and count from there.
+    let sent = loop {
+        if let Some(status) = send.try_wait().unwrap() {
+            break status;
+        }
+        let next = states.last().unwrap().tick + 1;
+        observe(next, &mut states);
+    };
+    assert!(sent.success());
     let sent_at = states.last().unwrap().tick;
     observe(sent_at + 1200, &mut states);
     run.signal(libc::SIGINT);
