@@ -589,9 +589,11 @@ pub fn event_loop_spinning(
                 Duration::from_nanos(deadline.saturating_sub(monotonic_ns())),
             );
         }
-        let now = monotonic_ns();
-        for i in (0..listeners.len()).filter(|i| mask & (1 << i) != 0) {
-            spin.arrived(i, now);
+        if spin.enabled() {
+            let now = monotonic_ns();
+            for i in (0..listeners.len()).filter(|i| mask & (1 << i) != 0) {
+                spin.arrived(i, now);
+            }
         }
         match on_wake(mask) {
             std::ops::ControlFlow::Break(()) => return Ok(()),

@@ -6,6 +6,7 @@ use std::time::{Duration, Instant};
 
 use daji_msgs::{Instruction, IntentChunk, Message, RobotState};
 use daji_runtime::arrival::ArrivalSpin;
+use daji_runtime::clock::monotonic_ns;
 use daji_runtime::transport::{self, event_loop, event_loop_spinning, topics, Transport};
 
 /// A test graph's name; its shared-memory files are removed when it goes out of scope
@@ -165,10 +166,10 @@ fn event_loop_polls_for_a_message_due_on_a_steady_beat_and_not_on_an_idle_topic(
         let b = Transport::new(&name, "b").unwrap();
         let publisher = b.publisher::<RobotState>(topics::ROBOT_STATE).unwrap();
         ready_rx.recv().unwrap();
-        let mut next = transport_now() + 1_000_000;
+        let mut next = monotonic_ns() + 1_000_000;
         for k in 0..N {
             // A busy wait gives a beat as steady as a loaded test machine allows.
-            while transport_now() < next {
+            while monotonic_ns() < next {
                 std::hint::spin_loop();
             }
             next += 150_000;
@@ -237,10 +238,6 @@ fn event_loop_polls_for_a_message_due_on_a_steady_beat_and_not_on_an_idle_topic(
         "an idle topic is not spun on ({} ns polled in 50 ms)",
         spin.spin_ns - before
     );
-}
-
-fn transport_now() -> u64 {
-    daji_runtime::executor::monotonic_ns()
 }
 
 #[test]
