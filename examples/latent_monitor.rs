@@ -43,7 +43,7 @@ impl Node for LatentMonitor {
     }
 
     fn trigger<'p>(&self, chunks: &'p Self::Ports) -> Trigger<'p> {
-        Trigger::on(vec![chunks.listener()])
+        Trigger::on(vec![chunks])
     }
 
     fn step(&mut self, chunks: &Self::Ports, step: &mut Step) -> anyhow::Result<()> {

@@ -93,7 +93,7 @@ pub fn record(a: RecordArgs) -> ExitCode {
         let (mut rec, sources) = Recorder::new(&t, &p, a.out.clone(), Path::new("."), false)?;
         eprintln!("recording graph {} into {}", a.graph, a.out.display());
         let end = a.duration.map(|d| monotonic_ns() + (d * 1e9) as u64);
-        event_loop(&sources.listeners(), Duration::from_millis(100), |_| {
+        event_loop(&sources.inboxes(), Duration::from_millis(100), |_| {
             rec.poll(&sources);
             let stop = daji_runtime::signal::requested().is_some()
                 || end.is_some_and(|e| monotonic_ns() >= e)

@@ -5,12 +5,12 @@
 //! whole copy. On the control path of a lockstep graph every tick waits for an answer that
 //! comes within tens of microseconds (the command answering a state, the next state after the
 //! physics step), on a steady beat. An event loop with an [`ArrivalSpin`] predicts the next
-//! arrival from the last ones and, when it is due within `rt.arrival_spin_us`, polls for it
-//! instead of going to sleep; otherwise, or when nothing came by the end of the window, it
-//! sleeps on the event as usual. A topic without a steady beat (instructions, chunks, an idle
-//! topic) predicts nothing and is never spun on, and no window is longer than the cap. Timed
-//! sleeps are not used to wake up ahead of a message: on a virtual machine they wake later
-//! than the event itself would.
+//! arrival from the last ones and polls for it in a window of at most `rt.arrival_spin_us`
+//! that ends just after it is due: it sleeps on the event until the window opens (a timed
+//! wake-up that the message's own notification may pre-empt), then polls the queue in shared
+//! memory, and sleeps on the event again when nothing came by the window's end. A topic
+//! without a steady beat (instructions, chunks, an idle topic) predicts nothing and is never
+//! spun on, and no window is longer than the cap.
 
 /// Predicts the next arrival on one topic from the spacing of the previous ones.
 #[derive(Debug, Clone, Default)]
@@ -55,12 +55,13 @@ impl ArrivalBeat {
     }
 }
 
-/// How long to poll for the next message of one topic.
+/// When to poll for the next message of one topic.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SpinWindow {
     /// Which topic (its index in the loop's list).
     pub topic: usize,
-    /// Poll until then, ns.
+    /// Poll from then until `end_ns`, ns.
+    pub start_ns: u64,
     pub end_ns: u64,
 }
 
@@ -96,9 +97,9 @@ impl ArrivalSpin {
         }
     }
 
-    /// Whether to poll from `now_ns`, and until when: the topic due first, if it is due soon
-    /// enough that polling until twice its deviation past the predicted time (at least 5 µs)
-    /// takes at most `max_ns`.
+    /// The next window still open at `now_ns`: for the topic due first, `max_ns` of polling
+    /// that ends twice its deviation (at least 5 µs, at most half the window) past the
+    /// predicted arrival.
     pub fn window(&self, now_ns: u64) -> Option<SpinWindow> {
         if !self.enabled() {
             return None;
@@ -109,8 +110,11 @@ impl ArrivalSpin {
             .filter_map(|(topic, b)| {
                 let (due, dev) = b.next()?;
                 let end_ns = due + (2 * dev + 5_000).min(self.max_ns / 2);
-                (end_ns > now_ns && end_ns - now_ns <= self.max_ns)
-                    .then_some(SpinWindow { topic, end_ns })
+                (end_ns > now_ns).then_some(SpinWindow {
+                    topic,
+                    start_ns: end_ns.saturating_sub(self.max_ns),
+                    end_ns,
+                })
             })
             .min_by_key(|w| w.end_ns)
     }
@@ -146,19 +150,26 @@ mod tests {
     }
 
     #[test]
-    fn only_a_message_due_within_the_cap_is_spun_on() {
+    fn each_window_is_capped_and_ends_just_after_the_message_is_due() {
         let mut s = ArrivalSpin::new(2, 50_000);
         for k in 0..20u64 {
             s.arrived(0, k * 1_000_000);
             s.arrived(1, 5_000_000 + k * 700_000);
         }
         // Topic 0 is due at 20 ms, topic 1 at 19 ms.
-        assert_eq!(s.window(18_500_000), None, "nothing is due within 50 µs");
-        let w = s.window(18_980_000).expect("topic 1 is due in 20 µs");
+        let w = s.window(18_500_000).expect("topic 1 is due next");
         assert_eq!(w.topic, 1);
-        assert!(w.end_ns > 19_000_000 && w.end_ns - 18_980_000 <= 50_000);
-        assert_eq!(s.window(19_100_000), None, "topic 1's window has passed");
-        assert_eq!(s.window(19_990_000).map(|w| w.topic), Some(0));
+        assert!(w.end_ns > 19_000_000 && w.end_ns <= 19_025_000, "{w:?}");
+        assert_eq!(w.end_ns - w.start_ns, 50_000, "the window is the cap");
+        assert_eq!(
+            s.window(18_980_000),
+            Some(w),
+            "the same window while it is open"
+        );
+        let w0 = s.window(19_100_000).expect("topic 1's window has passed");
+        assert_eq!(w0.topic, 0);
+        assert!(w0.start_ns > 19_900_000 && w0.end_ns > 20_000_000);
+        assert_eq!(s.window(20_100_000), None, "nothing is due any more");
         assert_eq!(
             ArrivalSpin::new(2, 0).window(19_990_000),
             None,

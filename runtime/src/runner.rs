@@ -16,7 +16,7 @@
 //!         Ok((Counter { seen: 0 }, ctx.transport.subscriber(&p.topic)?))
 //!     }
 //!     fn trigger<'p>(&self, sub: &'p Self::Ports) -> Trigger<'p> {
-//!         Trigger::on(vec![sub.listener()])
+//!         Trigger::on(vec![sub])
 //!     }
 //!     fn step(&mut self, sub: &Self::Ports, _: &mut Step) -> anyhow::Result<()> {
 //!         while let Some(_) = sub.receive()? { self.seen += 1; }
@@ -31,8 +31,6 @@ use std::path::Path;
 use std::time::Duration;
 
 use daji_msgs::NodeHealth;
-use iceoryx2::port::listener::Listener;
-use iceoryx2::prelude::ipc;
 use serde::de::DeserializeOwned;
 
 use crate::arrival::ArrivalSpin;
@@ -41,7 +39,7 @@ use crate::executor::{monotonic_ns, run_periodic, PeriodicOptions, Tick};
 use crate::kind::{graph_dir, NodeKind, ParamError};
 use crate::node::NodeContext;
 use crate::telemetry::Telemetry;
-use crate::transport::event_loop_spinning;
+use crate::transport::{event_loop_spinning, Inbox};
 use crate::wiring::{resolve, Port};
 
 /// What every node kind implements; [`run`] drives it.
@@ -87,11 +85,11 @@ pub enum Trigger<'p> {
     /// Every `period_ns` on the runtime's periodic executor (absolute deadlines, misses
     /// counted).
     Periodic { period_ns: u64 },
-    /// When any listener fires; also after `idle` without one (so the node can do
-    /// housekeeping). With `stale_after`, health turns `Warn` while no listener fires for that
+    /// When any input is notified; also after `idle` without one (so the node can do
+    /// housekeeping). With `stale_after`, health turns `Warn` while no input comes for that
     /// long, and back when one does.
     Ports {
-        listeners: Vec<&'p Listener<ipc::Service>>,
+        inputs: Vec<&'p dyn Inbox>,
         idle: Duration,
         stale_after: Option<Duration>,
     },
@@ -105,10 +103,10 @@ impl<'p> Trigger<'p> {
         }
     }
 
-    /// On these listeners, with a 100 ms idle wake-up and no staleness check.
-    pub fn on(listeners: Vec<&'p Listener<ipc::Service>>) -> Self {
+    /// On these inputs, with a 100 ms idle wake-up and no staleness check.
+    pub fn on(inputs: Vec<&'p dyn Inbox>) -> Self {
         Trigger::Ports {
-            listeners,
+            inputs,
             idle: Duration::from_millis(100),
             stale_after: None,
         }
@@ -194,7 +192,7 @@ pub fn run<N: Node>(mut ctx: NodeContext) -> anyhow::Result<()> {
             failure.map_or(Ok(()), Err)
         }
         Trigger::Ports {
-            listeners,
+            inputs,
             idle,
             stale_after,
         } => {
@@ -202,8 +200,12 @@ pub fn run<N: Node>(mut ctx: NodeContext) -> anyhow::Result<()> {
             let mut last_input = monotonic_ns();
             let mut stale = false;
             let mut spin =
-                ArrivalSpin::new(listeners.len(), ctx.config.rt.arrival_spin_us as u64 * 1000);
-            let r = event_loop_spinning(&listeners, idle, &mut spin, |fired| {
+                ArrivalSpin::new(inputs.len(), ctx.config.rt.arrival_spin_us as u64 * 1000);
+            if spin.enabled() {
+                // The sleep until a window opens must not end 50 µs late (Linux's default slack).
+                crate::executor::set_min_timer_slack();
+            }
+            let r = event_loop_spinning(&inputs, idle, &mut spin, |fired| {
                 let t0 = monotonic_ns();
                 let mut s = Step {
                     tick: None,

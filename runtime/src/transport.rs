@@ -2,7 +2,7 @@
 //!
 //! Every topic is two iceoryx2 services of the same name: a publish-subscribe service that
 //! carries the message and an event service whose notification wakes subscribers. A subscriber
-//! sleeps in a [`WaitSet`](iceoryx2::prelude::WaitSet) on its listener (see [`event_loop`]) or
+//! sleeps on its listener's socket (`ppoll` over every input, see [`event_loop`]) or
 //! is polled by a periodic task; on the control path it may poll for a message that is due
 //! within a bounded window ([`event_loop_spinning`], [`ArrivalSpin`]), never on an idle topic.
 //!
@@ -500,24 +500,39 @@ impl<T: Message> Subscriber<T> {
         matches!(self.listener.timed_wait(|_| {}, timeout), Ok(n) if n > 0)
     }
 
-    pub fn listener(&self) -> &Listener<Svc> {
-        &self.listener
-    }
-
     pub fn topic(&self) -> &str {
         &self.topic
     }
 }
 
-/// Runs an event loop: sleeps in one WaitSet on `listeners` and calls `on_wake` with a bit mask
-/// of the listeners that fired (bit i = `listeners[i]`; their notifications are consumed), or
-/// with 0 when `timeout` passed without an event. Returns when `on_wake` says `Break`.
+/// What an event loop waits on: a listener to sleep on, and a look at the queue behind it. The
+/// look lets a loop that polls for a due message see it in shared memory as soon as it is
+/// sent, before the notification that follows it.
+pub trait Inbox {
+    fn listener(&self) -> &Listener<Svc>;
+    /// Whether a message is queued (without taking it).
+    fn pending(&self) -> bool;
+}
+
+impl<T: Message> Inbox for Subscriber<T> {
+    fn listener(&self) -> &Listener<Svc> {
+        &self.listener
+    }
+    fn pending(&self) -> bool {
+        Subscriber::pending(self)
+    }
+}
+
+/// Runs an event loop: sleeps on the listeners of `inputs` and calls `on_wake`
+/// with a bit mask of the inputs that fired (bit i = `inputs[i]`; their notifications are
+/// consumed), or with 0 when `timeout` passed without an event. Returns when `on_wake` says
+/// `Break`.
 pub fn event_loop(
-    listeners: &[&Listener<Svc>],
+    inputs: &[&dyn Inbox],
     timeout: Duration,
     mut on_wake: impl FnMut(u64) -> std::ops::ControlFlow<()>,
 ) -> Result<(), TransportError> {
-    event_loop_until(listeners, timeout, |mask| match on_wake(mask) {
+    event_loop_until(inputs, timeout, |mask| match on_wake(mask) {
         std::ops::ControlFlow::Break(()) => std::ops::ControlFlow::Break(()),
         std::ops::ControlFlow::Continue(()) => std::ops::ControlFlow::Continue(timeout),
     })
@@ -526,72 +541,95 @@ pub fn event_loop(
 /// [`event_loop`] whose callback sets the next timeout (`Continue(timeout)`): a node with a
 /// deadline of its own (the hot-standby Act) sleeps exactly until it, never polls.
 pub fn event_loop_until(
-    listeners: &[&Listener<Svc>],
+    inputs: &[&dyn Inbox],
     first_timeout: Duration,
     on_wake: impl FnMut(u64) -> std::ops::ControlFlow<(), Duration>,
 ) -> Result<(), TransportError> {
-    let mut never = ArrivalSpin::new(listeners.len(), 0);
-    event_loop_spinning(listeners, first_timeout, &mut never, on_wake)
+    let mut never = ArrivalSpin::new(inputs.len(), 0);
+    event_loop_spinning(inputs, first_timeout, &mut never, on_wake)
 }
 
 /// [`event_loop_until`] that polls for a message due within the spin policy's cap instead of
 /// going to sleep ([`ArrivalSpin`]); when nothing came by the window's end it sleeps on every
-/// event as usual.
+/// event as usual. Polling looks at the queue in shared memory ([`Inbox::pending`]), so the
+/// message is seen as soon as it is sent; the notification that follows it is consumed after
+/// the callback, off the critical path, and never counts as a second arrival.
 pub fn event_loop_spinning(
-    listeners: &[&Listener<Svc>],
+    inputs: &[&dyn Inbox],
     first_timeout: Duration,
     spin: &mut ArrivalSpin,
     mut on_wake: impl FnMut(u64) -> std::ops::ControlFlow<(), Duration>,
 ) -> Result<(), TransportError> {
-    assert!(
-        listeners.len() <= 64,
-        "event_loop takes at most 64 listeners"
-    );
-    let waitset = WaitSetBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Svc>()
-        .map_err(|e| iox_err("creating a WaitSet", "*", e))?;
-    let guards = listeners
+    assert!(inputs.len() <= 64, "event_loop takes at most 64 inputs");
+    let mut fds: Vec<libc::pollfd> = inputs
         .iter()
-        .map(|l| waitset.attach_notification(*l))
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| iox_err("attaching to a WaitSet", "*", e))?;
+        .map(|i| libc::pollfd {
+            // SAFETY: the descriptor stays open while the listener lives, which outlives the loop.
+            fd: unsafe { i.listener().file_descriptor().native_handle() },
+            events: libc::POLLIN,
+            revents: 0,
+        })
+        .collect();
+    let bits = |mask: u64| (0..inputs.len()).filter(move |i| mask & (1 << i) != 0);
     let mut timeout = first_timeout;
+    // Inputs whose message was caught by polling while its notification may still be coming.
+    let mut owed = 0u64;
     loop {
         let mut now = monotonic_ns();
         let deadline = now + timeout.as_nanos() as u64;
         let mut mask = 0u64;
-        if let Some(w) = spin.window(now).filter(|w| w.end_ns <= deadline) {
-            let polling = now;
-            while now < w.end_ns {
-                if matches!(listeners[w.topic].try_wait(|_| {}), Ok(n) if n > 0) {
-                    mask = 1 << w.topic;
-                    spin.caught += 1;
-                    break;
-                }
-                std::hint::spin_loop();
-                now = monotonic_ns();
+        // Consume the notifications that have come for messages already handled. A message
+        // queued meanwhile is this wake-up, whichever notification stood for it.
+        for i in bits(owed) {
+            if matches!(inputs[i].listener().try_wait(|_| {}), Ok(n) if n > 0) {
+                owed &= !(1 << i);
             }
-            spin.spin_ns += monotonic_ns() - polling;
+            if inputs[i].pending() {
+                mask |= 1 << i;
+            }
         }
-        if mask == 0 {
-            // An interrupted wait (a signal) is not an error: the callback then checks shutdown.
-            let _ = waitset.wait_and_process_once_with_timeout(
-                |id| {
-                    for (i, g) in guards.iter().enumerate() {
-                        if id.has_event_from(g) {
-                            let _ = listeners[i].try_wait(|_| {});
-                            mask |= 1 << i;
-                        }
+        // One window per wake-up: sleep until it opens (the message's notification may come
+        // first), poll the queue until it closes, then sleep until the deadline.
+        let mut window = spin.window(now).filter(|w| w.end_ns <= deadline);
+        while mask == 0 {
+            now = monotonic_ns();
+            if let Some(w) = window.filter(|w| w.start_ns <= now) {
+                window = None;
+                let polling = now;
+                while now < w.end_ns {
+                    if inputs[w.topic].pending() {
+                        mask = 1 << w.topic;
+                        owed |= mask;
+                        spin.caught += 1;
+                        break;
                     }
-                    CallbackProgression::Continue
-                },
-                Duration::from_nanos(deadline.saturating_sub(monotonic_ns())),
-            );
+                    // Yield, not just spin: the publisher may be waiting for this CPU.
+                    // SAFETY: no arguments, no memory.
+                    unsafe { libc::sched_yield() };
+                    now = monotonic_ns();
+                }
+                spin.spin_ns += monotonic_ns() - polling;
+                continue;
+            }
+            let until = window.map_or(deadline, |w| w.start_ns);
+            let mut fired = 0u64;
+            for i in bits(wait_readable(&mut fds, until.saturating_sub(now))) {
+                let _ = inputs[i].listener().try_wait(|_| {});
+                fired |= 1 << i;
+            }
+            // A late notification of a message already handled is no new input.
+            let stale = bits(fired & owed)
+                .filter(|&i| !inputs[i].pending())
+                .fold(0, |m, i| m | 1 << i);
+            owed &= !fired;
+            mask = fired & !stale;
+            if (fired == 0 && window.is_none()) || monotonic_ns() >= deadline {
+                break;
+            }
         }
         if spin.enabled() {
             let now = monotonic_ns();
-            for i in (0..listeners.len()).filter(|i| mask & (1 << i) != 0) {
+            for i in bits(mask) {
                 spin.arrived(i, now);
             }
         }
@@ -600,4 +638,31 @@ pub fn event_loop_spinning(
             std::ops::ControlFlow::Continue(next) => timeout = next,
         }
     }
+}
+
+/// Sleeps until one of `fds` (the listeners' datagram sockets) is readable or `timeout_ns`
+/// passes; the bit mask of the readable ones. `ppoll` takes the timeout in nanoseconds, where
+/// a WaitSet rounds it up to the next millisecond: a window that opens in 50 µs is slept until,
+/// not overslept. An interrupted wait (a signal) returns 0: the callback then checks shutdown.
+fn wait_readable(fds: &mut [libc::pollfd], timeout_ns: u64) -> u64 {
+    let ts = libc::timespec {
+        tv_sec: (timeout_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (timeout_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: `fds` is a valid array of pollfd for the call's duration; no signal mask.
+    let n = unsafe {
+        libc::ppoll(
+            fds.as_mut_ptr(),
+            fds.len() as libc::nfds_t,
+            &ts,
+            std::ptr::null(),
+        )
+    };
+    if n <= 0 {
+        return 0;
+    }
+    fds.iter()
+        .enumerate()
+        .filter(|(_, f)| f.revents & libc::POLLIN != 0)
+        .fold(0, |m, (i, _)| m | 1 << i)
 }

@@ -134,28 +134,36 @@ fn event_loop_reports_which_topic_fired() {
     p2.publish(&Instruction::new(1, "wave", 0, 0).unwrap())
         .unwrap();
     let mut masks = Vec::new();
-    event_loop(
-        &[s1.listener(), s2.listener()],
-        Duration::from_millis(20),
-        |mask| {
-            masks.push(mask);
-            if masks.len() == 2 {
-                ControlFlow::Break(())
-            } else {
-                ControlFlow::Continue(())
-            }
-        },
-    )
+    event_loop(&[&s1, &s2], Duration::from_millis(20), |mask| {
+        masks.push(mask);
+        if masks.len() == 2 {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    })
     .unwrap();
     assert_eq!(masks, vec![0b10, 0], "instruction fired, then a timeout");
     assert_eq!(s2.receive().unwrap().unwrap().text().unwrap(), "wave");
 }
 
-/// A steady beat (a publisher thread every 150 µs, a 300 µs cap) is caught by polling, every message
-/// arrives, and an idle topic afterwards is slept on, not spun on.
+/// A steady beat (a publisher thread every 150 µs, a 300 µs cap: the window is open when the
+/// callback returns) is caught by polling, every message arrives, the notification behind a
+/// caught message wakes nobody, and an idle topic afterwards is slept on, not spun on.
 #[test]
 fn event_loop_polls_for_a_message_due_on_a_steady_beat_and_not_on_an_idle_topic() {
-    let g = graph("sp");
+    polls_on_a_steady_beat("sp", 150_000, 300_000);
+}
+
+/// The same with a 1 ms beat: the loop sleeps until each 300 µs window opens (a timed wake-up
+/// of microsecond precision), then polls.
+#[test]
+fn event_loop_sleeps_until_the_window_of_a_slower_beat_opens() {
+    polls_on_a_steady_beat("sw", 1_000_000, 300_000);
+}
+
+fn polls_on_a_steady_beat(tag: &str, period_ns: u64, cap_ns: u64) {
+    let g = graph(tag);
     let name = g.name().to_string();
     let a = Transport::new(g.name(), "a").unwrap();
     // An observer's deep queue: a test that is preempted must not lose messages.
@@ -172,69 +180,75 @@ fn event_loop_polls_for_a_message_due_on_a_steady_beat_and_not_on_an_idle_topic(
             while monotonic_ns() < next {
                 std::hint::spin_loop();
             }
-            next += 150_000;
+            next += period_ns;
             publisher.publish_with(|s| s.tick = k).unwrap();
         }
     });
-    let mut spin = ArrivalSpin::new(1, 300_000);
+    let mut spin = ArrivalSpin::new(1, cap_ns);
     let (mut got, mut stamps) = (Vec::new(), Vec::new());
+    let mut empty_wakes = 0u64;
     ready_tx.send(()).unwrap();
-    event_loop_spinning(
-        &[sub.listener()],
-        Duration::from_millis(500),
-        &mut spin,
-        |mask| {
-            while let Some(s) = sub.receive().unwrap() {
-                got.push(s.tick);
-                stamps.push(s.header.stamp_ns);
-            }
-            // Ends on the last message, or when 0.5 s pass without one.
-            if got.len() as u64 == N || mask == 0 {
-                ControlFlow::Break(())
-            } else {
-                ControlFlow::Continue(Duration::from_millis(500))
-            }
-        },
-    )
+    event_loop_spinning(&[&sub], Duration::from_millis(500), &mut spin, |mask| {
+        let before = got.len();
+        while let Some(s) = sub.receive().unwrap() {
+            got.push(s.tick);
+            stamps.push(s.header.stamp_ns);
+        }
+        if mask != 0 && got.len() == before {
+            empty_wakes += 1;
+        }
+        // Ends on the last message, or when 0.5 s pass without one.
+        if got.last() == Some(&(N - 1)) || mask == 0 {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(Duration::from_millis(500))
+        }
+    })
     .unwrap();
     beat.join().unwrap();
-    assert_eq!(got, (0..N).collect::<Vec<_>>(), "every message, in order");
-    // Polling can only catch what arrives on the beat: on a machine busy enough to make the
-    // publisher late, there is nothing to assert about it.
+    assert!(got.windows(2).all(|w| w[0] < w[1]), "in order: {got:?}");
+    assert_eq!(got.last(), Some(&(N - 1)), "the last message woke the loop");
+    // Polling can only catch what arrives on the beat, and a 32-message queue loses the oldest
+    // when a machine busy enough to make the publisher late deschedules the loop for 5 ms:
+    // on such a machine there is nothing more to assert.
     let on_beat = stamps
         .windows(2)
-        .filter(|w| (w[1] - w[0]).abs_diff(150_000) < 20_000)
+        .filter(|w| (w[1] - w[0]).abs_diff(period_ns) < 20_000)
         .count();
     if on_beat as u64 > N * 9 / 10 {
+        assert_eq!(got, (0..N).collect::<Vec<_>>(), "every message");
         assert!(
             spin.caught > N / 4,
             "a steady beat is caught by polling ({} of {N})",
             spin.caught
         );
     }
-    assert!(spin.spin_ns <= N * 300_000, "each window is capped");
+    assert!(spin.spin_ns <= N * cap_ns, "each window is capped");
+    // A message read before its notification came (polled, or sent while the callback read)
+    // must not wake the loop a second time: a few such wake-ups may happen when a message is
+    // sent during the callback, one per caught message would be a bug.
+    assert!(
+        empty_wakes <= N / 20,
+        "{empty_wakes} wake-ups found nothing new ({} caught by polling)",
+        spin.caught
+    );
 
     // The beat has stopped: at most one more window (the next message was due), then sleep.
     sub.clear_wakeups();
     let before = spin.spin_ns;
     let mut wakes = 0;
-    event_loop_spinning(
-        &[sub.listener()],
-        Duration::from_millis(10),
-        &mut spin,
-        |mask| {
-            assert_eq!(mask, 0, "nothing is published any more");
-            wakes += 1;
-            if wakes == 5 {
-                ControlFlow::Break(())
-            } else {
-                ControlFlow::Continue(Duration::from_millis(10))
-            }
-        },
-    )
+    event_loop_spinning(&[&sub], Duration::from_millis(10), &mut spin, |mask| {
+        assert_eq!(mask, 0, "nothing is published any more");
+        wakes += 1;
+        if wakes == 5 {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(Duration::from_millis(10))
+        }
+    })
     .unwrap();
     assert!(
-        spin.spin_ns - before <= 300_000,
+        spin.spin_ns - before <= cap_ns,
         "an idle topic is not spun on ({} ns polled in 50 ms)",
         spin.spin_ns - before
     );

@@ -220,7 +220,7 @@ impl Node for SimNode {
             SimMode::Realtime => Trigger::Periodic {
                 period_ns: self.cfg.control_period_ns(),
             },
-            SimMode::Lockstep => Trigger::on(vec![ports.commands.listener()]),
+            SimMode::Lockstep => Trigger::on(vec![&ports.commands]),
         }
     }
 

@@ -124,7 +124,7 @@ impl Node for RenderNode {
     }
 
     fn trigger<'p>(&self, sub: &'p Self::Ports) -> Trigger<'p> {
-        Trigger::on(vec![sub.listener()])
+        Trigger::on(vec![sub])
     }
 
     fn step(&mut self, sub: &Self::Ports, _: &mut Step) -> anyhow::Result<()> {

@@ -47,6 +47,23 @@ pub(crate) struct Stats {
     pub max: u64,
 }
 
+/// Pins the calling process to CPU `cpu` when the machine has more than one (a sender and a
+/// receiver that poll must not share a CPU: the poller would keep the sender waiting for it);
+/// the CPU it runs on, if pinned.
+pub(crate) fn pin_to_cpu(cpu: usize) -> Option<usize> {
+    let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if n < 2 {
+        return None;
+    }
+    let cfg = daji_runtime::config::RtConfig {
+        cpus: Some(vec![cpu % n]),
+        ..Default::default()
+    };
+    daji_runtime::executor::apply_rt(&cfg)
+        .affinity
+        .map(|c| c[0])
+}
+
 /// The CPU's model name with its family and model numbers (from /proc/cpuinfo), for bench
 /// headers: figures differ by CPU, and a VM's model name ("AMD EPYC") can hide its generation.
 pub(crate) fn cpu_model() -> String {

@@ -33,6 +33,10 @@ pub enum BenchCmd {
         /// Publication rate, Hz.
         #[arg(long, default_value_t = 1000.0)]
         rate_hz: f64,
+        /// The subscriber's `rt.arrival_spin_us` in the third run (poll for the sample that is
+        /// due, at most this long per sample).
+        #[arg(long, default_value_t = 200)]
+        arrival_spin_us: u32,
     },
     /// Period error of a periodic task while another process burns a core: daji's absolute-
     /// deadline executor vs a relative-sleep loop.
@@ -170,6 +174,9 @@ pub enum BenchCmd {
         graph: String,
         #[arg(long)]
         samples: usize,
+        /// iceoryx2: poll at most this long for the sample that is due (0: sleep on the event).
+        #[arg(long, default_value_t = 0)]
+        arrival_spin_us: u32,
     },
     /// (internal) burns one core until killed.
     #[command(hide = true)]
@@ -179,7 +186,11 @@ pub enum BenchCmd {
 pub fn run(cmd: BenchCmd) -> ExitCode {
     daji_runtime::signal::install();
     let r = match cmd {
-        BenchCmd::Transport { samples, rate_hz } => transport::run(samples, rate_hz),
+        BenchCmd::Transport {
+            samples,
+            rate_hz,
+            arrival_spin_us,
+        } => transport::run(samples, rate_hz, arrival_spin_us),
         BenchCmd::Executor {
             duration,
             rate_hz,
@@ -235,7 +246,8 @@ pub fn run(cmd: BenchCmd) -> ExitCode {
             mode,
             graph,
             samples,
-        } => receiver::run(&mode, &graph, samples),
+            arrival_spin_us,
+        } => receiver::run(&mode, &graph, samples, arrival_spin_us),
         BenchCmd::Burn => executor::burn(),
     };
     match r {

@@ -6,13 +6,57 @@ use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
 use std::time::{Duration, Instant};
 
 use daji_msgs::{IntentChunk, Message};
-use daji_runtime::transport::{event_loop, Transport};
+use daji_runtime::arrival::ArrivalSpin;
+use daji_runtime::transport::{event_loop_spinning, Transport};
 
 use super::common::{stats, WARMUP};
 
-/// Child side: receives `samples` messages, prints `count p50 p99 max lost` (ns) of the
-/// post-warm-up latencies (receive time − publication stamp).
-pub(super) fn run(mode: &str, graph: &str, samples: usize) -> anyhow::Result<()> {
+/// What a receiving child reports: latencies after the warm-up (ns), messages lost, and the
+/// share of its run spent polling for due messages.
+pub(super) struct Received {
+    pub count: u64,
+    pub p50_ns: u64,
+    pub p99_ns: u64,
+    pub max_ns: u64,
+    pub lost: u64,
+    pub spin_share: f64,
+}
+
+impl Received {
+    /// Reads the child's result line.
+    pub fn parse(label: &str, line: &str) -> anyhow::Result<Self> {
+        let f: Vec<&str> = line.split_whitespace().collect();
+        let int = |i: usize| f.get(i).and_then(|x| x.parse::<u64>().ok());
+        match (int(0), int(1), int(2), int(3), int(4), f.get(5)) {
+            (Some(count), Some(p50_ns), Some(p99_ns), Some(max_ns), Some(lost), Some(share)) => {
+                Ok(Self {
+                    count,
+                    p50_ns,
+                    p99_ns,
+                    max_ns,
+                    lost,
+                    spin_share: share.parse()?,
+                })
+            }
+            _ => anyhow::bail!("{label}: unexpected result line {line:?}"),
+        }
+    }
+}
+
+/// Child side: receives `samples` messages, prints `count p50 p99 max lost spin_share` (ns,
+/// and the share of the run spent polling) of the post-warm-up latencies (receive time −
+/// publication stamp).
+pub(super) fn run(
+    mode: &str,
+    graph: &str,
+    samples: usize,
+    arrival_spin_us: u32,
+) -> anyhow::Result<()> {
+    let mut spin = ArrivalSpin::new(1, arrival_spin_us as u64 * 1000);
+    daji_runtime::executor::set_min_timer_slack();
+    // The publisher runs on CPU 0 (`daji bench transport`).
+    super::common::pin_to_cpu(1);
+    let started = Instant::now();
     let mut lat = Vec::with_capacity(samples);
     let mut received = 0usize;
     let idle_limit = Duration::from_secs(3);
@@ -22,7 +66,8 @@ pub(super) fn run(mode: &str, graph: &str, samples: usize) -> anyhow::Result<()>
             let sub = t.subscriber::<IntentChunk>("bench_chunk")?;
             println!("ready");
             let mut last = Instant::now();
-            event_loop(&[sub.listener()], Duration::from_millis(200), |_| {
+            let wait = Duration::from_millis(200);
+            event_loop_spinning(&[&sub], wait, &mut spin, |_| {
                 while let Ok(Some(c)) = sub.receive() {
                     let now = daji_msgs::now_ns();
                     if received >= WARMUP {
@@ -34,7 +79,7 @@ pub(super) fn run(mode: &str, graph: &str, samples: usize) -> anyhow::Result<()>
                 if received >= samples || last.elapsed() > idle_limit {
                     ControlFlow::Break(())
                 } else {
-                    ControlFlow::Continue(())
+                    ControlFlow::Continue(wait)
                 }
             })?;
         }
@@ -84,7 +129,11 @@ pub(super) fn run(mode: &str, graph: &str, samples: usize) -> anyhow::Result<()>
         m => anyhow::bail!("unknown mode {m}"),
     }
     let lost = samples.saturating_sub(received);
+    let spin_share = spin.spin_ns as f64 / started.elapsed().as_nanos() as f64;
     let s = stats(lat);
-    println!("{} {} {} {} {lost}", s.n, s.p50, s.p99, s.max);
+    println!(
+        "{} {} {} {} {lost} {spin_share:.4}",
+        s.n, s.p50, s.p99, s.max
+    );
     Ok(())
 }

@@ -12,6 +12,7 @@ use daji_runtime::executor::{monotonic_ns, sleep_until};
 use futures::StreamExt;
 
 use super::common::{read_line, spawn_self, us, WARMUP};
+use super::receiver::Received;
 
 const TOPIC: &str = "/daji/bench_intent";
 
@@ -41,7 +42,7 @@ pub fn run(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
         }
     );
     let graph = format!("benchros{}", std::process::id());
-    let iox = super::transport::measure_iceoryx2(&graph, total, period)?;
+    let iox = super::transport::measure_iceoryx2(&graph, total, period, 0)?;
 
     let (_ctx, mut node) = endpoint()?;
     let qos = dds::qos(true, 64);
@@ -94,19 +95,15 @@ pub fn run(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
     .into_iter()
     .enumerate()
     {
-        let f: Vec<u64> = line
-            .split_whitespace()
-            .filter_map(|x| x.parse().ok())
-            .collect();
-        anyhow::ensure!(f.len() == 5, "{label}: unexpected result line {line:?}");
-        p50[k] = us(f[1]);
+        let r = Received::parse(label, line)?;
+        p50[k] = us(r.p50_ns);
         println!(
             "{label:<34} {:>9.1} {:>9.1} {:>9.1} {:>8} {:>6}",
-            us(f[1]),
-            us(f[2]),
-            us(f[3]),
-            f[0],
-            f[4]
+            us(r.p50_ns),
+            us(r.p99_ns),
+            us(r.max_ns),
+            r.count,
+            r.lost
         );
     }
     if failed > 0 {

@@ -1,5 +1,6 @@
-//! `daji bench transport`: one 3.8 KB chunk from process to process over iceoryx2, against a
-//! Unix socket, in the same run.
+//! `daji bench transport`: one 3.8 KB chunk from process to process over iceoryx2, sleeping on
+//! the event and polling for the sample that is due (`rt.arrival_spin_us`), against a Unix
+//! socket, in the same run.
 
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
 
@@ -8,8 +9,9 @@ use daji_runtime::executor::{monotonic_ns, sleep_until};
 use daji_runtime::transport::{self, Transport};
 
 use super::common::{read_line, spawn_self, us, WARMUP};
+use super::receiver::Received;
 
-pub(super) fn run(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
+pub(super) fn run(samples: usize, rate_hz: f64, arrival_spin_us: u32) -> anyhow::Result<()> {
     anyhow::ensure!(
         samples > 0 && rate_hz > 0.0 && rate_hz <= 100_000.0,
         "samples > 0 and 0 < rate_hz ≤ 100000"
@@ -18,12 +20,17 @@ pub(super) fn run(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
     let total = samples + WARMUP;
     let period = (1e9 / rate_hz) as u64;
     let size = std::mem::size_of::<IntentChunk>();
+    let pinned = match super::common::pin_to_cpu(0) {
+        Some(c) => format!("publisher on CPU {c}, subscriber on CPU {}", c + 1),
+        None => "one CPU".to_string(),
+    };
     println!(
-        "transport: IntentChunk ({size} bytes), {samples} samples after {WARMUP} warm-up, {rate_hz} Hz, process → process; CPU: {}",
+        "transport: IntentChunk ({size} bytes), {samples} samples after {WARMUP} warm-up, {rate_hz} Hz, process → process ({pinned}); CPU: {}",
         super::common::cpu_model()
     );
 
-    let iox = measure_iceoryx2(&graph, total, period)?;
+    let iox = measure_iceoryx2(&graph, total, period, 0)?;
+    let spun = measure_iceoryx2(&graph, total, period, arrival_spin_us)?;
 
     // Baseline: the same bytes over a Unix SOCK_SEQPACKET socket, blocking read in the child.
     let mut fds = [0; 2];
@@ -82,44 +89,46 @@ pub(super) fn run(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
     child.wait()?;
 
     println!(
-        "{:<28} {:>9} {:>9} {:>9} {:>8} {:>6}",
-        "path", "p50 µs", "p99 µs", "max µs", "samples", "lost"
+        "{:<34} {:>9} {:>9} {:>9} {:>8} {:>6} {:>9}",
+        "path", "p50 µs", "p99 µs", "max µs", "samples", "lost", "polling"
     );
+    let spin_label = format!("iceoryx2, arrival spin {arrival_spin_us} µs");
+    let mut rows = Vec::new();
     for (label, line) in [
-        ("iceoryx2 + WaitSet (daji)", &iox),
+        ("iceoryx2 + WaitSet, sleeping", &iox),
+        (spin_label.as_str(), &spun),
         ("unix socket (baseline)", &uds),
     ] {
-        let f: Vec<u64> = line
-            .split_whitespace()
-            .filter_map(|x| x.parse().ok())
-            .collect();
-        anyhow::ensure!(f.len() == 5, "{label}: unexpected result line {line:?}");
+        let r = Received::parse(label, line)?;
         println!(
-            "{label:<28} {:>9.1} {:>9.1} {:>9.1} {:>8} {:>6}",
-            us(f[1]),
-            us(f[2]),
-            us(f[3]),
-            f[0],
-            f[4]
+            "{label:<34} {:>9.1} {:>9.1} {:>9.1} {:>8} {:>6} {:>8.1}%",
+            us(r.p50_ns),
+            us(r.p99_ns),
+            us(r.max_ns),
+            r.count,
+            r.lost,
+            r.spin_share * 100.0
         );
+        rows.push(r);
     }
-    let p50 = |line: &str| {
-        line.split_whitespace()
-            .nth(1)
-            .and_then(|x| x.parse::<u64>().ok())
-            .map_or(f64::NAN, us)
-    };
-    let ratio = p50(&iox) / p50(&uds);
+    let ratio = |r: &Received| r.p50_ns as f64 / rows[2].p50_ns as f64;
+    let (sleeping, spinning) = (ratio(&rows[0]), ratio(&rows[1]));
     println!(
-        "iceoryx2 / socket p50: {ratio:.2}× (goal ≤ 0.8×: {}); the wake-up through iceoryx2's event datagram is the cost (docs/benchmarks.md)",
-        if ratio <= 0.8 { "met" } else { "NOT met" }
+        "iceoryx2 / socket p50: sleeping {sleeping:.2}×, arrival spin {spinning:.2}× (goal ≤ 0.8×: {}); \
+         polling = share of the subscriber's run spent polling for due samples",
+        if spinning <= 0.8 { "met" } else { "NOT met" }
     );
     Ok(())
 }
 
-/// IntentChunk publisher here, iceoryx2 subscriber (WaitSet on its listener) in a child process;
-/// the child's result line.
-pub(crate) fn measure_iceoryx2(graph: &str, total: usize, period: u64) -> anyhow::Result<String> {
+/// IntentChunk publisher here, iceoryx2 subscriber (WaitSet on its listener, polling up to
+/// `arrival_spin_us` for a due sample) in a child process; the child's result line.
+pub(crate) fn measure_iceoryx2(
+    graph: &str,
+    total: usize,
+    period: u64,
+    arrival_spin_us: u32,
+) -> anyhow::Result<String> {
     let t = Transport::new(graph, "bench-pub")?;
     let publisher = t.publisher::<IntentChunk>("bench_chunk")?;
     let mut child = spawn_self(
@@ -131,6 +140,8 @@ pub(crate) fn measure_iceoryx2(graph: &str, total: usize, period: u64) -> anyhow
             graph,
             "--samples",
             &total.to_string(),
+            "--arrival-spin-us",
+            &arrival_spin_us.to_string(),
         ],
         None,
     )?;

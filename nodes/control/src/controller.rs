@@ -62,7 +62,7 @@ impl StatePorts {
     /// Wakes on states and velocity commands; `Warn` health while no state comes for 1 s.
     pub fn trigger(&self) -> Trigger<'_> {
         Trigger::Ports {
-            listeners: vec![self.states.listener(), self.velocity.listener()],
+            inputs: vec![&self.states, &self.velocity],
             idle: Duration::from_millis(100),
             stale_after: Some(Duration::from_secs(1)),
         }

@@ -179,7 +179,7 @@ impl Node for FlowNode {
 
     fn trigger<'p>(&self, ports: &'p FlowPorts) -> Trigger<'p> {
         Trigger::Ports {
-            listeners: vec![ports.instructions.listener(), ports.executed.listener()],
+            inputs: vec![&ports.instructions, &ports.executed],
             idle: Duration::from_millis(50),
             stale_after: None,
         }

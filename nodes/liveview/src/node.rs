@@ -147,13 +147,13 @@ impl Node for LiveViewNode {
 
     fn trigger<'p>(&self, ports: &'p LiveViewPorts) -> Trigger<'p> {
         Trigger::Ports {
-            listeners: vec![
-                ports.states.listener(),
-                ports.commands.listener(),
-                ports.executed.listener(),
-                ports.instructions.listener(),
-                ports.statuses.listener(),
-                ports.diagnostics.listener(),
+            inputs: vec![
+                &ports.states,
+                &ports.commands,
+                &ports.executed,
+                &ports.instructions,
+                &ports.statuses,
+                &ports.diagnostics,
             ],
             idle: Duration::from_millis(250),
             stale_after: None,

@@ -309,7 +309,7 @@ impl Node for ScriptNode {
     }
 
     fn trigger<'p>(&self, ports: &'p ScriptPorts) -> Trigger<'p> {
-        Trigger::on(vec![ports.executed.listener()])
+        Trigger::on(vec![&ports.executed])
     }
 
     fn step(&mut self, ports: &ScriptPorts, _: &mut Step) -> anyhow::Result<()> {

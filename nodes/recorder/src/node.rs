@@ -76,7 +76,7 @@ impl Node for RecorderNode {
     }
 
     fn trigger<'p>(&self, ports: &'p RecorderPorts) -> Trigger<'p> {
-        Trigger::on(ports.sources.listeners())
+        Trigger::on(ports.sources.inboxes())
     }
 
     fn step(&mut self, ports: &RecorderPorts, step: &mut Step) -> anyhow::Result<()> {

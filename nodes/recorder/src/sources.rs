@@ -5,15 +5,13 @@ use daji_msgs::{
     EStop, ExecutedIntent, Instruction, InstructionStatus, IntentChunk, JointCommand, Message,
     NodeStatus, RobotState, VelocityCommand,
 };
-use daji_runtime::transport::{topics, Subscriber, Transport, TransportError};
-use iceoryx2::port::listener::Listener;
-use iceoryx2::prelude::ipc;
+use daji_runtime::transport::{topics, Inbox, Subscriber, Transport, TransportError};
 
 use crate::bag::{self};
 
 /// One subscribed topic: drains its queue into CDR messages.
 pub(crate) trait Source {
-    fn listener(&self) -> &Listener<ipc::Service>;
+    fn inbox(&self) -> &dyn Inbox;
     /// Calls `out(channel, seq key, seq, publish_ns, cdr)` for every queued message.
     fn drain(&self, out: &mut dyn FnMut(&dyn Recordable));
 }
@@ -87,8 +85,8 @@ impl Recordable for NodeStatus {
 struct Typed<T: Message>(Subscriber<T>);
 
 impl<T: Message + Recordable> Source for Typed<T> {
-    fn listener(&self) -> &Listener<ipc::Service> {
-        self.0.listener()
+    fn inbox(&self) -> &dyn Inbox {
+        &self.0
     }
     fn drain(&self, out: &mut dyn FnMut(&dyn Recordable)) {
         loop {
@@ -117,11 +115,11 @@ pub(crate) fn source(t: &Transport, topic: &str) -> Result<Box<dyn Source>, Tran
 }
 
 /// The subscribed topics (kept apart from [`Recorder`] so an event loop can hold their
-/// listeners while the recorder writes).
+/// inboxes while the recorder writes).
 pub struct Sources(pub(crate) Vec<(usize, Box<dyn Source>)>);
 
 impl Sources {
-    pub fn listeners(&self) -> Vec<&Listener<ipc::Service>> {
-        self.0.iter().map(|(_, s)| s.listener()).collect()
+    pub fn inboxes(&self) -> Vec<&dyn Inbox> {
+        self.0.iter().map(|(_, s)| s.inbox()).collect()
     }
 }

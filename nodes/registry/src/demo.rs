@@ -212,7 +212,7 @@ impl Node for Listener {
     }
 
     fn trigger<'p>(&self, sub: &'p Self::Ports) -> Trigger<'p> {
-        Trigger::on(vec![sub.listener()])
+        Trigger::on(vec![sub])
     }
 
     fn step(&mut self, sub: &Self::Ports, step: &mut Step) -> anyhow::Result<()> {

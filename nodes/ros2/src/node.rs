@@ -371,14 +371,14 @@ impl Node for Ros2Node {
 
     fn trigger<'p>(&self, ports: &'p Ros2Ports) -> Trigger<'p> {
         Trigger::Ports {
-            listeners: vec![
-                ports.states.listener(),
-                ports.commands.listener(),
-                ports.diags.listener(),
-                ports.estops.listener(),
-                ports.chunks.listener(),
-                ports.executed.listener(),
-                ports.statuses.listener(),
+            inputs: vec![
+                &ports.states,
+                &ports.commands,
+                &ports.diags,
+                &ports.estops,
+                &ports.chunks,
+                &ports.executed,
+                &ports.statuses,
             ],
             idle: Duration::from_millis(20),
             stale_after: None,

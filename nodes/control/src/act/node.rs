@@ -10,6 +10,7 @@ use daji_runtime::kind::{NodeKind, ParamError};
 use daji_runtime::node::NodeContext;
 use daji_runtime::runner::{self, node_kind, Node, Step};
 use daji_runtime::telemetry::Telemetry;
+use daji_runtime::transport::Inbox;
 
 use super::controller::ActController;
 use super::hot_standby::Pair;
@@ -128,13 +129,13 @@ impl Node for ActNode {
     }
 
     fn trigger<'p>(&self, p: &'p ActPorts) -> runner::Trigger<'p> {
-        let inputs = vec![p.states.listener(), p.chunks.listener(), p.estop.listener()];
+        let mut inputs: Vec<&dyn Inbox> = vec![&p.states, &p.chunks, &p.estop];
         match &self.mode {
             Mode::Periodic { .. } => runner::Trigger::Periodic {
                 period_ns: self.ctl.dt_ns(),
             },
             Mode::PerState { .. } => runner::Trigger::Ports {
-                listeners: inputs,
+                inputs,
                 idle: Duration::from_millis(5),
                 stale_after: None,
             },
@@ -143,10 +144,9 @@ impl Node for ActNode {
                     .peers
                     .as_ref()
                     .expect("a pair member subscribes to its peer");
-                let mut listeners = inputs;
-                listeners.push(peers.listener());
+                inputs.push(peers);
                 runner::Trigger::Ports {
-                    listeners,
+                    inputs,
                     idle: Duration::from_millis(20),
                     stale_after: None,
                 }
