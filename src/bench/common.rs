@@ -129,3 +129,35 @@ pub(crate) fn read_line(child: &mut Child) -> anyhow::Result<String> {
     }
     Ok(String::from_utf8_lossy(&line).into_owned())
 }
+
+/// What a receiving child reports: latencies after the warm-up (ns), messages lost, and the
+/// share of its run spent polling for due messages.
+pub(super) struct Received {
+    pub count: u64,
+    pub p50_ns: u64,
+    pub p99_ns: u64,
+    pub max_ns: u64,
+    pub lost: u64,
+    pub spin_share: f64,
+}
+
+impl Received {
+    /// Reads the child's result line.
+    pub fn parse(label: &str, line: &str) -> anyhow::Result<Self> {
+        let f: Vec<&str> = line.split_whitespace().collect();
+        let int = |i: usize| f.get(i).and_then(|x| x.parse::<u64>().ok());
+        match (int(0), int(1), int(2), int(3), int(4), f.get(5)) {
+            (Some(count), Some(p50_ns), Some(p99_ns), Some(max_ns), Some(lost), Some(share)) => {
+                Ok(Self {
+                    count,
+                    p50_ns,
+                    p99_ns,
+                    max_ns,
+                    lost,
+                    spin_share: share.parse()?,
+                })
+            }
+            _ => anyhow::bail!("{label}: unexpected result line {line:?}"),
+        }
+    }
+}

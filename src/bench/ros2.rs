@@ -11,8 +11,7 @@ use daji_ros2::dds::{self, Network};
 use daji_runtime::executor::{monotonic_ns, sleep_until};
 use futures::StreamExt;
 
-use super::common::{read_line, spawn_self, us, WARMUP};
-use super::receiver::Received;
+use super::common::{read_line, spawn_self, us, Received, WARMUP};
 
 const TOPIC: &str = "/daji/bench_intent";
 

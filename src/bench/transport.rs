@@ -8,8 +8,7 @@ use daji_msgs::{IntentChunk, Message};
 use daji_runtime::executor::{monotonic_ns, sleep_until};
 use daji_runtime::transport::{self, Transport};
 
-use super::common::{read_line, spawn_self, us, WARMUP};
-use super::receiver::Received;
+use super::common::{read_line, spawn_self, us, Received, WARMUP};
 
 pub(super) fn run(samples: usize, rate_hz: f64, arrival_spin_us: u32) -> anyhow::Result<()> {
     anyhow::ensure!(
