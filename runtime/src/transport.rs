@@ -553,7 +553,8 @@ pub fn event_loop_until(
 /// going to sleep ([`ArrivalSpin`]); when nothing came by the window's end it sleeps on every
 /// event as usual. Polling looks at the queue in shared memory ([`Inbox::pending`]), so the
 /// message is seen as soon as it is sent; the notification that follows it is consumed after
-/// the callback, off the critical path, and never counts as a second arrival.
+/// the callback, off the critical path. A notification whose message was already read never
+/// wakes the callback.
 pub fn event_loop_spinning(
     inputs: &[&dyn Inbox],
     first_timeout: Duration,
@@ -617,8 +618,9 @@ pub fn event_loop_spinning(
                 let _ = inputs[i].listener().try_wait(|_| {});
                 fired |= 1 << i;
             }
-            // A late notification of a message already handled is no new input.
-            let stale = bits(fired & owed)
+            // A notification of a message already handled (read by polling, or with an earlier
+            // one in the same callback) is no new input.
+            let stale = bits(fired)
                 .filter(|&i| !inputs[i].pending())
                 .fold(0, |m, i| m | 1 << i);
             owed &= !fired;

@@ -162,7 +162,11 @@ fn event_loop_sleeps_until_the_window_of_a_slower_beat_opens() {
     polls_on_a_steady_beat("sw", 1_000_000, 300_000);
 }
 
+/// The beat tests busy-wait and poll: run one at a time, or they deschedule each other.
+static BEAT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn polls_on_a_steady_beat(tag: &str, period_ns: u64, cap_ns: u64) {
+    let _one_at_a_time = BEAT.lock().unwrap_or_else(|e| e.into_inner());
     let g = graph(tag);
     let name = g.name().to_string();
     let a = Transport::new(g.name(), "a").unwrap();
@@ -187,9 +191,16 @@ fn polls_on_a_steady_beat(tag: &str, period_ns: u64, cap_ns: u64) {
     let mut spin = ArrivalSpin::new(1, cap_ns);
     let (mut got, mut stamps) = (Vec::new(), Vec::new());
     let mut empty_wakes = 0u64;
+    // The longest the loop went without a callback while messages came.
+    let (mut last_wake, mut longest_gap) = (None::<u64>, 0u64);
     ready_tx.send(()).unwrap();
     event_loop_spinning(&[&sub], Duration::from_millis(500), &mut spin, |mask| {
         let before = got.len();
+        let now = monotonic_ns();
+        if let Some(t) = last_wake {
+            longest_gap = longest_gap.max(now - t);
+        }
+        last_wake = Some(now);
         while let Some(s) = sub.receive().unwrap() {
             got.push(s.tick);
             stamps.push(s.header.stamp_ns);
@@ -208,15 +219,17 @@ fn polls_on_a_steady_beat(tag: &str, period_ns: u64, cap_ns: u64) {
     beat.join().unwrap();
     assert!(got.windows(2).all(|w| w[0] < w[1]), "in order: {got:?}");
     assert_eq!(got.last(), Some(&(N - 1)), "the last message woke the loop");
-    // Polling can only catch what arrives on the beat, and a 32-message queue loses the oldest
-    // when a machine busy enough to make the publisher late deschedules the loop for 5 ms:
-    // on such a machine there is nothing more to assert.
+    // A 32-message queue holds every message when the loop ran at least every 16 periods (a
+    // loaded machine that deschedules it longer loses the oldest), and polling can only catch
+    // what arrives on the beat: on a machine that busy there is nothing more to assert.
     let on_beat = stamps
         .windows(2)
         .filter(|w| (w[1] - w[0]).abs_diff(period_ns) < 20_000)
         .count();
-    if on_beat as u64 > N * 9 / 10 {
+    if longest_gap < 16 * period_ns {
         assert_eq!(got, (0..N).collect::<Vec<_>>(), "every message");
+    }
+    if on_beat as u64 > N * 9 / 10 {
         assert!(
             spin.caught > N / 4,
             "a steady beat is caught by polling ({} of {N})",
@@ -224,12 +237,11 @@ fn polls_on_a_steady_beat(tag: &str, period_ns: u64, cap_ns: u64) {
         );
     }
     assert!(spin.spin_ns <= N * cap_ns, "each window is capped");
-    // A message read before its notification came (polled, or sent while the callback read)
-    // must not wake the loop a second time: a few such wake-ups may happen when a message is
-    // sent during the callback, one per caught message would be a bug.
-    assert!(
-        empty_wakes <= N / 20,
-        "{empty_wakes} wake-ups found nothing new ({} caught by polling)",
+    // A message read before its notification came (polled, or with an earlier one in the same
+    // callback) never wakes the loop a second time.
+    assert_eq!(
+        empty_wakes, 0,
+        "wake-ups that found nothing new ({} caught by polling)",
         spin.caught
     );
 
