@@ -88,7 +88,7 @@ pub fn run(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
     );
     let mut p50 = [0.0; 2];
     for (k, (label, line)) in [
-        ("iceoryx2 + WaitSet (same host)", &iox),
+        ("iceoryx2, sleeping (same host)", &iox),
         ("ROS 2 (ros2-client, RustDDS)", &ros),
     ]
     .into_iter()

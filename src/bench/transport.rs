@@ -94,7 +94,7 @@ pub(super) fn run(samples: usize, rate_hz: f64, arrival_spin_us: u32) -> anyhow:
     let spin_label = format!("iceoryx2, arrival spin {arrival_spin_us} µs");
     let mut rows = Vec::new();
     for (label, line) in [
-        ("iceoryx2 + WaitSet, sleeping", &iox),
+        ("iceoryx2, sleeping on the event", &iox),
         (spin_label.as_str(), &spun),
         ("unix socket (baseline)", &uds),
     ] {
@@ -120,7 +120,7 @@ pub(super) fn run(samples: usize, rate_hz: f64, arrival_spin_us: u32) -> anyhow:
     Ok(())
 }
 
-/// IntentChunk publisher here, iceoryx2 subscriber (WaitSet on its listener, polling up to
+/// IntentChunk publisher here, iceoryx2 subscriber (asleep on its listener, polling up to
 /// `arrival_spin_us` for a due sample) in a child process; the child's result line.
 pub(crate) fn measure_iceoryx2(
     graph: &str,
