@@ -177,6 +177,9 @@ pub enum BenchCmd {
         /// iceoryx2: poll at most this long for the sample that is due (0: sleep on the event).
         #[arg(long, default_value_t = 0)]
         arrival_spin_us: u32,
+        /// Pin the subscriber to this CPU (the publisher pinned itself to another).
+        #[arg(long)]
+        cpu: Option<usize>,
     },
     /// (internal) burns one core until killed.
     #[command(hide = true)]
@@ -247,7 +250,8 @@ pub fn run(cmd: BenchCmd) -> ExitCode {
             graph,
             samples,
             arrival_spin_us,
-        } => receiver::run(&mode, &graph, samples, arrival_spin_us),
+            cpu,
+        } => receiver::run(&mode, &graph, samples, arrival_spin_us, cpu),
         BenchCmd::Burn => executor::burn(),
     };
     match r {

@@ -19,11 +19,13 @@ pub(super) fn run(
     graph: &str,
     samples: usize,
     arrival_spin_us: u32,
+    cpu: Option<usize>,
 ) -> anyhow::Result<()> {
     let mut spin = ArrivalSpin::new(1, arrival_spin_us as u64 * 1000);
     daji_runtime::executor::set_min_timer_slack();
-    // The publisher runs on CPU 0 (`daji bench transport`).
-    super::common::pin_to_cpu(1);
+    if let Some(c) = cpu {
+        super::common::pin_to_cpu(c);
+    }
     let started = Instant::now();
     let mut lat = Vec::with_capacity(samples);
     let mut received = 0usize;

@@ -41,7 +41,7 @@ pub fn run(samples: usize, rate_hz: f64) -> anyhow::Result<()> {
         }
     );
     let graph = format!("benchros{}", std::process::id());
-    let iox = super::transport::measure_iceoryx2(&graph, total, period, 0)?;
+    let iox = super::transport::measure_iceoryx2(&graph, total, period, 0, None)?;
 
     let (_ctx, mut node) = endpoint()?;
     let qos = dds::qos(true, 64);

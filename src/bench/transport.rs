@@ -19,8 +19,10 @@ pub(super) fn run(samples: usize, rate_hz: f64, arrival_spin_us: u32) -> anyhow:
     let total = samples + WARMUP;
     let period = (1e9 / rate_hz) as u64;
     let size = std::mem::size_of::<IntentChunk>();
-    let pinned = match super::common::pin_to_cpu(0) {
-        Some(c) => format!("publisher on CPU {c}, subscriber on CPU {}", c + 1),
+    // A subscriber that polls must not share the publisher's CPU.
+    let sub_cpu = super::common::pin_to_cpu(0).map(|c| c + 1);
+    let pinned = match sub_cpu {
+        Some(c) => format!("publisher on CPU {}, subscriber on CPU {c}", c - 1),
         None => "one CPU".to_string(),
     };
     println!(
@@ -28,8 +30,8 @@ pub(super) fn run(samples: usize, rate_hz: f64, arrival_spin_us: u32) -> anyhow:
         super::common::cpu_model()
     );
 
-    let iox = measure_iceoryx2(&graph, total, period, 0)?;
-    let spun = measure_iceoryx2(&graph, total, period, arrival_spin_us)?;
+    let iox = measure_iceoryx2(&graph, total, period, 0, sub_cpu)?;
+    let spun = measure_iceoryx2(&graph, total, period, arrival_spin_us, sub_cpu)?;
 
     // Baseline: the same bytes over a Unix SOCK_SEQPACKET socket, blocking read in the child.
     let mut fds = [0; 2];
@@ -48,18 +50,12 @@ pub(super) fn run(samples: usize, rate_hz: f64, arrival_spin_us: u32) -> anyhow:
     );
     // SAFETY: fresh descriptors from socketpair.
     let (ours, theirs) = unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) };
-    let mut child = spawn_self(
-        &[
-            "transport-sub",
-            "--mode",
-            "uds",
-            "--graph",
-            &graph,
-            "--samples",
-            &total.to_string(),
-        ],
-        Some(theirs.as_raw_fd()),
-    )?;
+    let total_arg = total.to_string();
+    let mut args = vec!["transport-sub", "--mode", "uds", "--graph", &graph];
+    args.extend(["--samples", &total_arg]);
+    let cpu_arg = sub_cpu.map(|c| c.to_string());
+    args.extend(cpu_arg.iter().flat_map(|c| ["--cpu", c.as_str()]));
+    let mut child = spawn_self(&args, Some(theirs.as_raw_fd()))?;
     drop(theirs);
     anyhow::ensure!(
         read_line(&mut child)? == "ready",
@@ -121,29 +117,23 @@ pub(super) fn run(samples: usize, rate_hz: f64, arrival_spin_us: u32) -> anyhow:
 }
 
 /// IntentChunk publisher here, iceoryx2 subscriber (asleep on its listener, polling up to
-/// `arrival_spin_us` for a due sample) in a child process; the child's result line.
+/// `arrival_spin_us` for a due sample, on `sub_cpu` if given) in a child process; the child's
+/// result line.
 pub(crate) fn measure_iceoryx2(
     graph: &str,
     total: usize,
     period: u64,
     arrival_spin_us: u32,
+    sub_cpu: Option<usize>,
 ) -> anyhow::Result<String> {
     let t = Transport::new(graph, "bench-pub")?;
     let publisher = t.publisher::<IntentChunk>("bench_chunk")?;
-    let mut child = spawn_self(
-        &[
-            "transport-sub",
-            "--mode",
-            "iceoryx2",
-            "--graph",
-            graph,
-            "--samples",
-            &total.to_string(),
-            "--arrival-spin-us",
-            &arrival_spin_us.to_string(),
-        ],
-        None,
-    )?;
+    let (total_arg, spin_arg) = (total.to_string(), arrival_spin_us.to_string());
+    let mut args = vec!["transport-sub", "--mode", "iceoryx2", "--graph", graph];
+    args.extend(["--samples", &total_arg, "--arrival-spin-us", &spin_arg]);
+    let cpu_arg = sub_cpu.map(|c| c.to_string());
+    args.extend(cpu_arg.iter().flat_map(|c| ["--cpu", c.as_str()]));
+    let mut child = spawn_self(&args, None)?;
     anyhow::ensure!(
         read_line(&mut child)? == "ready",
         "subscriber did not start"
