@@ -188,6 +188,13 @@ fn polls_on_a_steady_beat(tag: &str, period_ns: u64, cap_ns: u64) {
             publisher.publish_with(|s| s.tick = k).unwrap();
         }
     });
+    // Polling yields the CPU between looks: at normal priority a loaded machine's other work
+    // takes it for a whole time slice and nothing is caught. With SCHED_FIFO (root, or
+    // CAP_SYS_NICE; the control path's `rt.fifo_priority`) the loop keeps its CPU.
+    let rt = daji_runtime::executor::apply_rt(&daji_runtime::config::RtConfig {
+        fifo_priority: Some(10),
+        ..Default::default()
+    });
     let mut spin = ArrivalSpin::new(1, cap_ns);
     let (mut got, mut stamps) = (Vec::new(), Vec::new());
     let mut empty_wakes = 0u64;
@@ -221,7 +228,7 @@ fn polls_on_a_steady_beat(tag: &str, period_ns: u64, cap_ns: u64) {
     assert_eq!(got.last(), Some(&(N - 1)), "the last message woke the loop");
     // A 32-message queue holds every message when the loop ran at least every 16 periods (a
     // loaded machine that deschedules it longer loses the oldest), and polling can only catch
-    // what arrives on the beat: on a machine that busy there is nothing more to assert.
+    // what arrives on the beat, when the loop keeps its CPU.
     let on_beat = stamps
         .windows(2)
         .filter(|w| (w[1] - w[0]).abs_diff(period_ns) < 20_000)
@@ -229,7 +236,7 @@ fn polls_on_a_steady_beat(tag: &str, period_ns: u64, cap_ns: u64) {
     if longest_gap < 16 * period_ns {
         assert_eq!(got, (0..N).collect::<Vec<_>>(), "every message");
     }
-    if on_beat as u64 > N * 9 / 10 {
+    if on_beat as u64 > N * 9 / 10 && rt.fifo_priority.is_some() {
         assert!(
             spin.caught > N / 4,
             "a steady beat is caught by polling ({} of {N})",
