@@ -49,9 +49,11 @@ pub(crate) struct Stats {
 
 /// Pins the calling process to CPU `cpu` when the machine has more than one (a sender and a
 /// receiver that poll must not share a CPU: the poller would keep the sender waiting for it);
-/// the CPU it runs on, if pinned.
+/// the CPU it runs on, if pinned. Counts the machine's online CPUs, not the ones this process
+/// may use: a child of a pinned parent inherits the parent's single CPU, and must still move.
 pub(crate) fn pin_to_cpu(cpu: usize) -> Option<usize> {
-    let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+    // SAFETY: sysconf takes a plain integer.
+    let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
     if n < 2 {
         return None;
     }
@@ -159,5 +161,39 @@ impl Received {
             }
             _ => anyhow::bail!("{label}: unexpected result line {line:?}"),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The CPUs the calling thread may run on.
+    fn allowed_cpus() -> Vec<usize> {
+        // SAFETY: cpu_set_t is plain data; sched_getaffinity fills it.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set);
+            (0..libc::CPU_SETSIZE as usize)
+                .filter(|&c| libc::CPU_ISSET(c, &set))
+                .collect()
+        }
+    }
+
+    #[test]
+    fn a_thread_confined_to_one_cpu_still_moves_to_the_cpu_it_is_given() {
+        // SAFETY: sysconf takes a plain integer.
+        if unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) } < 2 {
+            return; // one CPU: nothing to move to
+        }
+        std::thread::spawn(|| {
+            assert_eq!(pin_to_cpu(0), Some(0));
+            assert_eq!(allowed_cpus(), vec![0]);
+            // What a child of a parent pinned to CPU 0 starts with: one allowed CPU.
+            assert_eq!(pin_to_cpu(1), Some(1), "moved off the inherited CPU");
+            assert_eq!(allowed_cpus(), vec![1]);
+        })
+        .join()
+        .unwrap();
     }
 }
