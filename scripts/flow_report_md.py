@@ -64,10 +64,9 @@ def stream_row(label, doc):
             f"{a['peak_jerk']:.3f} / {a['mean_jerk']:.4f} | {a['velocity_error']:.3f} | {a['arm_error_rad']:.3f} |")
 
 
-SETS = (("development", "held out of training; the training recipe was tuned on it"),
-        ("validation", "held out of training; choices between runs are made on it"),
-        ("test", "held out of training; reported only"),
-        ("test_everyday", "everyday wording written before any run of this model; reported once"))
+SETS = (("validation", "held out of training; the model is chosen on it"),
+        ("test_requests", "requests written before this model's run; reported once"),
+        ("test_everyday", "everyday wording, never trained on; reported once for this model"))
 FOLLOW_HEAD = ("| row | rollouts | success % | accuracy % (nominal) | accuracy % (teacher's velocity) | "
                "velocity error | hand r (gestures) | PJ / MJ |\n|---|---|---|---|---|---|---|---|")
 
@@ -96,7 +95,7 @@ def main():
     print("### Instruction following\n")
     print(f"{tf['all']['rollouts']} lockstep rollouts of 20 s per row: every behaviour × 5 seeds, ±0.05 rad initial "
           "joint noise, no pushes. DAJI is instructed with each behaviour's phrasings of one set (data/phrases/, "
-          "two per behaviour, five in test_everyday, in turn); the teacher row is the composite teacher on the scripted reference itself "
+          "two per behaviour in validation, four in test_requests, five in test_everyday, in turn); the teacher row is the composite teacher on the scripted reference itself "
           "(no language), the upper bound. \"Teacher's velocity\": each walking behaviour judged against the velocity "
           "the teacher achieves instead of the nominal one.\n")
     print(FOLLOW_HEAD)
@@ -116,18 +115,17 @@ def main():
         print(stream_row("teacher (hard switches)", ts))
         print(stream_row(f"DAJI, guidance w = {guidance(fs)}", fs))
         print()
-    s1f, s1s = load(rep / "pretrain_follow.json"), load(rep / "pretrain_stream.json")
-    a1f, a1s = (load(rep / f"pretrain_no_self_conditioning_{k}.json") for k in ("follow", "stream"))
-    if s1f and a1f:
-        print("### Ablation: self-conditioning (the paper's Table 5), at the pretrain stage\n")
-        print("The pretrain stage is the paper's recipe alone (2000 steps, no text dropout, unguided sampling). The "
-              "ablation branches from its step-1000 snapshot and finishes the same schedule teacher-forced only. "
-              "Development phrasings (70 rollouts of 20 s) and streaming (10 rollouts of 60 s), as above.\n")
+    sf, ss = (load(rep / f"self_conditioning_{k}.json") for k in ("follow", "stream"))
+    mf = load(rep / "follow_validation.json")
+    if sf and mf:
+        print("### Ablation: self-conditioning (the paper's Table 5)\n")
+        print("The same run of scripts/train_flow.sh with scheduled self-conditioning (`--ablation`). Validation "
+              "phrasings (70 rollouts of 20 s) and streaming (10 rollouts of 60 s), as above.\n")
         print("| row | success % | accuracy % (nominal) | accuracy % (teacher's velocity) | velocity error | hand r | "
               "streaming success % | switch PJ / MJ |")
         print("|---|---|---|---|---|---|---|---|")
-        for label, f, st in [("pretrain, scheduled self-conditioning", s1f, s1s),
-                             ("pretrain w/o self-conditioning", a1f, a1s)]:
+        for label, f, st in [("shipped, without self-conditioning", mf, fs),
+                             ("with scheduled self-conditioning", sf, ss)]:
             a = f["all"]
             rel = pct([accurate_vs(r, tv[r["scenario"]]) for r in f["rollouts"]])
             hand = [r["hand_correlation"] for r in f["rollouts"] if r["hand_correlation"] is not None]
@@ -136,7 +134,6 @@ def main():
                       if sa else "— | —")
             print(f"| {label} | {a['success_pct']:.1f} | {a['accuracy_pct']:.1f} | {rel:.1f} | {a['velocity_error']:.3f} | "
                   f"{sum(hand) / len(hand):.2f} | {stream} |")
-
 
 if __name__ == "__main__":
     main()

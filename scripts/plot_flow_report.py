@@ -3,9 +3,9 @@
 
   scripts/plot_flow_report.py MODEL_DIR OUT.svg
 
-Panels: (a) training flow-matching loss, (b) development-phrasing sampled-chunk MSE, both for
-every stage of scripts/train_flow.sh in turn and the pretrain stage's no-self-conditioning
-ablation, (c) per-behaviour accuracy of the teacher and of DAJI on each phrasing set.
+Panels: (a) training flow-matching loss, (b) held-out-phrasing sampled-chunk MSE, both for the
+run of scripts/train_flow.sh and, when trained, its self-conditioning ablation, (c) per-behaviour
+accuracy of the teacher and of DAJI on each phrasing set.
 """
 import csv
 import json
@@ -19,42 +19,23 @@ from plot_act_report import PANEL_H, PANEL_W, TOP, axes, esc, line  # noqa: E402
 W, H = 1100, 470
 
 
-STAGES = ("pretrain", "guidance", "pooled-text", "text-lr", "text-readout", "extra-phrasings",
-          "token-dropout", "more-phrasings", "more-phrasings-longer", "off-span-noise")
-
-
-def rows(path, before=()):
-    """A training log, preceded by the logs in BEFORE (the stages it was trained from, in
-    order), whose steps come first: each stage starts from the previous one's weights."""
+def curve(path, key):
     path = Path(path)
     if not path.exists():
         return []
-    out, offset = [], 0
-    for f in list(before) + [path]:
-        if not f.exists():
-            continue
-        for r in csv.DictReader(open(f)):
-            out.append(dict(r, step=str(int(r["step"]) + offset)))
-        offset = int(out[-1]["step"]) if out else 0
-    return out
-
-
-def curve(path, key, before=()):
-    return [(int(r["step"]), float(r[key])) for r in rows(path, before) if r[key] not in ("", "NaN")]
+    return [(int(r["step"]), float(r[key])) for r in csv.DictReader(open(path)) if r[key] not in ("", "NaN")]
 
 
 def main():
     model, out_path = Path(sys.argv[1]), sys.argv[2]
     rep = model / "report"
-    stages = [rep / "train_log" / f"{s}.csv" for s in STAGES]
-    runs = [(model / "train_log.csv", stages, "#1f77b4", "every stage of scripts/train_flow.sh"),
-            (rep / "train_log" / "pretrain-no-self-conditioning.csv", (), "#ff7f0e",
-             "pretrain w/o self-cond.")]
+    runs = [(model / "train_log.csv", "#1f77b4", "scripts/train_flow.sh (no self-cond.)"),
+            (rep / "self_conditioning_train_log.csv", "#ff7f0e", "with scheduled self-cond.")]
     out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" font-family="sans-serif">',
            f'<rect width="{W}" height="{H}" fill="white"/>']
     for x0, key, title, ylabel in [(70, "loss", "(a) training loss", "flow-matching loss"),
-                                   (430, "val_sample_mse", "(b) development phrasings", "sampled-chunk MSE")]:
-        cs = [(curve(p, key, b), c, n) for p, b, c, n in runs]
+                                   (430, "val_sample_mse", "(b) held-out phrasings", "sampled-chunk MSE")]:
+        cs = [(curve(p, key), c, n) for p, c, n in runs]
         vals = [v for c, _, _ in cs for _, v in c]
         steps = [s for c, _, _ in cs for s, _ in c]
         if not vals:
@@ -66,9 +47,8 @@ def main():
                 line(out, [(tx(s), ty(v)) for s, v in c], color)
                 out.append(f'<text x="{x0 + PANEL_W - 5}" y="{TOP + 14 + 13 * i}" text-anchor="end" font-size="10" fill="{color}">{esc(name)}</text>')
     series = [("teacher_follow.json", "#999", "teacher (scripted)"),
-              ("follow_development.json", "#1f77b4", "DAJI, development phrasings"),
               ("follow_validation.json", "#2ca02c", "DAJI, validation phrasings"),
-              ("follow_test.json", "#d62728", "DAJI, test phrasings"),
+              ("follow_test_requests.json", "#d62728", "DAJI, test requests"),
               ("follow_test_everyday.json", "#9467bd", "DAJI, everyday test wording")]
     docs = [(json.load(open(rep / f)), c, n) for f, c, n in series if (rep / f).exists()]
     if docs:
