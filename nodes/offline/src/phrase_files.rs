@@ -18,8 +18,9 @@ pub(crate) const HELD_OUT_FILES: [(&str, &str); 3] = [
     ("test.toml", include_str!("../../../data/phrases/test.toml")),
 ];
 /// Test sets in the phrasing-file form (not built-in splits), each reported once per shipped
-/// model: test_everyday (reported for the shipped model) and test_requests (for the next).
-pub(crate) const TEST_FILES: [(&str, &str); 2] = [
+/// model: test_everyday and test_requests (reported for the shipped model) and test_spoken
+/// (written for the next).
+pub(crate) const TEST_FILES: [(&str, &str); 3] = [
     (
         "test_everyday.toml",
         include_str!("../../../data/phrases/test_everyday.toml"),
@@ -27,6 +28,10 @@ pub(crate) const TEST_FILES: [(&str, &str); 2] = [
     (
         "test_requests.toml",
         include_str!("../../../data/phrases/test_requests.toml"),
+    ),
+    (
+        "test_spoken.toml",
+        include_str!("../../../data/phrases/test_spoken.toml"),
     ),
 ];
 /// Texts DAJI cannot carry out: the understanding check's calibration set and its test set.
