@@ -182,16 +182,16 @@ mod tests {
 
     #[test]
     fn a_thread_confined_to_one_cpu_still_moves_to_the_cpu_it_is_given() {
-        // SAFETY: sysconf takes a plain integer.
-        if unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) } < 2 {
+        let cpus = allowed_cpus();
+        let [a, b, ..] = cpus[..] else {
             return; // one CPU: nothing to move to
-        }
-        std::thread::spawn(|| {
-            assert_eq!(pin_to_cpu(0), Some(0));
-            assert_eq!(allowed_cpus(), vec![0]);
-            // What a child of a parent pinned to CPU 0 starts with: one allowed CPU.
-            assert_eq!(pin_to_cpu(1), Some(1), "moved off the inherited CPU");
-            assert_eq!(allowed_cpus(), vec![1]);
+        };
+        std::thread::spawn(move || {
+            assert_eq!(pin_to_cpu(a), Some(a));
+            assert_eq!(allowed_cpus(), vec![a]);
+            // What a child of a parent pinned to one CPU starts with: that CPU alone.
+            assert_eq!(pin_to_cpu(b), Some(b), "moved off the inherited CPU");
+            assert_eq!(allowed_cpus(), vec![b]);
         })
         .join()
         .unwrap();

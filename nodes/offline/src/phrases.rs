@@ -367,8 +367,8 @@ mod file_tests {
     use super::*;
 
     /// The test sets in the phrasing-file form (`data/phrases/test_everyday.toml`,
-    /// `test_requests.toml`, `test_spoken.toml`) read as phrasing files: every behaviour, at least four phrasings
-    /// each, none of them in a built-in set or in the other test file.
+    /// `test_requests.toml`, `test_spoken.toml`) read as phrasing files: every behaviour, at
+    /// least four phrasings each, none of them in a built-in set or in another test file.
     #[test]
     fn the_test_files_are_valid_phrasing_files_apart_from_every_other_set() {
         let b = book();
