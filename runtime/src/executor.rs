@@ -147,6 +147,24 @@ pub fn apply_rt(cfg: &RtConfig) -> RtApplied {
     out
 }
 
+/// Pins the calling thread to CPU `cpu` (modulo the machine's CPUs) when the machine has more
+/// than one; the CPU it runs on, if pinned. A sender and a receiver that poll must not share a
+/// CPU (the poller would keep the sender waiting). Counts the machine's online CPUs, not the
+/// ones this process may use: a child of a pinned parent inherits the parent's single CPU, and
+/// must still be able to move off it.
+pub fn pin_to_cpu(cpu: usize) -> Option<usize> {
+    // SAFETY: sysconf takes a plain integer.
+    let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
+    if n < 2 {
+        return None;
+    }
+    let cfg = RtConfig {
+        cpus: Some(vec![cpu % n]),
+        ..Default::default()
+    };
+    apply_rt(&cfg).affinity.map(|c| c[0])
+}
+
 /// One release of a periodic task.
 #[derive(Debug, Clone, Copy)]
 pub struct Tick {
@@ -313,6 +331,35 @@ pub fn run_periodic(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The CPUs the calling thread may run on.
+    fn allowed_cpus() -> Vec<usize> {
+        // SAFETY: cpu_set_t is plain data; sched_getaffinity fills it.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set);
+            (0..libc::CPU_SETSIZE as usize)
+                .filter(|&c| libc::CPU_ISSET(c, &set))
+                .collect()
+        }
+    }
+
+    #[test]
+    fn a_thread_confined_to_one_cpu_still_moves_to_the_cpu_it_is_given() {
+        let cpus = allowed_cpus();
+        let [a, b, ..] = cpus[..] else {
+            return; // one CPU: nothing to move to
+        };
+        std::thread::spawn(move || {
+            assert_eq!(pin_to_cpu(a), Some(a));
+            assert_eq!(allowed_cpus(), vec![a]);
+            // What a child of a parent pinned to one CPU starts with: that CPU alone.
+            assert_eq!(pin_to_cpu(b), Some(b), "moved off the inherited CPU");
+            assert_eq!(allowed_cpus(), vec![b]);
+        })
+        .join()
+        .unwrap();
+    }
 
     #[test]
     fn on_time_cycles_keep_the_grid() {

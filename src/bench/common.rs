@@ -47,25 +47,6 @@ pub(crate) struct Stats {
     pub max: u64,
 }
 
-/// Pins the calling process to CPU `cpu` when the machine has more than one (a sender and a
-/// receiver that poll must not share a CPU: the poller would keep the sender waiting for it);
-/// the CPU it runs on, if pinned. Counts the machine's online CPUs, not the ones this process
-/// may use: a child of a pinned parent inherits the parent's single CPU, and must still move.
-pub(crate) fn pin_to_cpu(cpu: usize) -> Option<usize> {
-    // SAFETY: sysconf takes a plain integer.
-    let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
-    if n < 2 {
-        return None;
-    }
-    let cfg = daji_runtime::config::RtConfig {
-        cpus: Some(vec![cpu % n]),
-        ..Default::default()
-    };
-    daji_runtime::executor::apply_rt(&cfg)
-        .affinity
-        .map(|c| c[0])
-}
-
 /// The CPU's model name with its family and model numbers (from /proc/cpuinfo), for bench
 /// headers: figures differ by CPU, and a VM's model name ("AMD EPYC") can hide its generation.
 pub(crate) fn cpu_model() -> String {
@@ -161,39 +142,5 @@ impl Received {
             }
             _ => anyhow::bail!("{label}: unexpected result line {line:?}"),
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// The CPUs the calling thread may run on.
-    fn allowed_cpus() -> Vec<usize> {
-        // SAFETY: cpu_set_t is plain data; sched_getaffinity fills it.
-        unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set);
-            (0..libc::CPU_SETSIZE as usize)
-                .filter(|&c| libc::CPU_ISSET(c, &set))
-                .collect()
-        }
-    }
-
-    #[test]
-    fn a_thread_confined_to_one_cpu_still_moves_to_the_cpu_it_is_given() {
-        let cpus = allowed_cpus();
-        let [a, b, ..] = cpus[..] else {
-            return; // one CPU: nothing to move to
-        };
-        std::thread::spawn(move || {
-            assert_eq!(pin_to_cpu(a), Some(a));
-            assert_eq!(allowed_cpus(), vec![a]);
-            // What a child of a parent pinned to one CPU starts with: that CPU alone.
-            assert_eq!(pin_to_cpu(b), Some(b), "moved off the inherited CPU");
-            assert_eq!(allowed_cpus(), vec![b]);
-        })
-        .join()
-        .unwrap();
     }
 }

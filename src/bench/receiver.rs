@@ -24,7 +24,7 @@ pub(super) fn run(
     let mut spin = ArrivalSpin::new(1, arrival_spin_us as u64 * 1000);
     daji_runtime::executor::set_min_timer_slack();
     if let Some(c) = cpu {
-        super::common::pin_to_cpu(c);
+        daji_runtime::executor::pin_to_cpu(c);
     }
     let started = Instant::now();
     let mut lat = Vec::with_capacity(samples);

@@ -20,7 +20,7 @@ pub(super) fn run(samples: usize, rate_hz: f64, arrival_spin_us: u32) -> anyhow:
     let period = (1e9 / rate_hz) as u64;
     let size = std::mem::size_of::<IntentChunk>();
     // A subscriber that polls must not share the publisher's CPU.
-    let sub_cpu = super::common::pin_to_cpu(0).map(|c| c + 1);
+    let sub_cpu = daji_runtime::executor::pin_to_cpu(0).map(|c| c + 1);
     let pinned = match sub_cpu {
         Some(c) => format!("publisher on CPU {}, subscriber on CPU {c}", c - 1),
         None => "one CPU".to_string(),
