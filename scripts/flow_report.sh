@@ -4,7 +4,7 @@
 # (data/phrases/test_requests.toml, test_everyday.toml; every behaviour x 5 seeds x 20 s each),
 # streaming (10 rollouts of 60 s, a new instruction every 5 s) beside the composite teacher, the
 # self-conditioning ablation (the paper's Table 5) when scripts/train_flow.sh --ablation has
-# trained it, the understanding check, the figure and the video. About 60 minutes on 2 cores.
+# trained it, the understanding check, the figure and the video. About 20 minutes on 2 cores.
 # A test set is reported once per model: its files, once written, are kept (choices are made on
 # the validation set only).
 #   scripts/flow_report.sh [MODEL_DIR]
