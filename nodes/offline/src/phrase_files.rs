@@ -34,6 +34,12 @@ pub(crate) const TEST_FILES: [(&str, &str); 3] = [
         include_str!("../../../data/phrases/test_spoken.toml"),
     ),
 ];
+/// Validation sets in the phrasing-file form: choices between runs are made on them, as on
+/// the built-in validation split.
+pub(crate) const VALIDATION_FILES: [(&str, &str); 1] = [(
+    "validation_requests.toml",
+    include_str!("../../../data/phrases/validation_requests.toml"),
+)];
 /// Texts DAJI cannot carry out: the understanding check's calibration set and its test set.
 pub(crate) const OUT_OF_SCOPE_FILES: [(&str, &str); 2] = [
     (
@@ -45,11 +51,12 @@ pub(crate) const OUT_OF_SCOPE_FILES: [(&str, &str); 2] = [
         include_str!("../../../data/phrases/out_of_scope_test.toml"),
     ),
 ];
-/// Every held-out file (development, validation, the test sets, both out-of-scope sets) as
-/// (name, text): what a training corpus must never contain.
+/// Every held-out file (development, the validation sets, the test sets, both out-of-scope
+/// sets) as (name, text): what a training corpus must never contain.
 pub(crate) fn held_out_files() -> impl Iterator<Item = (&'static str, &'static str)> {
     HELD_OUT_FILES
         .into_iter()
+        .chain(VALIDATION_FILES)
         .chain(TEST_FILES)
         .chain(OUT_OF_SCOPE_FILES)
 }

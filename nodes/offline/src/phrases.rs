@@ -366,11 +366,12 @@ mod tests {
 mod file_tests {
     use super::*;
 
-    /// The test sets in the phrasing-file form (`data/phrases/test_everyday.toml`,
-    /// `test_requests.toml`, `test_spoken.toml`) read as phrasing files: every behaviour, at
-    /// least four phrasings each, none of them in a built-in set or in another test file.
+    /// The validation and test sets in the phrasing-file form (`data/phrases/
+    /// validation_requests.toml`, `test_everyday.toml`, `test_requests.toml`,
+    /// `test_spoken.toml`) read as phrasing files: every behaviour, at least four phrasings
+    /// each, none of them in a built-in set or in another of these files.
     #[test]
-    fn the_test_files_are_valid_phrasing_files_apart_from_every_other_set() {
+    fn the_held_out_files_are_valid_phrasing_files_apart_from_every_other_set() {
         let b = book();
         let builtin: Vec<&str> = b
             .tiers
@@ -379,7 +380,10 @@ mod file_tests {
             .flat_map(|t| t.values().flatten().copied())
             .collect();
         let mut seen: Vec<String> = Vec::new();
-        for (name, _) in crate::phrase_files::TEST_FILES {
+        let files = crate::phrase_files::VALIDATION_FILES
+            .into_iter()
+            .chain(crate::phrase_files::TEST_FILES);
+        for (name, _) in files {
             let path = format!("{}/../../data/phrases/{name}", env!("CARGO_MANIFEST_DIR"));
             let set = PhrasingSet::parse(&path).unwrap();
             assert_eq!(set.behaviours().len(), BEHAVIOURS.len(), "{name}");
@@ -393,7 +397,7 @@ mod file_tests {
                     );
                     assert!(
                         !seen.iter().any(|q| q.eq_ignore_ascii_case(p)),
-                        "{name}: {p:?} is in another test file"
+                        "{name}: {p:?} is in another held-out file"
                     );
                     seen.push(p.to_string());
                 }
