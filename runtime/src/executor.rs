@@ -165,6 +165,20 @@ pub fn pin_to_cpu(cpu: usize) -> Option<usize> {
     apply_rt(&cfg).affinity.map(|c| c[0])
 }
 
+/// The CPUs the calling thread may run on now (its affinity mask; empty if unreadable).
+pub fn allowed_cpus() -> Vec<usize> {
+    // SAFETY: cpu_set_t is plain data; sched_getaffinity fills it.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return Vec::new();
+        }
+        (0..libc::CPU_SETSIZE as usize)
+            .filter(|&c| libc::CPU_ISSET(c, &set))
+            .collect()
+    }
+}
+
 /// One release of a periodic task.
 #[derive(Debug, Clone, Copy)]
 pub struct Tick {
@@ -331,18 +345,6 @@ pub fn run_periodic(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// The CPUs the calling thread may run on.
-    fn allowed_cpus() -> Vec<usize> {
-        // SAFETY: cpu_set_t is plain data; sched_getaffinity fills it.
-        unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set);
-            (0..libc::CPU_SETSIZE as usize)
-                .filter(|&c| libc::CPU_ISSET(c, &set))
-                .collect()
-        }
-    }
 
     #[test]
     fn a_thread_confined_to_one_cpu_still_moves_to_the_cpu_it_is_given() {

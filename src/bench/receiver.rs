@@ -26,6 +26,8 @@ pub(super) fn run(
     if let Some(c) = cpu {
         daji_runtime::executor::pin_to_cpu(c);
     }
+    // "ready", then the CPUs this subscriber runs on, for the parent to check its pinning.
+    let ready = format!("ready {:?}", daji_runtime::executor::allowed_cpus());
     let started = Instant::now();
     let mut lat = Vec::with_capacity(samples);
     let mut received = 0usize;
@@ -34,7 +36,7 @@ pub(super) fn run(
         "iceoryx2" => {
             let t = Transport::new(graph, "bench-sub")?;
             let sub = t.subscriber::<IntentChunk>("bench_chunk")?;
-            println!("ready");
+            println!("{ready}");
             let mut last = Instant::now();
             let wait = Duration::from_millis(200);
             event_loop_spinning(&[&sub], wait, &mut spin, |_| {
@@ -54,7 +56,7 @@ pub(super) fn run(
             })?;
         }
         "uds" => {
-            println!("ready");
+            println!("{ready}");
             let size = std::mem::size_of::<IntentChunk>();
             let mut msg = IntentChunk::zeroed();
             // SAFETY: fd 3 was set up by the parent for us.

@@ -19,11 +19,15 @@ pub(super) fn run(samples: usize, rate_hz: f64, arrival_spin_us: u32) -> anyhow:
     let total = samples + WARMUP;
     let period = (1e9 / rate_hz) as u64;
     let size = std::mem::size_of::<IntentChunk>();
-    // A subscriber that polls must not share the publisher's CPU.
-    let sub_cpu = daji_runtime::executor::pin_to_cpu(0).map(|c| c + 1);
-    let pinned = match sub_cpu {
-        Some(c) => format!("publisher on CPU {}, subscriber on CPU {c}", c - 1),
-        None => "one CPU".to_string(),
+    // A subscriber that polls must not share the publisher's CPU: the first two CPUs this
+    // process may use (a cpuset need not start at 0), each subscriber confirming its own.
+    let (pub_cpu, sub_cpu) = match daji_runtime::executor::allowed_cpus()[..] {
+        [a, b, ..] => (daji_runtime::executor::pin_to_cpu(a), Some(b)),
+        _ => (None, None),
+    };
+    let pinned = match (pub_cpu, sub_cpu) {
+        (Some(a), Some(b)) => format!("publisher on CPU {a}, subscriber on CPU {b}"),
+        _ => "publisher and subscriber share one CPU".to_string(),
     };
     println!(
         "transport: IntentChunk ({size} bytes), {samples} samples after {WARMUP} warm-up, {rate_hz} Hz, process → process ({pinned}); CPU: {}",
@@ -57,10 +61,7 @@ pub(super) fn run(samples: usize, rate_hz: f64, arrival_spin_us: u32) -> anyhow:
     args.extend(cpu_arg.iter().flat_map(|c| ["--cpu", c.as_str()]));
     let mut child = spawn_self(&args, Some(theirs.as_raw_fd()))?;
     drop(theirs);
-    anyhow::ensure!(
-        read_line(&mut child)? == "ready",
-        "socket subscriber did not start"
-    );
+    subscriber_ready(&mut child, sub_cpu)?;
     let mut msg = IntentChunk::zeroed();
     let mut next = monotonic_ns() + 10_000_000;
     for i in 0..total {
@@ -134,10 +135,7 @@ pub(crate) fn measure_iceoryx2(
     let cpu_arg = sub_cpu.map(|c| c.to_string());
     args.extend(cpu_arg.iter().flat_map(|c| ["--cpu", c.as_str()]));
     let mut child = spawn_self(&args, None)?;
-    anyhow::ensure!(
-        read_line(&mut child)? == "ready",
-        "subscriber did not start"
-    );
+    subscriber_ready(&mut child, sub_cpu)?;
     daji_runtime::executor::set_min_timer_slack();
     let mut next = monotonic_ns() + 10_000_000;
     for i in 0..total {
@@ -154,4 +152,21 @@ pub(crate) fn measure_iceoryx2(
     drop(t);
     let _ = transport::remove_graph_files(graph);
     Ok(iox)
+}
+
+/// Waits for a `transport-sub` child's ready line, which lists the CPUs it runs on: an error
+/// unless that is `cpu` alone, when it was asked to move there (a poller sharing the
+/// publisher's CPU measures the scheduler, not the transport).
+fn subscriber_ready(child: &mut std::process::Child, cpu: Option<usize>) -> anyhow::Result<()> {
+    let line = read_line(child)?;
+    let cpus = line
+        .strip_prefix("ready ")
+        .ok_or_else(|| anyhow::anyhow!("subscriber did not start (it said {line:?})"))?;
+    if let Some(c) = cpu {
+        anyhow::ensure!(
+            cpus == format!("{:?}", [c]),
+            "the subscriber runs on CPUs {cpus}, not on CPU {c} alone: not pinned"
+        );
+    }
+    Ok(())
 }

@@ -34,17 +34,18 @@ pub fn silu_fast(x: f32) -> f32 {
     x / (1.0 + exp_fast(-x))
 }
 
-/// In-place softmax of each row of length `n`.
-#[inline]
+/// In-place softmax of each row of length `n`. Maximum and sum in lanes, so that every loop
+/// vectorises (a running sum beside the exponentials kept the whole loop scalar).
+#[inline(always)]
 pub fn softmax_rows(x: &mut [f32], n: usize) {
     for row in x.chunks_exact_mut(n) {
-        let m = row.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
-        let mut sum = 0.0;
-        for v in row.iter_mut() {
-            *v = exp_fast(*v - m);
-            sum += *v;
+        let mut lanes = [f32::NEG_INFINITY; 8];
+        for (i, &v) in row.iter().enumerate() {
+            lanes[i % 8] = lanes[i % 8].max(v);
         }
-        let inv = 1.0 / sum;
+        let m = lanes.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+        row.iter_mut().for_each(|v| *v = exp_fast(*v - m));
+        let inv = 1.0 / lane_sum(row.iter().copied());
         row.iter_mut().for_each(|v| *v *= inv);
     }
 }

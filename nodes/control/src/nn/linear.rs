@@ -168,7 +168,7 @@ fn supported() -> Vec<Kernels> {
                 matvec1: |l, x, y| unsafe { x86::mv_avx2::<1, 8>(l, [x], [y]) },
                 matvec2: |l, x, y| unsafe { x86::mv_avx2::<2, 4>(l, x, y) },
                 matvec_f16: Some((
-                    |l, h, x, y| unsafe { x86::mv_avx2_f16::<1, 4>(l, h, [x], [y]) },
+                    |l, h, x, y| unsafe { x86::mv_avx2_f16::<1, 8>(l, h, [x], [y]) },
                     |l, h, x, y| unsafe { x86::mv_avx2_f16::<2, 4>(l, h, x, y) },
                 )),
             });
@@ -355,10 +355,12 @@ mod x86 {
     }
 
     /// A 64-output tile in `8 / N` passes of `N` ymm accumulators per vector; B·N ≤ 8
-    /// accumulators fit the 16 ymm registers with the weights and broadcasts. Measured on
-    /// an AVX2 EPYC: f32 is load-bound and runs best in one pass (B = 1, N = 8); f16 is
-    /// bound by one `vcvtph2ps` per 8 weights and runs best at N = 4 (shorter loop body,
-    /// half rows of one cache line), 16–26 GMAC/s.
+    /// accumulators fit the 16 ymm registers with the weights and broadcasts. Each output
+    /// sums its inputs in the same order whatever N is, so N changes speed only. One vector
+    /// needs N = 8: an FMA's result is an input of the next one on that accumulator 4 cycles
+    /// later, and with 4 chains the loop waits on them. On a Zen 3 EPYC (AVX2 only), f16
+    /// weights of a 2 MB layer: 26 G multiply-adds/s at N = 8 against 18 at N = 4 (one
+    /// `vcvtph2ps` per 8 weights, about one per cycle, is then the limit).
     #[target_feature(enable = "avx2,fma,f16c")]
     unsafe fn kernel_avx2<const B: usize, const N: usize, const HALF: bool>(
         l: &Linear,

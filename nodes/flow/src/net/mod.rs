@@ -25,7 +25,7 @@ pub use arch::FlowArch;
 pub use train::FlowBatch;
 
 use candle_core::{DType, Device, Module, Result, Tensor, D};
-use candle_nn::{layer_norm, linear, LayerNorm, LayerNormConfig, Linear, VarBuilder};
+use candle_nn::{layer_norm, LayerNorm, LayerNormConfig, Linear, VarBuilder};
 
 use ops::{adaln, gated_add, gelu, silu, softmax};
 
@@ -54,13 +54,6 @@ impl Attention {
         x.reshape((n, self.heads, w / self.heads))?
             .transpose(0, 1)?
             .contiguous()
-    }
-
-    fn kv(&self, src: &Tensor) -> Result<(Tensor, Tensor)> {
-        Ok((
-            self.split(&self.k.forward(src)?)?,
-            self.split(&self.v.forward(src)?)?,
-        ))
     }
 
     /// Multi-head attention of the projected queries q [N, w] over prepared (K, V)
@@ -98,6 +91,9 @@ pub struct FlowNet {
     /// Pooled-text MLP (`text_pool`).
     text_mlp: Option<[Linear; 2]>,
     blocks: Vec<Block>,
+    /// Every block's cross-attention keys and values as one layer (d_text → blocks · 2w, rows
+    /// block by block, keys then values): C is projected in one matmul per chunk.
+    cross_kv: Linear,
     final_mod: Linear,
     out: Vec<Linear>,
     device: Device,
@@ -128,6 +124,23 @@ fn pooled_text(sum: &Tensor, len: &Tensor) -> Result<Tensor> {
     let mean = sum.broadcast_div(len)?;
     let rms = (mean.sqr()?.mean_keepdim(D::Minus1)? + 1e-12)?.sqrt()?;
     mean.broadcast_div(&rms)
+}
+
+/// A frozen layer with its weight held as Wᵀ in contiguous memory (seen through a transposed
+/// view, so the layer computes the same x Wᵀ + b): gemm then reads the weight as it lies. The
+/// row-major W of the file is repacked by gemm on every call, a fifth of a chunk's time on an
+/// AVX2 CPU. Trained layers (whose weights carry gradients) are left as they are.
+fn inference_layout(l: Linear) -> Result<Linear> {
+    if l.weight().track_op() {
+        return Ok(l);
+    }
+    let w = l.weight().t()?.contiguous()?.t()?;
+    Ok(Linear::new(w, l.bias().cloned()))
+}
+
+/// candle's `linear`, in [`inference_layout`].
+fn linear(d_in: usize, d_out: usize, vb: VarBuilder) -> Result<Linear> {
+    inference_layout(candle_nn::linear(d_in, d_out, vb)?)
 }
 
 impl FlowNet {
@@ -191,7 +204,10 @@ impl FlowNet {
                 .iter()
                 .map(|l| (l.weight().clone(), l.bias().unwrap().clone()))
                 .unzip();
-            let self_qkv = Linear::new(Tensor::cat(&ws, 0)?, Some(Tensor::cat(&bs, 0)?));
+            let self_qkv = inference_layout(Linear::new(
+                Tensor::cat(&ws, 0)?,
+                Some(Tensor::cat(&bs, 0)?),
+            ))?;
             blocks.push(Block {
                 modulation: linear(w, 9 * w, p.pp("mod"))?,
                 self_attn,
@@ -201,6 +217,15 @@ impl FlowNet {
                 fc2: linear(a.mlp_ratio * w, w, p.pp("fc2"))?,
             });
         }
+        let (ws, bs): (Vec<Tensor>, Vec<Tensor>) = blocks
+            .iter()
+            .flat_map(|b| [&b.cross_attn.k, &b.cross_attn.v])
+            .map(|l| (l.weight().clone(), l.bias().unwrap().clone()))
+            .unzip();
+        let cross_kv = inference_layout(Linear::new(
+            Tensor::cat(&ws, 0)?,
+            Some(Tensor::cat(&bs, 0)?),
+        ))?;
         let mut out = Vec::new();
         let mut d = w;
         for (k, &h) in a.out_hidden.iter().enumerate() {
@@ -237,6 +262,7 @@ impl FlowNet {
                 None
             },
             blocks,
+            cross_kv,
             final_mod: linear(w, 2 * w, vb.pp("dit.final_mod"))?,
             out,
             device: vb.device().clone(),
@@ -329,16 +355,26 @@ impl FlowNet {
     pub fn prepare_history(&self, hist: Option<&Tensor>) -> Result<Option<PreparedHistory>> {
         match hist {
             Some(z) if z.dim(0)? > 0 => {
-                let h_obs = self.e_obs(z)?;
-                let kv = self
-                    .blocks
-                    .iter()
-                    .map(|b| b.cross_attn.kv(&h_obs))
-                    .collect::<Result<_>>()?;
+                let kv = self.cross_keys_values(&self.e_obs(z)?)?;
                 Ok(Some(PreparedHistory { kv }))
             }
             _ => Ok(None),
         }
+    }
+
+    /// The cross-attention keys and values [heads, L, dh] of conditioning rows `c` [L, d_text]
+    /// in every block.
+    fn cross_keys_values(&self, c: &Tensor) -> Result<Vec<(Tensor, Tensor)>> {
+        let w = self.arch.width;
+        let kv = self.cross_kv.forward(c)?;
+        self.blocks
+            .iter()
+            .enumerate()
+            .map(|(i, b)| {
+                let split = |k: usize| b.cross_attn.split(&kv.narrow(1, (2 * i + k) * w, w)?);
+                Ok((split(0)?, split(1)?))
+            })
+            .collect()
     }
 
     /// [`Self::prepare_split`] on a history prepared once for several texts: the keys and
@@ -351,18 +387,15 @@ impl FlowNet {
         history: Option<&PreparedHistory>,
     ) -> Result<Prepared> {
         let kv = self
-            .blocks
-            .iter()
+            .cross_keys_values(h_text)?
+            .into_iter()
             .enumerate()
-            .map(|(i, b)| {
-                let (k, v) = b.cross_attn.kv(h_text)?;
-                match history {
-                    Some(h) => {
-                        let (hk, hv) = &h.kv[i];
-                        Ok((Tensor::cat(&[&k, hk], 1)?, Tensor::cat(&[&v, hv], 1)?))
-                    }
-                    None => Ok((k, v)),
+            .map(|(i, (k, v))| match history {
+                Some(h) => {
+                    let (hk, hv) = &h.kv[i];
+                    Ok((Tensor::cat(&[&k, hk], 1)?, Tensor::cat(&[&v, hv], 1)?))
                 }
+                None => Ok((k, v)),
             })
             .collect::<Result<_>>()?;
         let n_tok = Tensor::new(&[h_pooled.dim(0)? as f32], &self.device)?;
@@ -420,62 +453,71 @@ impl FlowNet {
             .collect::<Result<Vec<_>>>()?;
         let lat = (self.x_in.forward(x)? + &self.lat_pos)?;
         let h0 = Tensor::cat(&[&self.queries, &lat], 0)?;
-        let n = h0.dim(0)?;
+        // Rows per branch in h: every token, until the last block drops the queries.
+        let mut n = h0.dim(0)?;
         // f on each branch's rows (i·n .. (i+1)·n), the results stacked again.
-        let per_branch =
-            |t: &Tensor, f: &dyn Fn(&Tensor, usize) -> Result<Tensor>| -> Result<Tensor> {
-                if nb == 1 {
-                    return f(t, 0);
-                }
-                let parts = (0..nb)
-                    .map(|i| f(&t.narrow(0, i * n, n)?, i))
-                    .collect::<Result<Vec<_>>>()?;
-                Tensor::cat(&parts, 0)
-            };
+        let per_branch = |t: &Tensor,
+                          n: usize,
+                          f: &dyn Fn(&Tensor, usize) -> Result<Tensor>|
+         -> Result<Tensor> {
+            if nb == 1 {
+                return f(t, 0);
+            }
+            let parts = (0..nb)
+                .map(|i| f(&t.narrow(0, i * n, n)?, i))
+                .collect::<Result<Vec<_>>>()?;
+            Tensor::cat(&parts, 0)
+        };
         let mut h = if nb == 1 {
             h0
         } else {
             Tensor::cat(&vec![&h0; nb], 0)?
         };
+        let n_blocks = self.blocks.len();
         for (bi, b) in self.blocks.iter().enumerate() {
             let part = |i: usize, k: usize| mods[i].0[bi].narrow(1, k * w, w);
-            let norm = |h: &Tensor, k: usize| {
-                per_branch(h, &|r, i| adaln(r, &part(i, k)?, &part(i, k + 1)?, eps))
+            let norm = |h: &Tensor, k: usize, n: usize| {
+                per_branch(h, n, &|r, i| adaln(r, &part(i, k)?, &part(i, k + 1)?, eps))
             };
-            let gate = |h: &Tensor, y: &Tensor, k: usize| {
-                per_branch(h, &|r, i| {
+            let gate = |h: &Tensor, y: &Tensor, k: usize, n: usize| {
+                per_branch(h, n, &|r, i| {
                     gated_add(r, &part(i, k)?, &y.narrow(0, i * n, n)?)
                 })
             };
-            let nrm = norm(&h, 0)?;
-            let qkv = b.self_qkv.forward(&nrm)?;
-            let sa = per_branch(&qkv, &|r, _| {
+            let qkv = b.self_qkv.forward(&norm(&h, 0, n)?)?;
+            // Only the latent tokens reach the output: after the last self-attention (whose
+            // keys and values still include the queries) the queries' rows are dropped.
+            let (first, rows) = if bi + 1 == n_blocks {
+                (a.n_query, a.chunk_len)
+            } else {
+                (0, n)
+            };
+            let sa = per_branch(&qkv, n, &|r, _| {
                 b.self_attn.mix(
-                    &r.narrow(1, 0, w)?,
+                    &r.narrow(0, first, rows)?.narrow(1, 0, w)?,
                     &b.self_attn.split(&r.narrow(1, w, w)?)?,
                     &b.self_attn.split(&r.narrow(1, 2 * w, w)?)?,
                 )
             })?;
-            h = gate(&h, &b.self_attn.o.forward(&sa)?, 2)?;
-            let nrm = norm(&h, 3)?;
-            let q = b.cross_attn.q.forward(&nrm)?;
-            let ca = per_branch(&q, &|r, i| {
+            if rows != n {
+                h = per_branch(&h, n, &|r, _| r.narrow(0, first, rows))?;
+                n = rows;
+            }
+            h = gate(&h, &b.self_attn.o.forward(&sa)?, 2, n)?;
+            let q = b.cross_attn.q.forward(&norm(&h, 3, n)?)?;
+            let ca = per_branch(&q, n, &|r, i| {
                 let (k, v) = &branches[i].kv[bi];
                 b.cross_attn.mix(r, k, v)
             })?;
-            h = gate(&h, &b.cross_attn.o.forward(&ca)?, 5)?;
-            let nrm = norm(&h, 6)?;
-            let y = b.fc2.forward(&gelu(&b.fc1.forward(&nrm)?)?)?;
-            h = gate(&h, &y, 8)?;
+            h = gate(&h, &b.cross_attn.o.forward(&ca)?, 5, n)?;
+            let y = b.fc2.forward(&gelu(&b.fc1.forward(&norm(&h, 6, n)?)?)?)?;
+            h = gate(&h, &y, 8, n)?;
         }
-        let lat = per_branch(&h, &|r, i| {
+        // The latent tokens' rows (the last block kept only those).
+        let lat = per_branch(&h, n, &|r, i| {
             let m = &mods[i].1;
-            adaln(
-                &r.narrow(0, a.n_query, a.chunk_len)?,
-                &m.narrow(1, 0, w)?,
-                &m.narrow(1, w, w)?,
-                eps,
-            )
+            let r = r.narrow(0, r.dim(0)? - a.chunk_len, a.chunk_len)?;
+            adaln(&r, &m.narrow(1, 0, w)?, &m.narrow(1, w, w)?, eps)
         })?;
         let mut y = lat;
         let last = self.out.len() - 1;

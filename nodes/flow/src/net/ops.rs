@@ -82,6 +82,17 @@ pub(super) mod fast {
         Ok(&v[a..b])
     }
 
+    /// Whether the loops below may run as their AVX2 + FMA build.
+    fn wide() -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        false
+    }
+
     /// Fused row ops on x [N, w] with two [1, w] vectors.
     pub enum RowOp {
         /// LN(x)·(1 + scale) + shift; args (x, shift, scale); LN without affine.
@@ -90,27 +101,10 @@ pub(super) mod fast {
         GatedAdd,
     }
 
-    impl CustomOp3 for RowOp {
-        fn name(&self) -> &'static str {
-            match self {
-                RowOp::AdaLn(_) => "fast-adaln",
-                RowOp::GatedAdd => "fast-gated-add",
-            }
-        }
-        fn cpu_fwd(
-            &self,
-            s1: &CpuStorage,
-            l1: &Layout,
-            s2: &CpuStorage,
-            l2: &Layout,
-            s3: &CpuStorage,
-            l3: &Layout,
-        ) -> Result<(CpuStorage, Shape)> {
-            let x = f32s(self.name(), s1, l1)?;
-            let a = f32s(self.name(), s2, l2)?;
-            let b = f32s(self.name(), s3, l3)?;
-            let w = *l1.shape().dims().last().unwrap_or(&1);
-            let mut out = vec![0.0f32; x.len()];
+    impl RowOp {
+        /// The rows of x (width `w`) into `out`.
+        #[inline(always)]
+        fn run(&self, x: &[f32], a: &[f32], b: &[f32], w: usize, out: &mut [f32]) {
             match self {
                 RowOp::AdaLn(eps) => {
                     let (shift, scale) = (a, b);
@@ -137,6 +131,45 @@ pub(super) mod fast {
                     }
                 }
             }
+        }
+
+        /// [`RowOp::run`] built for AVX2 + FMA: 8 lanes instead of 4, the same results (Rust
+        /// never fuses a multiply and an add by itself).
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn run_avx2(&self, x: &[f32], a: &[f32], b: &[f32], w: usize, out: &mut [f32]) {
+            self.run(x, a, b, w, out)
+        }
+    }
+
+    impl CustomOp3 for RowOp {
+        fn name(&self) -> &'static str {
+            match self {
+                RowOp::AdaLn(_) => "fast-adaln",
+                RowOp::GatedAdd => "fast-gated-add",
+            }
+        }
+        fn cpu_fwd(
+            &self,
+            s1: &CpuStorage,
+            l1: &Layout,
+            s2: &CpuStorage,
+            l2: &Layout,
+            s3: &CpuStorage,
+            l3: &Layout,
+        ) -> Result<(CpuStorage, Shape)> {
+            let x = f32s(self.name(), s1, l1)?;
+            let a = f32s(self.name(), s2, l2)?;
+            let b = f32s(self.name(), s3, l3)?;
+            let w = *l1.shape().dims().last().unwrap_or(&1);
+            let mut out = vec![0.0f32; x.len()];
+            #[cfg(target_arch = "x86_64")]
+            if wide() {
+                // SAFETY: the CPU has AVX2 and FMA.
+                unsafe { self.run_avx2(x, a, b, w, &mut out) };
+                return Ok((CpuStorage::F32(out), l1.shape().clone()));
+            }
+            self.run(x, a, b, w, &mut out);
             Ok((CpuStorage::F32(out), l1.shape().clone()))
         }
     }
@@ -151,12 +184,37 @@ pub(super) mod fast {
     }
 
     /// d/dx of the tanh-form GELU.
+    #[inline(always)]
     fn gelu_grad(x: f32) -> f32 {
         const C: f32 = 0.797_884_6;
         const A: f32 = 0.044_715;
         let u = C * (x + A * x * x * x);
         let t = 1.0 - 2.0 / (daji_control::nn::exp_fast(2.0 * u) + 1.0);
         0.5 * (1.0 + t) + 0.5 * x * (1.0 - t * t) * C * (1.0 + 3.0 * A * x * x)
+    }
+
+    impl Op {
+        /// In place on `v`, rows of length `n`.
+        #[inline(always)]
+        fn run(&self, v: &mut [f32], n: usize) {
+            match self {
+                Op::Gelu => v
+                    .iter_mut()
+                    .for_each(|x| *x = daji_control::nn::gelu_tanh_fast(*x)),
+                Op::GeluGrad => v.iter_mut().for_each(|x| *x = gelu_grad(*x)),
+                Op::Silu => v
+                    .iter_mut()
+                    .for_each(|x| *x = daji_control::nn::silu_fast(*x)),
+                Op::Softmax => daji_control::nn::softmax_rows(v, n),
+            }
+        }
+
+        /// [`Op::run`] built for AVX2 + FMA (as [`RowOp::run_avx2`]).
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn run_avx2(&self, v: &mut [f32], n: usize) {
+            self.run(v, n)
+        }
     }
 
     impl CustomOp1 for Op {
@@ -169,26 +227,15 @@ pub(super) mod fast {
             }
         }
         fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-            let CpuStorage::F32(v) = s else {
-                candle_core::bail!("{}: f32 only", self.name());
-            };
-            let Some((a, b)) = l.contiguous_offsets() else {
-                candle_core::bail!("{}: contiguous input only", self.name());
-            };
-            let mut out = v[a..b].to_vec();
-            match self {
-                Op::Gelu => out
-                    .iter_mut()
-                    .for_each(|x| *x = daji_control::nn::gelu_tanh_fast(*x)),
-                Op::GeluGrad => out.iter_mut().for_each(|x| *x = gelu_grad(*x)),
-                Op::Silu => out
-                    .iter_mut()
-                    .for_each(|x| *x = daji_control::nn::silu_fast(*x)),
-                Op::Softmax => {
-                    let n = *l.shape().dims().last().unwrap_or(&1);
-                    daji_control::nn::softmax_rows(&mut out, n);
-                }
+            let mut out = f32s(self.name(), s, l)?.to_vec();
+            let n = *l.shape().dims().last().unwrap_or(&1);
+            #[cfg(target_arch = "x86_64")]
+            if wide() {
+                // SAFETY: the CPU has AVX2 and FMA.
+                unsafe { self.run_avx2(&mut out, n) };
+                return Ok((CpuStorage::F32(out), l.shape().clone()));
             }
+            self.run(&mut out, n);
             Ok((CpuStorage::F32(out), l.shape().clone()))
         }
 
