@@ -166,9 +166,9 @@ pub fn run(small_chunks: usize, paper_chunks: usize) -> anyhow::Result<()> {
         paper,
     );
     println!(
-        "budget: a chunk lasts 300 ms; goal small ≤ 60 ms p50: {} (guided: {}; guided / plain {:.2}×)",
-        if p_small <= 60.0 { "met" } else { "NOT met" },
-        if p_guided <= 60.0 { "met" } else { "NOT met" },
+        "budget: a chunk lasts 300 ms; goal small preset p50 guided (as deployed) ≤ 40 ms: {}, plain ≤ 25 ms: {} (guided / plain {:.2}×)",
+        if p_guided <= 40.0 { "met" } else { "NOT met" },
+        if p_small <= 25.0 { "met" } else { "NOT met" },
         p_guided / p_small
     );
     let one = row(

@@ -15,7 +15,9 @@
 //!   The path is X_s = (1 − s)ε + sX₀, so v = X₀ − ε.
 //!
 //! Cross-attention keys and values depend only on C: [`FlowNet::prepare`] computes them once
-//! per chunk and the 4 Euler steps reuse them. GELU is the tanh form (as DiT's MLP).
+//! per chunk (every block's in one matmul) and the 4 Euler steps reuse them. Only the latent
+//! tokens reach the output, so the last block drops the queries' rows after its
+//! self-attention. GELU is the tanh form (as DiT's MLP).
 
 mod arch;
 mod ops;
