@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Re-measures the DAJI-Flow report (models/daji-flow-g1/REPORT.md) with `daji eval` in lockstep,
-# fixed seeds: instruction following on the validation phrasings and on the test sets
+# fixed seeds: instruction following on the two validation sets (data/phrases/validation.toml,
+# validation_requests.toml) and on the test sets
 # (data/phrases/test_requests.toml, test_everyday.toml; every behaviour x 5 seeds x 20 s each),
 # streaming (10 rollouts of 60 s, a new instruction every 5 s) beside the composite teacher, the
 # self-conditioning ablation (the paper's Table 5) when scripts/train_flow.sh --ablation has
@@ -25,6 +26,8 @@ teacher=(--teacher --sidestep-walker configs/policies/holosoma_g1_walk_fastsac.t
   $daji eval "$graph" "${follow[@]}" "${teacher[@]}" --json "$out/teacher_follow.json" | tee "$out/teacher_follow.txt"
 $daji eval "$graph" "${follow[@]}" --phrasings validation --flow-model "$model" \
   --json "$out/follow_validation.json" | tee "$out/follow_validation.txt"
+$daji eval "$graph" "${follow[@]}" --phrasings data/phrases/validation_requests.toml --flow-model "$model" \
+  --json "$out/follow_validation_requests.json" | tee "$out/follow_validation_requests.txt"
 for set in data/phrases/test_requests.toml data/phrases/test_everyday.toml; do
   name=$(basename $set .toml)
   [ -f "$out/follow_$name.txt" ] ||

@@ -65,6 +65,7 @@ def stream_row(label, doc):
 
 
 SETS = (("validation", "held out of training; the model is chosen on it"),
+        ("validation_requests", "a second validation set of requests, held out of training"),
         ("test_requests", "requests written before this model's run; reported once"),
         ("test_everyday", "everyday wording, never trained on; reported once for this model"))
 FOLLOW_HEAD = ("| row | rollouts | success % | accuracy % (nominal) | accuracy % (teacher's velocity) | "
@@ -95,7 +96,7 @@ def main():
     print("### Instruction following\n")
     print(f"{tf['all']['rollouts']} lockstep rollouts of 20 s per row: every behaviour × 5 seeds, ±0.05 rad initial "
           "joint noise, no pushes. DAJI is instructed with each behaviour's phrasings of one set (data/phrases/, "
-          "two per behaviour in validation, four in test_requests, five in test_everyday, in turn); the teacher row is the composite teacher on the scripted reference itself "
+          "two per behaviour in validation, four in validation_requests and test_requests, five in test_everyday, in turn); the teacher row is the composite teacher on the scripted reference itself "
           "(no language), the upper bound. \"Teacher's velocity\": each walking behaviour judged against the velocity "
           "the teacher achieves instead of the nominal one.\n")
     print(FOLLOW_HEAD)

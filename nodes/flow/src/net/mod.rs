@@ -140,6 +140,18 @@ fn inference_layout(l: Linear) -> Result<Linear> {
     Ok(Linear::new(w, l.bias().cloned()))
 }
 
+/// Layers on the same input stacked along their outputs, in order: one matmul computes them all.
+fn stacked<'a>(layers: impl IntoIterator<Item = &'a Linear>) -> Result<Linear> {
+    let (ws, bs): (Vec<Tensor>, Vec<Tensor>) = layers
+        .into_iter()
+        .map(|l| (l.weight().clone(), l.bias().unwrap().clone()))
+        .unzip();
+    inference_layout(Linear::new(
+        Tensor::cat(&ws, 0)?,
+        Some(Tensor::cat(&bs, 0)?),
+    ))
+}
+
 /// candle's `linear`, in [`inference_layout`].
 fn linear(d_in: usize, d_out: usize, vb: VarBuilder) -> Result<Linear> {
     inference_layout(candle_nn::linear(d_in, d_out, vb)?)
@@ -202,14 +214,7 @@ impl FlowNet {
         for b in 0..a.blocks {
             let p = vb.pp(format!("dit.blocks.{b}"));
             let self_attn = Attention::new(w, w, a.heads, p.pp("self_attn"))?;
-            let (ws, bs): (Vec<Tensor>, Vec<Tensor>) = [&self_attn.q, &self_attn.k, &self_attn.v]
-                .iter()
-                .map(|l| (l.weight().clone(), l.bias().unwrap().clone()))
-                .unzip();
-            let self_qkv = inference_layout(Linear::new(
-                Tensor::cat(&ws, 0)?,
-                Some(Tensor::cat(&bs, 0)?),
-            ))?;
+            let self_qkv = stacked([&self_attn.q, &self_attn.k, &self_attn.v])?;
             blocks.push(Block {
                 modulation: linear(w, 9 * w, p.pp("mod"))?,
                 self_attn,
@@ -219,15 +224,11 @@ impl FlowNet {
                 fc2: linear(a.mlp_ratio * w, w, p.pp("fc2"))?,
             });
         }
-        let (ws, bs): (Vec<Tensor>, Vec<Tensor>) = blocks
-            .iter()
-            .flat_map(|b| [&b.cross_attn.k, &b.cross_attn.v])
-            .map(|l| (l.weight().clone(), l.bias().unwrap().clone()))
-            .unzip();
-        let cross_kv = inference_layout(Linear::new(
-            Tensor::cat(&ws, 0)?,
-            Some(Tensor::cat(&bs, 0)?),
-        ))?;
+        let cross_kv = stacked(
+            blocks
+                .iter()
+                .flat_map(|b| [&b.cross_attn.k, &b.cross_attn.v]),
+        )?;
         let mut out = Vec::new();
         let mut d = w;
         for (k, &h) in a.out_hidden.iter().enumerate() {
