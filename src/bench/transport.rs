@@ -21,13 +21,15 @@ pub(super) fn run(samples: usize, rate_hz: f64, arrival_spin_us: u32) -> anyhow:
     let size = std::mem::size_of::<IntentChunk>();
     // A subscriber that polls must not share the publisher's CPU: the first two CPUs this
     // process may use (a cpuset need not start at 0), each subscriber confirming its own.
-    let (pub_cpu, sub_cpu) = match daji_runtime::executor::allowed_cpus()[..] {
-        [a, b, ..] => (daji_runtime::executor::pin_to_cpu(a), Some(b)),
-        _ => (None, None),
+    // Neither is pinned unless the publisher is.
+    let cpus = match daji_runtime::executor::allowed_cpus()[..] {
+        [a, b, ..] => daji_runtime::executor::pin_to_cpu(a).map(|a| (a, b)),
+        _ => None,
     };
-    let pinned = match (pub_cpu, sub_cpu) {
-        (Some(a), Some(b)) => format!("publisher on CPU {a}, subscriber on CPU {b}"),
-        _ => "publisher and subscriber share one CPU".to_string(),
+    let sub_cpu = cpus.map(|(_, b)| b);
+    let pinned = match cpus {
+        Some((a, b)) => format!("publisher on CPU {a}, subscriber on CPU {b}"),
+        None => "publisher and subscriber not pinned apart".to_string(),
     };
     println!(
         "transport: IntentChunk ({size} bytes), {samples} samples after {WARMUP} warm-up, {rate_hz} Hz, process → process ({pinned}); CPU: {}",

@@ -118,8 +118,8 @@ impl Trainer<'_> {
         self.frames(q, t.saturating_sub(l), t).to_vec()
     }
 
-    /// The network with the current weights and no gradient tracking (the detached tensors
-    /// share the variables' storage): self-conditioning rollouts and validation.
+    /// The network with the current weights and no gradient tracking (inference's layers
+    /// copy them, transposed): self-conditioning rollouts and validation.
     pub(super) fn frozen(&self) -> candle_core::Result<FlowNet> {
         let ts: HashMap<String, Tensor> = self
             .varmap
